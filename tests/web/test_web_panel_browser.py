@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import shutil
 import socket
 import subprocess
@@ -21,7 +22,8 @@ import httpx
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run"]
-ARTIFACTS = Path(__file__).resolve().parents[1] / "artifacts"
+ROOT = Path(__file__).resolve().parents[2]
+ARTIFACTS = ROOT / "tests" / "artifacts"
 SEEDS = (3, 5, 1)  # a run that ends without detection (planner dead end) is retried with the next seed
 
 MODES_AUTO = """() => [...document.querySelectorAll('#vehicle-table td.mode')]
@@ -36,11 +38,27 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _serve(port: int, runs_dir: Path) -> subprocess.Popen[str]:
+def _serve(port: int, runs_dir: Path, *extra: str) -> subprocess.Popen[str]:
     exe = shutil.which("mts-gcs")
     cmd = [exe] if exe else [sys.executable, "-m", "gcs.cli"]
     return subprocess.Popen([*cmd, "serve", "--sitl", "3", "--port", str(port), "--speedup", "50",
-                             "--runs-dir", str(runs_dir)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                             "--runs-dir", str(runs_dir), *extra], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, env=_env())
+
+
+def _env() -> dict[str, str]:
+    """This checkout first on the path (whatever checkout an editable install points at)."""
+    path = os.environ.get("PYTHONPATH")
+    return {**os.environ, "PYTHONPATH": str(ROOT) + (os.pathsep + path if path else "")}
+
+
+def _stop(proc: subprocess.Popen[str]) -> None:
+    proc.terminate()
+    try:
+        proc.wait(20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(5)
 
 
 def _wait_healthy(url: str, proc: subprocess.Popen[str], timeout_s: float = 40.0) -> None:
@@ -128,9 +146,39 @@ def test_panel_in_headless_chromium_shows_three_moving_vehicles_auto_progress_an
             assert errors == [], errors
             browser.close()
     finally:
-        proc.terminate()
-        try:
-            proc.wait(20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
+        _stop(proc)
+
+
+def test_panel_with_a_server_token_gets_live_frames_only_once_the_token_is_entered(tmp_path: Path) -> None:
+    assert Path(CHROMIUM).is_file(), f"{CHROMIUM} missing: install Debian's chromium (apt-get install -y chromium)"
+    from playwright.sync_api import sync_playwright
+
+    port = _free_port()
+    url = f"http://127.0.0.1:{port}/"
+    proc = _serve(port, tmp_path / "runs", "--token", "panel-s3cret/+")
+    try:
+        _wait_healthy(url, proc)
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            page = browser.new_page()
+            errors: list[str] = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(url)
+            page.wait_for_selector("#token-box:not(.hidden)")
+            # no token: the server closes the live socket with 1008 and the panel says so
+            page.wait_for_function("() => window.mtsPanel.liveClose === 1008", timeout=10_000)
+            assert page.inner_text("#conn") == "live: token?"
+            assert page.evaluate("() => window.mtsPanel.frames") == 0
+            page.fill("#token", "wrong-token")
+            page.locator("#token").blur()
+            page.wait_for_timeout(1500)
+            assert page.evaluate("() => window.mtsPanel.frames") == 0
+            page.fill("#token", "panel-s3cret/+")
+            page.locator("#token").blur()  # change: the panel reconnects with the token
+            page.wait_for_function("() => window.mtsPanel.frames > 5", timeout=10_000)
+            assert page.inner_text("#conn") == "live"
+            page.wait_for_selector("#event-log li.server", state="attached", timeout=5_000)
+            assert errors == [], errors
+            browser.close()
+    finally:
+        _stop(proc)

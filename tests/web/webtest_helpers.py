@@ -49,3 +49,40 @@ def plan_small(c: TestClient, name: str = "tiny") -> dict[str, Any]:
     pid = r.json()["id"]
     return wait_for(lambda: (j := c.get(f"/plans/{pid}").json())["status"] in ("done", "failed") and j,
                     90.0, "the plan")
+
+
+class LiveServer:
+    """``create_app(settings, fleet)`` served by a real uvicorn on 127.0.0.1 (a free port) in a thread.
+
+    ``with LiveServer(settings, fleet) as srv:`` then ``srv.url`` (``http://127.0.0.1:PORT/``) and
+    ``srv.ws_url`` (``ws://127.0.0.1:PORT/live``); ``srv.app.state.service`` is the run service.
+    """
+
+    def __init__(self, settings: Settings, fleet: Any) -> None:
+        import socket
+
+        import uvicorn
+
+        self.app = create_app(settings, fleet)
+        self.sock = socket.socket()
+        self.sock.bind(("127.0.0.1", 0))
+        self.port = int(self.sock.getsockname()[1])
+        self.url = f"http://127.0.0.1:{self.port}/"
+        self.ws_url = f"ws://127.0.0.1:{self.port}/live"
+        self.server = uvicorn.Server(uvicorn.Config(self.app, log_level="warning", lifespan="on", ws="auto"))
+        self.thread: Any = None
+
+    def __enter__(self) -> LiveServer:
+        import threading
+
+        self.thread = threading.Thread(target=self.server.run, kwargs={"sockets": [self.sock]}, daemon=True)
+        self.thread.start()
+        wait_for(lambda: self.server.started or not self.thread.is_alive(), 30.0, "uvicorn to start")
+        assert self.server.started, "uvicorn did not start"
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.server.should_exit = True
+        self.thread.join(30.0)
+        self.sock.close()
+        assert not self.thread.is_alive(), "uvicorn did not stop within 30 s"

@@ -3,6 +3,16 @@
 Each frame carries a per-connection ``seq`` (1, 2, 3, ...) so a client can tell a
 dropped frame; tracks, belief, planned segments and events are sent when they
 change (the first frame has everything).
+
+Authentication: when the server has a token, a client must send it in one of
+three ways: ``Authorization: Bearer <token>`` (non-browser clients), the
+subprotocol ``mts-gcs.bearer.<base64url(token)>`` offered next to
+``mts-gcs.live`` (what the panel does: a browser cannot set headers on a
+WebSocket), or ``?token=<token>`` (simple tools; the token then shows in URLs).
+Without the right token the handshake completes and the server closes at once
+with code 1008 (policy violation) and a reason, before any frame: a browser gets
+the code, a refused handshake would only show 1006.  Without a server token
+(loopback only) every client is served.
 """
 
 from __future__ import annotations
@@ -10,8 +20,9 @@ from __future__ import annotations
 import asyncio
 import contextlib
 
-from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, WebSocket, WebSocketDisconnect, status
 
+from web.deps import LIVE_SUBPROTOCOL, live_authorized
 from web.service import LiveCursor, RunService, dumps
 
 router = APIRouter(tags=["live"])
@@ -20,7 +31,11 @@ router = APIRouter(tags=["live"])
 @router.websocket("/live")
 async def live(ws: WebSocket) -> None:
     service: RunService = ws.app.state.service
-    await ws.accept()
+    await ws.accept(subprotocol=LIVE_SUBPROTOCOL if LIVE_SUBPROTOCOL in ws.scope.get("subprotocols", []) else None)
+    if not live_authorized(ws, service.settings):
+        await ws.close(code=status.WS_1008_POLICY_VIOLATION,
+                       reason="missing or wrong token: send it as 'Authorization: Bearer', subprotocol or ?token=")
+        return
     cur = LiveCursor()
     period = 1.0 / service.settings.live_hz
     loop = asyncio.get_running_loop()

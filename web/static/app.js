@@ -364,17 +364,43 @@
     updateButtons();
   }
 
+  // the token goes in a subprotocol: a browser cannot set headers on a WebSocket (see web/routes/live.py)
+  function b64url(text) {
+    let bin = "";
+    for (const b of new TextEncoder().encode(text)) bin += String.fromCharCode(b);
+    return btoa(bin).replace(/\+/g, "-").replace(/\//g, "_").replace(/=+$/, "");
+  }
+  let live = null, retry = null;
   function connect() {
+    clearTimeout(retry);
     const proto = location.protocol === "https:" ? "wss:" : "ws:";
-    const ws = new WebSocket(`${proto}//${location.host}/live`);
-    ws.onopen = () => { $("conn").textContent = "live"; $("conn").className = "pill on"; state.lastSeq = 0; };
+    const token = $("token").value.trim();
+    const protocols = ["mts-gcs.live"];
+    if (token) protocols.push("mts-gcs.bearer." + b64url(token));
+    const ws = new WebSocket(`${proto}//${location.host}/live`, protocols);
+    live = ws;
+    ws.onopen = () => { $("conn").textContent = "live"; $("conn").className = "pill on"; $("conn").title = "live WebSocket"; state.lastSeq = 0; };
     ws.onmessage = (ev) => {
       try { handleFrame(JSON.parse(ev.data)); } catch (err) { console.error(err); }
     };
-    ws.onclose = () => {
-      $("conn").textContent = "offline"; $("conn").className = "pill off";
-      setTimeout(connect, 1000);
+    ws.onclose = (ev) => {
+      if (live !== ws) return; // replaced by a new connection (token changed)
+      state.liveClose = ev.code;
+      if (ev.code === 1008) {
+        $("conn").textContent = "live: token?"; $("conn").className = "pill off refused";
+        $("conn").title = "the server refused the live connection: enter the token";
+        retry = setTimeout(connect, 5000);
+      } else {
+        $("conn").textContent = "offline"; $("conn").className = "pill off";
+        retry = setTimeout(connect, 1000);
+      }
     };
+  }
+  function reconnect() {
+    const old = live;
+    live = null;
+    if (old) old.close();
+    connect();
   }
 
   // ------------------------------------------------------------------ controls
@@ -384,7 +410,7 @@
     $("scenario").onchange = () => guarded(async () => {
       if (!(state.run && isActive(state.run.phase))) { state.mapFor = null; await loadMap(selected()); }
     });
-    $("token").onchange = () => localStorage.setItem("mts-gcs-token", $("token").value);
+    $("token").onchange = () => { localStorage.setItem("mts-gcs-token", $("token").value); reconnect(); };
     $("btn-plan").onclick = () => guarded(async () => {
       const job = await api("POST", "/plans", { scenario_id: selected(), optimizer: $("optimizer").value, seed: Number($("seed").value) });
       state.planId = job.id; state.planStatus = job.status; state.planScenario = job.scenario_id;
