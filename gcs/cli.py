@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from gcs import argtypes
 from gcs.atomic import atomic_write_text
 from gcs.plan_io import plan_json_schema, write_plan
 from gcs.scenario_io import ScenarioError, load_scenario, scenario_json_schema
@@ -26,26 +27,6 @@ EXIT_USAGE = 2
 
 class CliError(Exception):
     """A user error: printed as one line, exit status 2."""
-
-
-def _seed(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {v}")
-    return v
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
-    return v
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
@@ -183,51 +164,20 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def cmd_fly(args: argparse.Namespace) -> int:
     from gcs.demo import ProgressPrinter, fly
-    from gcs.geodesy import GeoOrigin
-    from gcs.link import LinkUrl
     from gcs.runner import RunError, RunOptions
 
     scenario = load_scenario(args.scenario)
-    urls = [u.strip() for u in args.vehicles.split(",") if u.strip()]
+    urls = [str(u) for u in args.vehicles]
     if len(urls) != 3:
         raise CliError(f"--vehicles: expected 3 comma-separated URLs (leader, follower 1, follower 2), got {len(urls)}")
-    for u in urls:
-        try:
-            LinkUrl.parse(u)
-        except ValueError as exc:
-            raise CliError(f"--vehicles: {exc}") from None
-    try:
-        origin = GeoOrigin.parse(args.origin)
-    except ValueError as exc:
-        raise CliError(f"--origin: {exc}") from None
     run_dir = _run_dir(args.run_dir, scenario.name)
     printer = ProgressPrinter()
     opts = RunOptions(optimizer=args.optimizer, seed=args.seed, fence=args.fence)
     try:
-        return _run_search(lambda: fly(scenario, urls, origin, run_dir, opts, on_event=printer,
+        return _run_search(lambda: fly(scenario, urls, args.origin, run_dir, opts, on_event=printer,
                                        on_run=lambda r: setattr(printer, "run", r)), run_dir)
     except RunError as exc:
         raise CliError(str(exc)) from None
-
-
-def _probability(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a probability in [0, 1], got {text!r}") from None
-    if not 0.0 <= v <= 1.0:
-        raise argparse.ArgumentTypeError(f"expected a probability in [0, 1], got {v}")
-    return v
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {v}")
-    return v
 
 
 def cmd_schema(args: argparse.Namespace) -> int:
@@ -245,7 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     pl = sub.add_parser("plan", help="plan a minimum-time search mission")
     pl.add_argument("scenario", help="scenario JSON file")
-    pl.add_argument("--seed", type=_seed, default=1)
+    pl.add_argument("--seed", type=argtypes.seed, default=1)
     pl.add_argument("--optimizer", choices=["acor", "pso", "lawnmower"], default="acor")
     pl.add_argument("--out", default="plan.json", help="plan file to write (default plan.json)")
     pl.add_argument("--figures", metavar="DIR", help="write PNG figures into DIR")
@@ -254,31 +204,32 @@ def build_parser() -> argparse.ArgumentParser:
 
     mc = sub.add_parser("montecarlo", help="repeat plans over seeds (Figs. 9-10)")
     mc.add_argument("scenario")
-    mc.add_argument("--runs", type=_positive_int, default=20)
+    mc.add_argument("--runs", type=argtypes.positive_int, default=20)
     mc.add_argument("--optimizers", default="acor,pso")
-    mc.add_argument("--seed", type=_seed, default=0, help="first seed")
+    mc.add_argument("--seed", type=argtypes.seed, default=0, help="first seed")
     mc.add_argument("--out", default="out/montecarlo", help="output folder")
     mc.add_argument("--quiet", action="store_true")
     mc.set_defaults(func=cmd_montecarlo)
 
     dm = sub.add_parser("demo", help="closed-loop search against 3 simulated ArduPlanes (the main job)")
     dm.add_argument("--scenario", default="scenario-2", help="shipped scenario name or JSON path")
-    dm.add_argument("--speedup", type=_positive_float, default=20.0)
+    dm.add_argument("--speedup", type=argtypes.positive_float, default=20.0)
     dm.add_argument("--headless", action="store_true", help="no web panel")
-    dm.add_argument("--seed", type=_seed, default=1)
+    dm.add_argument("--seed", type=argtypes.seed, default=1)
     dm.add_argument("--optimizer", choices=["acor", "pso", "lawnmower"], default="acor")
     dm.add_argument("--run-dir", help="output folder (default runs/SCENARIO-TIME)")
-    dm.add_argument("--loss", type=_probability, default=0.0, help="simulated packet loss per direction")
+    dm.add_argument("--loss", type=argtypes.probability, default=0.0, help="simulated packet loss per direction")
     dm.add_argument("--cut-vehicle", type=int, choices=[0, 1, 2], help="cut this vehicle's link once")
-    dm.add_argument("--cut-at-s", type=_positive_float, default=3.0, help="wall seconds before the cut")
-    dm.add_argument("--cut-duration-s", type=_positive_float, default=5.0)
+    dm.add_argument("--cut-at-s", type=argtypes.positive_float, default=3.0, help="wall seconds before the cut")
+    dm.add_argument("--cut-duration-s", type=argtypes.positive_float, default=5.0)
     dm.set_defaults(func=cmd_demo)
 
     fl = sub.add_parser("fly", help="closed-loop search against existing vehicles")
     fl.add_argument("scenario")
-    fl.add_argument("--vehicles", required=True, help="URL1,URL2,URL3 (udp:HOST:PORT, udpin:..., tcp:...)")
-    fl.add_argument("--origin", required=True, help="LAT,LON,ALT of the local frame's origin")
-    fl.add_argument("--seed", type=_seed, default=1)
+    fl.add_argument("--vehicles", type=argtypes.link_urls, required=True,
+                    help="URL1,URL2,URL3 (udp:HOST:PORT, udpin:..., tcp:...)")
+    fl.add_argument("--origin", type=argtypes.origin, required=True, help="LAT,LON,ALT of the local frame's origin")
+    fl.add_argument("--seed", type=argtypes.seed, default=1)
     fl.add_argument("--optimizer", choices=["acor", "pso", "lawnmower"], default="acor")
     fl.add_argument("--fence", action="store_true", help="also upload the geofence")
     fl.add_argument("--run-dir")

@@ -33,12 +33,12 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from gcs import argtypes
 from gcs.fleet_upload import (
     DEFAULT_DOWNLOAD_CONFIG,
     FleetUploadResult,
@@ -47,11 +47,11 @@ from gcs.fleet_upload import (
     upload_and_verify,
 )
 from gcs.geodesy import GeoOrigin, LocalFrame
-from gcs.link import LinkError, LinkUrl, MavLink
+from gcs.link import LinkError, MavLink
 from gcs.protocol import MissionItemInt, MissionType, Result, TransferOutcome
 from gcs.transfer import download
 
-__all__ = ["DEFAULT_ORIGIN", "add_download_parser", "add_upload_parser", "main", "parse_vehicle_urls"]
+__all__ = ["DEFAULT_ORIGIN", "add_download_parser", "add_upload_parser", "main"]
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -69,61 +69,7 @@ class _UsageError(Exception):
 
 # --------------------------------------------------------------------------- argument types
 
-
-def parse_vehicle_urls(text: str) -> list[LinkUrl]:
-    """Comma-separated link URLs (``udp:HOST:PORT``, ``udpin:HOST:PORT``, ``tcp:HOST:PORT``).
-
-    Examples
-    --------
-    >>> [u.port for u in parse_vehicle_urls("udp:127.0.0.1:14550, udp:127.0.0.1:14551")]
-    [14550, 14551]
-    """
-    parts = [p.strip() for p in text.split(",")]
-    if not parts or any(not p for p in parts):
-        raise argparse.ArgumentTypeError(f"expected a comma-separated list of URLs like udp:HOST:PORT, got {text!r}")
-    urls = []
-    for part in parts:
-        try:
-            urls.append(LinkUrl.parse(part))
-        except ValueError as exc:
-            raise argparse.ArgumentTypeError(str(exc)) from None
-    if len(set(urls)) != len(urls):
-        raise argparse.ArgumentTypeError(f"expected distinct URLs, got {text!r}")
-    return urls
-
-
-def _url(text: str) -> LinkUrl:
-    try:
-        return LinkUrl.parse(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
-def _origin(text: str) -> GeoOrigin:
-    try:
-        return GeoOrigin.parse(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
-    return value
-
-
-def _retries(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer in [0, 20], got {text!r}") from None
-    if not 0 <= value <= 20:
-        raise argparse.ArgumentTypeError(f"expected an integer in [0, 20], got {value}")
-    return value
+_retries = argtypes.integer(0, 20)
 
 
 # --------------------------------------------------------------------------- parsers
@@ -141,16 +87,17 @@ def add_upload_parser(subparsers: Any) -> argparse.ArgumentParser:
         ),
     )
     p.add_argument("plan", help="plan.json written by 'mts-gcs plan'")
-    p.add_argument("--vehicles", type=parse_vehicle_urls, required=True, metavar="URL,URL,...",
+    p.add_argument("--vehicles", type=argtypes.link_urls, required=True, metavar="URL,URL,...",
                    help="one link URL per plan vehicle: udp:HOST:PORT (send to the vehicle), "
                         "udpin:HOST:PORT (listen) or tcp:HOST:PORT")  # fmt: skip
-    p.add_argument("--origin", type=_origin, default=DEFAULT_ORIGIN, metavar="LAT,LON,ALT",
+    p.add_argument("--origin", type=argtypes.origin, default=DEFAULT_ORIGIN, metavar="LAT,LON,ALT",
                    help="geodetic origin of the plan's local frame; ALT = home altitude AMSL "
                         "(default: ArduPilot SITL's CMAC home)")  # fmt: skip
     p.add_argument("--fence", action="store_true", help="also upload the geofence (area + grown obstacles)")
-    p.add_argument("--altitude-m", type=_positive, default=120.0, help="cruise altitude above home (default 120)")
+    p.add_argument("--altitude-m", type=argtypes.positive_float, default=120.0,
+                   help="cruise altitude above home (default 120)")  # fmt: skip
     p.add_argument("--tlog-dir", metavar="DIR", help="write one NAME.tlog per vehicle into DIR")
-    p.add_argument("--heartbeat-timeout-s", type=_positive, default=10.0,
+    p.add_argument("--heartbeat-timeout-s", type=argtypes.positive_float, default=10.0,
                    help="wait this long for each vehicle's heartbeat (default 10)")  # fmt: skip
     p.add_argument("--retries", type=_retries, default=5,
                    help="retries per transfer on NO_SPACE, TIMEOUT, ... with backoff (default 5)")  # fmt: skip
@@ -169,10 +116,11 @@ def add_download_parser(subparsers: Any) -> argparse.ArgumentParser:
         description="Download the mission (and with --fence the geofence) of one vehicle; the file type "
         "follows the extension of --out (.plan: QGroundControl, .waypoints: QGC WPL 110).",
     )
-    p.add_argument("--vehicle", type=_url, required=True, metavar="URL", help="udp:HOST:PORT, udpin:... or tcp:...")
+    p.add_argument("--vehicle", type=argtypes.link_url, required=True, metavar="URL",
+                   help="udp:HOST:PORT, udpin:... or tcp:...")  # fmt: skip
     p.add_argument("--out", required=True, metavar="FILE", help="file.plan or file.waypoints (written atomically)")
     p.add_argument("--fence", action="store_true", help="also download the geofence (.plan only)")
-    p.add_argument("--heartbeat-timeout-s", type=_positive, default=10.0,
+    p.add_argument("--heartbeat-timeout-s", type=argtypes.positive_float, default=10.0,
                    help="wait this long for the vehicle's heartbeat (default 10)")  # fmt: skip
     p.add_argument("--retries", type=_retries, default=3, help="retries of a failed download (default 3)")
     p.add_argument("--tlog", metavar="FILE", help="write the exchange to this .tlog")

@@ -20,7 +20,7 @@ import math
 import sys
 from typing import Any
 
-from gcs.geodesy import GeoOrigin
+from gcs import argtypes
 from sitl_stub.server import SitlFleet, SitlOptions
 from sitl_stub.vehicle import DEFAULT_ORIGIN, AirframeParams, MissionEndAction, StartState
 
@@ -29,98 +29,9 @@ __all__ = ["add_sitl_parser", "options_from_args", "run_sitl"]
 EXIT_USAGE = 2
 
 
-def _float(
-    text: str, *, minimum: float | None = None, positive: bool = False, maximum: float | None = None
-) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
-    if positive and value <= 0.0:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
-    if minimum is not None and value < minimum:
-        raise argparse.ArgumentTypeError(f"expected a number >= {minimum:g}, got {text!r}")
-    if maximum is not None and value > maximum:
-        raise argparse.ArgumentTypeError(f"expected a number <= {maximum:g}, got {text!r}")
-    return value
-
-
-def _positive(text: str) -> float:
-    return _float(text, positive=True)
-
-
-def _non_negative(text: str) -> float:
-    return _float(text, minimum=0.0)
-
-
-def _probability(text: str) -> float:
-    return _float(text, minimum=0.0, maximum=1.0)
-
-
-def _int(text: str, lo: int, hi: int) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if not lo <= value <= hi:
-        raise argparse.ArgumentTypeError(f"expected an integer in [{lo}, {hi}], got {value}")
-    return value
-
-
-def _vehicles(text: str) -> int:
-    return _int(text, 1, 255)
-
-
-def _port(text: str) -> int:
-    return _int(text, 1, 65535)
-
-
-def _seed(text: str) -> int:
-    return _int(text, 0, 2**63 - 1)
-
-
-def _numbers(text: str, names: tuple[str, ...]) -> list[float]:
-    parts = [p.strip() for p in text.split(",")]
-    if len(parts) != len(names):
-        raise argparse.ArgumentTypeError(
-            f"expected {','.join(names)} ({len(names)} comma-separated numbers), got {text!r}"
-        )
-    values = []
-    for name, part in zip(names, parts, strict=True):
-        try:
-            value = float(part)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name}: expected a number, got {part!r}") from None
-        if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"{name}: expected a finite number, got {part!r}")
-        values.append(value)
-    return values
-
-
-def _target(text: str) -> tuple[float, float]:
-    x_m, y_m = _numbers(text, ("X_M", "Y_M"))
-    return (x_m, y_m)
-
-
-def _start(text: str) -> tuple[float, float, float]:
-    x_m, y_m, heading_deg = _numbers(text, ("X_M", "Y_M", "HEADING_DEG"))
-    return (x_m, y_m, heading_deg)
-
-
-def _origin(text: str) -> GeoOrigin:
-    try:
-        return GeoOrigin.parse(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
-def _address(text: str) -> tuple[str, int]:
-    host, sep, port = text.rpartition(":")
-    if not sep or not host:
-        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
-    return (host, _port(port))
+_vehicles = argtypes.integer(1, 255)
+_target = argtypes.numbers(("X_M", "Y_M"))
+_start = argtypes.numbers(("X_M", "Y_M", "HEADING_DEG"))
 
 
 def add_sitl_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -134,38 +45,39 @@ def add_sitl_parser(subparsers: Any) -> argparse.ArgumentParser:
         ),
     )
     p.add_argument("--vehicles", type=_vehicles, default=3, help="number of vehicles (default 3)")
-    p.add_argument("--base-port", type=_port, default=14550, help="UDP port of vehicle 1 (default 14550)")
+    p.add_argument("--base-port", type=argtypes.port, default=14550, help="UDP port of vehicle 1 (default 14550)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
-    p.add_argument("--gcs-address", type=_address, default=None, metavar="HOST:PORT",
+    p.add_argument("--gcs-address", type=argtypes.host_port, default=None, metavar="HOST:PORT",
                    help="also send to this GCS address from the start (like udpout)")  # fmt: skip
-    p.add_argument("--speedup", type=_positive, default=1.0, help="simulated seconds per wall second")
-    p.add_argument("--rate-hz", type=_positive, default=10.0, help="GLOBAL_POSITION_INT/ATTITUDE rate")
-    p.add_argument("--loss", type=_probability, default=0.0, help="packet loss probability per direction")
-    p.add_argument("--latency-ms", type=_non_negative, default=0.0, help="one-way latency in milliseconds")
-    p.add_argument("--duplicate", type=_probability, default=0.0, help="packet duplication probability")
+    p.add_argument("--speedup", type=argtypes.positive_float, default=1.0, help="simulated seconds per wall second")
+    p.add_argument("--rate-hz", type=argtypes.positive_float, default=10.0, help="GLOBAL_POSITION_INT/ATTITUDE rate")
+    p.add_argument("--loss", type=argtypes.probability, default=0.0, help="packet loss probability per direction")
+    p.add_argument("--latency-ms", type=argtypes.non_negative_float, default=0.0,
+                   help="one-way latency in milliseconds")  # fmt: skip
+    p.add_argument("--duplicate", type=argtypes.probability, default=0.0, help="packet duplication probability")
     p.add_argument("--target", type=_target, action="append", default=[], metavar="X_M,Y_M",
                    help="hidden target in local metres east,north of the origin (repeatable)")  # fmt: skip
-    p.add_argument("--origin", type=_origin, default=DEFAULT_ORIGIN, metavar="LAT,LON,ALT",
+    p.add_argument("--origin", type=argtypes.origin, default=DEFAULT_ORIGIN, metavar="LAT,LON,ALT",
                    help="geodetic origin of the local frame, home altitude (default: CMAC)")  # fmt: skip
     p.add_argument("--start", type=_start, default=None, metavar="X_M,Y_M,HEADING_DEG",
                    help="start of vehicle 1, heading CCW from east (default 0,0,0)")  # fmt: skip
-    p.add_argument("--spacing-m", type=_non_negative, default=50.0,
+    p.add_argument("--spacing-m", type=argtypes.non_negative_float, default=50.0,
                    help="lateral spacing of the start points (default 50)")  # fmt: skip
-    p.add_argument("--airborne-alt-m", type=_positive, default=None,
+    p.add_argument("--airborne-alt-m", type=argtypes.positive_float, default=None,
                    help="start airborne, armed and loitering at this altitude above home")  # fmt: skip
     p.add_argument(
-        "--sensor-radius-m", type=_positive, default=250.0, help="detection disk radius (default 250)"
+        "--sensor-radius-m", type=argtypes.positive_float, default=250.0, help="detection disk radius (default 250)"
     )
     p.add_argument("--mission-end", choices=[a.value for a in MissionEndAction], default="rtl",
                    help="what to do after the last mission item (ArduPlane: rtl)")  # fmt: skip
-    p.add_argument("--seed", type=_seed, default=None, help="seed of the fault randomness")
+    p.add_argument("--seed", type=argtypes.seed, default=None, help="seed of the fault randomness")
     p.add_argument("--legacy-mission-request", action="store_true",
                    help="request upload items with legacy MISSION_REQUEST (not _INT)")  # fmt: skip
-    p.add_argument("--boot-no-space-s", type=_non_negative, default=0.0,
+    p.add_argument("--boot-no-space-s", type=argtypes.non_negative_float, default=0.0,
                    help="answer MISSION_COUNT with NO_SPACE during the first seconds after boot")  # fmt: skip
-    p.add_argument("--arm-ready-s", type=_non_negative, default=0.0,
+    p.add_argument("--arm-ready-s", type=argtypes.non_negative_float, default=0.0,
                    help="refuse arming (PreArm) during the first seconds after boot")  # fmt: skip
-    p.add_argument("--duration-s", type=_positive, default=None, help="stop after this many wall seconds")
+    p.add_argument("--duration-s", type=argtypes.positive_float, default=None, help="stop after this many wall seconds")
     p.set_defaults(func=run_sitl)
     return p
 

@@ -15,6 +15,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
+from gcs import argtypes
 from web.settings import Settings, is_loopback
 
 
@@ -24,31 +25,15 @@ def _cli_error(message: str) -> Exception:
     return CliError(message)
 
 
-def _port(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a port number in [0, 65535], got {text!r}") from None
-    if not 0 <= v <= 65535:
-        raise argparse.ArgumentTypeError(f"expected a port number in [0, 65535], got {v}")
-    return v
-
-
-def _speedup(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not 0 < v <= 1000:
-        raise argparse.ArgumentTypeError(f"expected a number in (0, 1000], got {v}")
-    return v
+#: Simulated-time speed-up of the in-process fleet, in (0, 1000].
+_speedup = argtypes.number(positive=True, maximum=1000.0)
 
 
 def add_serve_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add ``serve`` to the ``mts-gcs`` sub-commands."""
     sv = subparsers.add_parser("serve", help="REST API and operator web panel (FastAPI + uvicorn)")
     sv.add_argument("--host", default="127.0.0.1", help="listen address (non-loopback needs --token)")
-    sv.add_argument("--port", type=_port, default=8000, help="listen port (0: any free port, printed)")
+    sv.add_argument("--port", type=argtypes.listen_port, default=8000, help="listen port (0: any free port, printed)")
     src = sv.add_mutually_exclusive_group()
     src.add_argument("--vehicles", metavar="URLS", help="URL1,URL2,URL3 of leader, follower 1, follower 2")
     src.add_argument("--sitl", type=int, metavar="N", help="simulate N=3 ArduPlanes in-process (default)")
