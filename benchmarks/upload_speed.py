@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import cProfile
 import io
 import json
@@ -61,14 +62,14 @@ if str(ROOT) not in sys.path:
 
 import mavsdk  # noqa: E402
 from mavsdk import logging as mavsdk_logging  # noqa: E402
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync  # noqa: E402
-from mavsdk.plugins.mission_raw import MissionItem, MissionRawError, MissionRawResult  # noqa: E402
+from mavsdk.plugins.mission_raw import MissionRawError, MissionRawResult  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
 from gcs.atomic import atomic_write_text  # noqa: E402
 from gcs.fleet_upload import RetryPolicy, compare_items, upload_and_verify  # noqa: E402
 from gcs.link import MavLink  # noqa: E402
+from gcs.mavsdk_bridge import from_mavsdk, mavsdk_vehicle, to_mavsdk  # noqa: E402
 from gcs.protocol import MissionItemInt  # noqa: E402
 from sitl_stub.server import SitlFleet, SitlOptions  # noqa: E402
 
@@ -104,25 +105,6 @@ def make_mission(n_items: int, vehicle: int, rep: int) -> list[MissionItemInt]:
     items.append(MissionItemInt(seq=n_items - 1, frame=FRAME_REL, command=mavlink2.MAV_CMD_NAV_LOITER_UNLIM,
                                 param3=80.5, x=LAT0_E7 + 4_000 * n_items, y=LON0_E7 + dy, z=120.0))  # fmt: skip
     return items
-
-
-def to_mavsdk(items: Sequence[MissionItemInt]) -> list[MissionItem]:
-    return [
-        MissionItem(seq=it.seq, frame=it.frame, command=it.command, current=it.current,
-                    autocontinue=it.autocontinue, param1=it.param1, param2=it.param2, param3=it.param3,
-                    param4=it.param4, x=it.x, y=it.y, z=it.z, mission_type=it.mission_type)
-        for it in items
-    ]  # fmt: skip
-
-
-def from_mavsdk(items: Sequence[MissionItem]) -> list[MissionItemInt]:
-    return [
-        MissionItemInt(seq=int(m.seq), frame=int(m.frame), command=int(m.command), current=int(m.current),
-                       autocontinue=int(m.autocontinue), param1=float(m.param1), param2=float(m.param2),
-                       param3=float(m.param3), param4=float(m.param4), x=int(m.x), y=int(m.y), z=float(m.z),
-                       mission_type=int(m.mission_type))
-        for m in items
-    ]  # fmt: skip
 
 
 # --------------------------------------------------------------------------- stub process
@@ -331,17 +313,13 @@ async def _mavsdk_vehicle(plugin: MissionRawAsync, items: list[MissionItemInt], 
 
 
 async def _mavsdk_block(ports: Sequence[int], stub: StubProcess, loss: float, n_items: int, reps: int) -> list[Trial]:
-    sdks = [Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) for _ in ports]
-    plugins: list[MissionRawAsync] = []
     trials: list[Trial] = []
     retry = RetryPolicy()
-    try:
-        for sdk, port in zip(sdks, ports, strict=True):
-            await sdk.add_any_connection(f"udpout://127.0.0.1:{port}")
-        systems = await asyncio.gather(*(sdk.first_autopilot(timeout_s=10.0) for sdk in sdks))
-        if any(s is None for s in systems):
-            raise RuntimeError("MAVSDK did not discover every stub vehicle within 10 s")
-        plugins = [MissionRawAsync(s) for s in systems]
+    async with contextlib.AsyncExitStack() as stack:
+        connected = await asyncio.gather(
+            *(stack.enter_async_context(mavsdk_vehicle(f"udpout://127.0.0.1:{port}", timeout_s=10.0)) for port in ports)
+        )
+        plugins = [v.mission_raw for v in connected]
         for rep in range(-1 if loss == 0.0 else 0, reps):  # rep -1: warm-up (0 % loss only), not recorded
             missions = [make_mission(n_items, v, rep + 1) for v in range(len(ports))]
             cpu0, stub0, t0 = time.process_time(), stub.cpu_s(), time.perf_counter()
@@ -352,11 +330,6 @@ async def _mavsdk_block(ports: Sequence[int], stub: StubProcess, loss: float, n_
             if rep >= 0:
                 trials.append(Trial("mavsdk", loss, rep, wall, time.process_time() - cpu0, stub.cpu_s() - stub0,
                                     tuple(vehicles)))  # fmt: skip
-    finally:
-        for plugin in plugins:
-            plugin.destroy()
-        for sdk in sdks:
-            sdk.destroy()
     return trials
 
 

@@ -25,12 +25,12 @@ from dataclasses import fields, replace
 from typing import Any, cast
 
 import pytest
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
-from mavsdk.plugins.mission_raw import MissionItem, MissionRawError, MissionRawResult
+from mavsdk.plugins.mission_raw import MissionRawError, MissionRawResult
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.link import MavLink
+from gcs.mavsdk_bridge import from_mavsdk, mavsdk_vehicle, to_mavsdk
 from gcs.protocol import MissionItemInt, Result, quantize_item
 from gcs.transfer import download, upload
 from sitl_stub.server import SitlFleet, SitlOptions
@@ -92,25 +92,6 @@ def mission_30(variant: int = 0) -> list[MissionItemInt]:
     return items
 
 
-def to_mavsdk(items: Sequence[MissionItemInt]) -> list[MissionItem]:
-    return [
-        MissionItem(seq=it.seq, frame=it.frame, command=it.command, current=it.current,
-                    autocontinue=it.autocontinue, param1=it.param1, param2=it.param2, param3=it.param3,
-                    param4=it.param4, x=it.x, y=it.y, z=it.z, mission_type=it.mission_type)
-        for it in items
-    ]  # fmt: skip
-
-
-def from_mavsdk(items: Sequence[MissionItem]) -> list[MissionItemInt]:
-    return [
-        MissionItemInt(seq=int(m.seq), frame=int(m.frame), command=int(m.command), current=int(m.current),
-                       autocontinue=int(m.autocontinue), param1=float(m.param1), param2=float(m.param2),
-                       param3=float(m.param3), param4=float(m.param4), x=int(m.x), y=int(m.y), z=float(m.z),
-                       mission_type=int(m.mission_type))
-        for m in items
-    ]  # fmt: skip
-
-
 def _same(a: object, b: object) -> bool:
     if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
         return True
@@ -162,17 +143,9 @@ async def one_vehicle() -> AsyncIterator[SitlFleet]:
 @contextlib.asynccontextmanager
 async def mavsdk_mission_raw(port: int) -> AsyncIterator[MissionRawAsync]:
     """MAVSDK (ground-station configuration) connected to the stub vehicle on ``port``."""
-    config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    async with Mavsdk(config) as sdk:
-        await sdk.add_any_connection(f"udpout://127.0.0.1:{port}")
-        system = await sdk.first_autopilot(timeout_s=_DISCOVERY_TIMEOUT_S)
-        assert system is not None, f"MAVSDK found no autopilot on udpout://127.0.0.1:{port}"
-        assert await system.get_system_id() == 1
-        plugin = MissionRawAsync(system)
-        try:
-            yield plugin
-        finally:
-            plugin.destroy()
+    async with mavsdk_vehicle(f"udpout://127.0.0.1:{port}", timeout_s=_DISCOVERY_TIMEOUT_S) as vehicle:
+        assert vehicle.system_id == 1
+        yield vehicle.mission_raw
 
 
 @contextlib.asynccontextmanager
