@@ -48,6 +48,50 @@ def _blocked(x: float, y: float, raster: Any, res: float, width: float, height: 
 
 
 @numba.njit(cache=True)  # type: ignore[untyped-decorator,unused-ignore]
+def check_step(
+    lx: float, ly: float, heading: float, f0x: float, f0y: float, f1x: float, f1y: float, checked: bool,
+    raster: Any, res: float, width: float, height: float, d: float, dtol: float, azlo: float, azhi: float,
+    minsep: float, rs: float,
+) -> tuple[bool, float]:
+    """One time step of the formation (numba): ``(violated, Bandwidth'_1 + Bandwidth'_2)``.
+
+    The constraints are only tested when ``checked``; the swath is always
+    measured.  Shared by :func:`check_candidates` and the fused evaluation
+    (:mod:`planner.rollout`).
+    """
+    ch = math.cos(heading)
+    sh = math.sin(heading)
+    bad = checked and _blocked(lx, ly, raster, res, width, height)
+    bw = 0.0
+    for f in range(2):
+        fx = f0x if f == 0 else f1x
+        fy = f0y if f == 0 else f1y
+        rx = fx - lx
+        ry = fy - ly
+        yl = -rx * sh + ry * ch
+        bw += min(abs(yl), 2.0 * rs)
+        if checked and not bad:
+            xl = rx * ch + ry * sh
+            dist = math.sqrt(rx * rx + ry * ry)
+            az = math.degrees(math.atan2(abs(yl), -xl))
+            if (
+                abs(dist - d) > dtol
+                or az < azlo
+                or az > azhi
+                or (f == 0 and yl <= 0.0)
+                or (f == 1 and yl >= 0.0)
+                or _blocked(fx, fy, raster, res, width, height)
+            ):
+                bad = True
+    if checked and not bad:
+        sx = f0x - f1x
+        sy = f0y - f1y
+        if sx * sx + sy * sy < minsep * minsep:
+            bad = True
+    return bad, bw
+
+
+@numba.njit(cache=True)  # type: ignore[untyped-decorator,unused-ignore]
 def _check_kernel(
     leader: Any, followers: Any, check_count: Any, cost_count: Any, raster: Any, res: float,
     width: float, height: float, d: float, dtol: float, azlo: float, azhi: float, minsep: float,
@@ -59,39 +103,15 @@ def _check_kernel(
     for c in range(n):
         steps = max(min(check_count[c], nt), min(cost_count[c], nt))
         for t in range(steps):
-            lx = leader[c, t, 0]
-            ly = leader[c, t, 1]
-            ch = math.cos(leader[c, t, 2])
-            sh = math.sin(leader[c, t, 2])
-            checked = t < check_count[c] and not bad[c]
-            if checked and _blocked(lx, ly, raster, res, width, height):
+            step_bad, step_bw = check_step(
+                leader[c, t, 0], leader[c, t, 1], leader[c, t, 2], followers[c, 0, t, 0], followers[c, 0, t, 1],
+                followers[c, 1, t, 0], followers[c, 1, t, 1], t < check_count[c] and not bad[c],
+                raster, res, width, height, d, dtol, azlo, azhi, minsep, rs,
+            )
+            if step_bad:
                 bad[c] = True
-            for f in range(2):
-                fx = followers[c, f, t, 0]
-                fy = followers[c, f, t, 1]
-                rx = fx - lx
-                ry = fy - ly
-                yl = -rx * sh + ry * ch
-                if t < cost_count[c]:
-                    bw[c] += min(abs(yl), 2.0 * rs)
-                if checked:
-                    xl = rx * ch + ry * sh
-                    dist = math.sqrt(rx * rx + ry * ry)
-                    az = math.degrees(math.atan2(abs(yl), -xl))
-                    if (
-                        abs(dist - d) > dtol
-                        or az < azlo
-                        or az > azhi
-                        or (f == 0 and yl <= 0.0)
-                        or (f == 1 and yl >= 0.0)
-                        or _blocked(fx, fy, raster, res, width, height)
-                    ):
-                        bad[c] = True
-            if checked:
-                sx = followers[c, 0, t, 0] - followers[c, 1, t, 0]
-                sy = followers[c, 0, t, 1] - followers[c, 1, t, 1]
-                if sx * sx + sy * sy < minsep * minsep:
-                    bad[c] = True
+            if t < cost_count[c]:
+                bw[c] += step_bw
     return bad, bw
 
 

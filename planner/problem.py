@@ -66,6 +66,7 @@ from planner.formation import (
 )
 from planner.geodesic import FreeSpace, GeodesicField, point_along, weighted_kmeans
 from planner.obstacles import ObstacleField
+from planner.rollout import Rollout, rollout
 from planner.scenario import Scenario
 
 FloatArray = NDArray[np.float64]
@@ -356,14 +357,9 @@ class SegmentProblem:
         return out
 
     # -- simulation ------------------------------------------------------------
-    def simulate(self, x: FloatArray, full_length: bool = False) -> SegmentTrajectories:
-        """Leader Dubins paths and follower simulation for candidates ``x``.
-
-        With ``full_length`` the whole path is simulated (the plan), otherwise
-        only the horizon (evaluation).  Paths are cut at the last whole step.
-        """
+    def _dubins(self, x: FloatArray) -> tuple[DubinsPaths, NDArray[np.int64]]:
+        """The leader's Dubins paths of candidates ``x`` and their whole steps (uncut)."""
         ctx, st = self.ctx, self.state
-        x = np.atleast_2d(np.asarray(x, dtype=np.float64))
         n = x.shape[0]
         lead = st.leader
         goal = np.empty((n, 3))
@@ -375,13 +371,53 @@ class SegmentProblem:
         paths = shortest_paths(np.broadcast_to(lead, (n, 3)), goal, radius)
         step = ctx.speed_m_s * ctx.dt_s
         count = (np.floor(paths.total_length_m / step + 1e-9).astype(np.int64) + 1)
+        return paths, count
+
+    @property
+    def escape_steps(self) -> int:
+        """Steps of the straight continuation simulated and checked after each segment's end."""
+        return int(math.ceil(self.ctx.escape_m / (self.ctx.speed_m_s * self.ctx.dt_s)))
+
+    def _rollout(
+        self, x: FloatArray, nt: int, paths: DubinsPaths, count: NDArray[np.int64], *, cost: bool,
+        early_exit: bool, store: bool,
+    ) -> Rollout:
+        ctx, st = self.ctx, self.state
+        return rollout(
+            paths, np.minimum(count, nt), nt + self.escape_steps, self.escape_steps, ctx.speed_m_s * ctx.dt_s,
+            st.azimuth_deg, x[:, 3], ctx.azimuth_rate_deg_s, ctx.dt_s, st.followers, ctx.follower,
+            ctx.obstacles, self.limits, self.belief.values if cost else None, self.belief.spacing_m,
+            ctx.horizon_steps, early_exit=early_exit, store=store,
+        )
+
+    def simulate(self, x: FloatArray, full_length: bool = False) -> SegmentTrajectories:
+        """Leader Dubins paths and follower simulation for candidates ``x``.
+
+        With ``full_length`` the whole path is simulated (the plan), otherwise
+        only the horizon (evaluation).  Paths are cut at the last whole step.
+
+        Escape check: the receding-horizon planner is myopic and could end a
+        segment with the formation (followers' momentum included) heading into
+        an obstacle.  The leader's path is continued straight for ``escape_m``
+        and the followers simulated along it; constraints are checked there too.
+        """
+        x = np.atleast_2d(np.asarray(x, dtype=np.float64))
+        paths, count = self._dubins(x)
+        nt = int(count.max()) if full_length else self.ctx.horizon_steps
+        ro = self._rollout(x, nt, paths, count, cost=False, early_exit=False, store=True)
+        assert ro.leader is not None and ro.followers is not None and ro.azimuth_rad is not None
+        return SegmentTrajectories(paths, ro.leader, ro.followers, ro.azimuth_rad, np.minimum(count, nt),
+                                   self.escape_steps)
+
+    def simulate_reference(self, x: FloatArray, full_length: bool = False) -> SegmentTrajectories:
+        """:meth:`simulate` from the separate numpy/numba pieces (``pose_at``, ``simulate_followers``), for tests."""
+        ctx, st = self.ctx, self.state
+        x = np.atleast_2d(np.asarray(x, dtype=np.float64))
+        paths, count = self._dubins(x)
+        step = ctx.speed_m_s * ctx.dt_s
         nt = int(count.max()) if full_length else ctx.horizon_steps
         count = np.minimum(count, nt)
-        # Escape check: the receding-horizon planner is myopic and could end a
-        # segment with the formation (followers' momentum included) heading into
-        # an obstacle.  The leader's path is continued straight for escape_m and
-        # the followers simulated along it; constraints are checked there too.
-        n_esc = int(math.ceil(ctx.escape_m / step))
+        n_esc = self.escape_steps
         total = nt + n_esc
         k = np.arange(total, dtype=np.float64)[None, :]
         s = np.minimum(k, (count - 1)[:, None]) * step
@@ -414,12 +450,10 @@ class SegmentProblem:
 
     def feasible(self, x: FloatArray) -> BoolArray:
         """Feasibility only (no cost) of candidates ``x`` (``(n, 4)``): what :meth:`evaluate` calls feasible."""
-        tr = self.simulate(self.repair(x))
-        bad, bw = check_candidates(
-            tr.leader, tr.followers, tr.count + tr.escape_steps, np.minimum(tr.count, self.ctx.horizon_steps),
-            self.ctx.obstacles, self.limits,
-        )
-        return np.asarray(~bad & (bw > 0), dtype=bool)
+        x = self.repair(np.atleast_2d(np.asarray(x, dtype=np.float64)))
+        paths, count = self._dubins(x)
+        ro = self._rollout(x, self.ctx.horizon_steps, paths, count, cost=False, early_exit=True, store=False)
+        return np.asarray(~ro.infeasible & (ro.bw_m > 0), dtype=bool)
 
     def constraint_violation_reference(self, tr: SegmentTrajectories) -> BoolArray:
         """Plain numpy version of :meth:`constraint_violation` (for tests)."""
@@ -447,12 +481,41 @@ class SegmentProblem:
         bad_sep = (sep < 2.0 * ctx.sensor_radius_m * 0.95) & valid
         return np.asarray((blocked | bad_form | bad_sep).any(axis=1), dtype=bool)
 
-    def evaluate(self, x: FloatArray) -> EvalResult:
-        """Cost and feasibility of candidates ``x`` (``(n, 4)``), vectorised."""
+    def evaluate(self, x: FloatArray, complete: bool = False) -> EvalResult:
+        """Cost and feasibility of candidates ``x`` (``(n, 4)``), one fused pass (:mod:`planner.rollout`).
+
+        A candidate stops at its first violated step, so ``J``, ``ET``, ``CB``,
+        ``tail`` and ``observed_mass`` are NaN for infeasible candidates unless
+        ``complete`` (then every candidate is rolled out to its end, as
+        :meth:`evaluate_reference` does).
+        """
         ctx = self.ctx
-        x = self.repair(x)
-        tr = self.simulate(x)
+        x = self.repair(np.atleast_2d(np.asarray(x, dtype=np.float64)))
         self.n_evaluations += x.shape[0]
+        paths, count = self._dubins(x)
+        h = ctx.horizon_steps
+        ro = self._rollout(x, h, paths, count, cost=True, early_exit=not complete, store=False)
+        cost_count = np.minimum(count, h)
+        et = ctx.dt_s * (h * self.belief.mass - ro.gain)
+        with np.errstate(divide="ignore"):
+            cb = np.where(ro.bw_m > 0, 4.0 * cost_count * ctx.sensor_radius_m / np.maximum(ro.bw_m, 1e-12), np.inf)
+        rows = np.flatnonzero(~ro.infeasible) if not complete else np.arange(x.shape[0])
+        tail = np.full(x.shape[0], np.nan)
+        tail[rows] = self.cost_to_go_from(ro.end_pose[rows], ro.observed[rows])
+        j = et + cb + ctx.cost_to_go_weight * tail
+        feasible = ~ro.infeasible & np.isfinite(j)
+        if not complete:
+            stopped = ro.infeasible
+            et, cb, j, observed = (np.where(stopped, np.nan, a) for a in (et, cb, j, ro.observed))
+        else:
+            observed = ro.observed
+        return EvalResult(J=j, ET=et, CB=cb, tail=tail, feasible=feasible, observed_mass=observed)
+
+    def evaluate_reference(self, x: FloatArray) -> EvalResult:
+        """:meth:`evaluate` from the separate kernels (simulate, check, ET), for tests."""
+        ctx = self.ctx
+        x = self.repair(np.atleast_2d(np.asarray(x, dtype=np.float64)))
+        tr = self.simulate_reference(x)
         h = ctx.horizon_steps
         cost_count = np.minimum(tr.count, h)
         infeasible, bw = check_candidates(
@@ -483,14 +546,18 @@ class SegmentProblem:
         pointing into a wall, or past a corridor's mouth, costs more than one
         lined up with the way on.
         """
-        if self._cell_b.size == 0:
-            return np.zeros(tr.count.shape)
         rows = np.arange(tr.count.size)
-        end = tr.leader[rows, tr.count - 1, :2]
+        return self.cost_to_go_from(tr.leader[rows, tr.count - 1, :3], observed)
+
+    def cost_to_go_from(self, end_pose: FloatArray, observed: FloatArray) -> FloatArray:
+        """:meth:`cost_to_go` from the leader's end poses ``(n, 3)`` and the observed mass ``(n,)``."""
+        if self._cell_b.size == 0:
+            return np.zeros(end_pose.shape[0])
+        end = end_pose[:, :2]
         geo = self.geodesic
         ell = self.ctx.lookahead_rmin * self.ctx.rmin_m if geo is not None else 0.0
         if ell > 0:
-            heading = tr.leader[rows, tr.count - 1, 2]
+            heading = end_pose[:, 2]
             end = end + ell * np.stack([np.cos(heading), np.sin(heading)], axis=1)
         d = np.hypot(end[:, None, 0] - self._cell_xy[None, :, 0], end[:, None, 1] - self._cell_xy[None, :, 1])
         mean_d = (d * self._cell_b).sum(axis=1) / self._cell_b.sum() + ell

@@ -37,7 +37,7 @@ def test_numba_constraint_check_matches_numpy_reference_near_the_corridor() -> N
 def test_cb_in_evaluate_matches_the_numpy_coverage_bandwidth() -> None:
     pb = _problem()
     x = pb.repair(pb.random(50, np.random.default_rng(6)))
-    ev = pb.evaluate(x)
+    ev = pb.evaluate(x, complete=True)
     tr = pb.simulate(x)
     h = pb.ctx.horizon_steps
     cb = coverage_bandwidth(tr.leader[:, :h], tr.followers[:, :, :h], tr.valid[:, :h], pb.ctx.sensor_radius_m)

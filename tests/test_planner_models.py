@@ -291,6 +291,6 @@ def test_weight_zero_is_the_papers_eq9_exactly() -> None:
     pb = _problem_at("scenario-2", (5000.0, 10000.0, 0.0))
     pb0 = SegmentProblem(replace(pb.ctx, cost_to_go_weight=0.0), pb.state, pb.belief)
     x = pb0.random(40, np.random.default_rng(3))
-    ev = pb0.evaluate(x)
+    ev = pb0.evaluate(x, complete=True)
     assert np.array_equal(ev.J, ev.ET + ev.CB)
     assert np.array_equal(ev.feasible, pb.evaluate(x).feasible)

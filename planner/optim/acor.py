@@ -24,7 +24,9 @@ feasible ant at all after ``2 * max_rounds`` initial batches it raises
 from __future__ import annotations
 
 import math
+from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -48,8 +50,29 @@ def rank_weights(k: int, q: float) -> FloatArray:
     )
 
 
+@numba.njit(cache=True)  # type: ignore[untyped-decorator,unused-ignore]
+def _sigma_kernel(x: Any, periodic: Any) -> Any:
+    k, d = x.shape
+    out = np.zeros((k, d))
+    two_pi = 2.0 * math.pi
+    for j in range(d):
+        for a in range(k):
+            acc = 0.0
+            for r in range(k):
+                diff = x[a, j] - x[r, j]
+                if periodic[j]:
+                    diff = (diff + math.pi) % two_pi - math.pi
+                acc += abs(diff)
+            out[a, j] = acc
+    return out
+
+
 def kernel_sigma(archive_x: FloatArray, xi: float, periodic: NDArray[np.bool_]) -> FloatArray:
     """Eq. 12 with absolute (and, for periodic variables, wrapped) differences.
+
+    ``sigma_k^n = xi * sum_r |mu_k^n - mu_r^n| / (K - 1)``: the paper prints a
+    signed sum; Socha & Dorigo use the absolute differences, as here.  O(K^2 d)
+    in numba (one archive of K = 80 takes microseconds).
 
     Examples
     --------
@@ -57,10 +80,10 @@ def kernel_sigma(archive_x: FloatArray, xi: float, periodic: NDArray[np.bool_]) 
     >>> np.round(kernel_sigma(a, 1.0, np.array([False, True])), 3).tolist()
     [[1.5, 0.192], [1.0, 0.233], [1.5, 0.142]]
     """
-    diff = archive_x[:, None, :] - archive_x[None, :, :]
-    diff = np.where(periodic, (diff + math.pi) % (2 * math.pi) - math.pi, diff)
-    k = archive_x.shape[0]
-    return np.asarray(xi * np.abs(diff).sum(axis=1) / max(k - 1, 1), dtype=np.float64)
+    x = np.ascontiguousarray(archive_x, dtype=np.float64)
+    per = np.ascontiguousarray(np.broadcast_to(np.asarray(periodic, dtype=np.bool_), (x.shape[1],)))
+    k = x.shape[0]
+    return np.asarray(xi * _sigma_kernel(x, per) / max(k - 1, 1), dtype=np.float64)
 
 
 class ACOR:
