@@ -1,18 +1,21 @@
-"""Shared core of the GCS-side mission operations.
+"""Shared core of the mission state machines (GCS operations and vehicle server).
 
 Rules of this module (in the spirit of h11's ``_state.py``):
 
-1. An operation is fed three kinds of input: :meth:`Operation.start`,
-   :meth:`Operation.on_message` and :meth:`Operation.on_timer` (plus
-   :meth:`Operation.cancel`).  Each returns the list of pymavlink messages
-   the driver must send, and nothing else happens: no sockets, no clock, no
-   logging.  ``now`` is any monotonic time in seconds chosen by the driver.
-2. A subclass turns each input into one *event* of its own ``Event`` enum
-   (``_classify``); what the event does is looked up in the subclass's
-   ``TRANSITIONS`` table, ``{(state, event): (next_state, action)}``.  An
-   event that has no entry for the current state is ignored, so unexpected
-   or foreign input never raises.
-3. The filter in :meth:`Operation.accepts` drops messages from another
+1. A machine is fed its input - :meth:`Operation.start`,
+   ``on_message(msg, now)``, ``on_timer(now)`` and :meth:`Operation.cancel` -
+   and each call returns the list of pymavlink messages the driver must
+   send; nothing else happens: no sockets, no clock, no logging.  ``now`` is
+   any monotonic time in seconds chosen by the driver.
+2. Each input becomes one *event* of the machine's ``EVENTS`` enum; what the
+   event does is looked up in its ``TRANSITIONS`` table,
+   ``{(state, event): (next_state, action)}``, and runs ``_act_<action>``.
+   An event that has no entry for the current state is ignored, so
+   unexpected or foreign input never raises.
+3. Re-sending is counted in one place (:meth:`TableMachine._send_counted`):
+   a request sent more than ``retries + 1`` times turns the next expired
+   deadline into ``TIMER_EXHAUSTED`` instead of ``TIMER_RETRY``.
+4. The filter in :meth:`Operation.accepts` drops messages from another
    system/component, addressed to someone else, or for another mission
    type, before classification.
 """
@@ -21,13 +24,27 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from enum import Enum
-from typing import ClassVar
+from typing import ClassVar, Required, TypedDict
 
-from gcs.protocol.items import MissionItemInt
-from gcs.protocol.messages import MavMessage, int_field, mission_ack, source_of
-from gcs.protocol.result import Result, TransferConfig, TransferOutcome
+from gcs.protocol.items import MissionItemInt, MissionType
+from gcs.protocol.messages import (
+    MAV_MISSION_ACCEPTED,
+    MAV_MISSION_OPERATION_CANCELLED,
+    MavMessage,
+    int_field,
+    mission_ack,
+    source_of,
+)
+from gcs.protocol.result import Result, TransferConfig, TransferOutcome, result_from_mav_result
 
-__all__ = ["Operation", "ProgressCallback", "TransitionTable"]
+__all__ = [
+    "Operation",
+    "OperationOptions",
+    "ProgressCallback",
+    "TableMachine",
+    "TargetOptions",
+    "TransitionTable",
+]
 
 #: Called with the new progress value (in [0, 1]) each time it increases.
 ProgressCallback = Callable[[float], None]
@@ -35,14 +52,99 @@ ProgressCallback = Callable[[float], None]
 #: ``{(state, event): (next_state, action_name)}``.
 TransitionTable = Mapping[tuple[Enum, Enum], tuple[Enum, str]]
 
-_MAV_MISSION_OPERATION_CANCELLED = 15
+
+class TargetOptions(TypedDict, total=False):
+    """Keyword arguments of every GCS operation (see :class:`Operation`)."""
+
+    target_system: Required[int]
+    target_component: Required[int]
+    config: TransferConfig | None
+    own_system: int | None
+    own_component: int | None
+    on_progress: ProgressCallback | None
 
 
-class Operation:
+class OperationOptions(TargetOptions, total=False):
+    """:class:`TargetOptions` plus the ``mission_type`` of the list."""
+
+    mission_type: int
+
+
+def _require_members(owner: type, attr: str, names: tuple[str, ...]) -> None:
+    enum: type[Enum] | None = owner.__dict__.get(attr)
+    if enum is None:
+        return
+    missing = [name for name in names if name not in enum.__members__]
+    if missing:
+        raise TypeError(f"{owner.__name__}.{attr} ({enum.__name__}) lacks member(s) {', '.join(missing)}")
+
+
+class TableMachine:
+    """Table-driven core of :class:`Operation` and :class:`~gcs.protocol.server.MissionServer`.
+
+    A subclass sets ``STATES`` / ``EVENTS`` (its enums; ``EVENTS`` must have
+    ``TIMER_RETRY`` and ``TIMER_EXHAUSTED``), ``TRANSITIONS`` and
+    ``_act_<action>(now, msg)`` methods, and keeps ``config``, ``_state``,
+    ``_sends`` and ``_deadline``.
+    """
+
+    TRANSITIONS: ClassVar[TransitionTable] = {}
+    STATES: ClassVar[type[Enum]]
+    EVENTS: ClassVar[type[Enum]]
+    _REQUIRED_STATES: ClassVar[tuple[str, ...]] = ("IDLE",)
+    _REQUIRED_EVENTS: ClassVar[tuple[str, ...]] = ("TIMER_RETRY", "TIMER_EXHAUSTED")
+
+    config: TransferConfig
+    _state: Enum
+    _sends: int  # sends of the request now awaiting an answer
+    _deadline: float | None
+
+    def __init_subclass__(cls) -> None:
+        super().__init_subclass__()
+        _require_members(cls, "STATES", cls._REQUIRED_STATES)
+        _require_members(cls, "EVENTS", cls._REQUIRED_EVENTS)
+
+    def next_deadline(self) -> float | None:
+        """Absolute time (``now`` units) at which :meth:`on_timer` must be called, or ``None``."""
+        raise NotImplementedError
+
+    def on_timer(self, now: float) -> list[MavMessage]:
+        """Call when ``now >= next_deadline()``; earlier calls do nothing."""
+        deadline = self.next_deadline()
+        if deadline is None or now < deadline:
+            return []
+        return self._fire(self._timer_event(), now, None)
+
+    def _timer_event(self) -> Enum:
+        """Event for an expired deadline: retry, or give up after ``retries`` re-sends."""
+        exhausted = self._sends > self.config.retries
+        return self.EVENTS["TIMER_EXHAUSTED" if exhausted else "TIMER_RETRY"]
+
+    def _fire(self, event: Enum, now: float, msg: MavMessage | None) -> list[MavMessage]:
+        entry = self.TRANSITIONS.get((self._state, event))
+        if entry is None:
+            return []
+        self._state, action = entry
+        handler: Callable[[float, MavMessage | None], list[MavMessage]] = getattr(self, "_act_" + action)
+        return handler(now, msg)
+
+    def _arm(self, now: float, timeout_s: float) -> None:
+        self._deadline = now + timeout_s
+
+    def _send_counted(self, now: float, timeout_s: float, message: MavMessage) -> list[MavMessage]:
+        """Send ``message`` (a request awaiting an answer), count it and arm the deadline."""
+        self._sends += 1
+        self._arm(now, timeout_s)
+        return [message]
+
+
+class Operation(TableMachine):
     """Base class of :class:`MissionUpload`, :class:`MissionDownload`, ...
 
-    Subclasses define ``State`` / ``Event`` enums, a ``TRANSITIONS`` table and
-    ``_act_<action>(now, msg)`` methods returning the messages to send.
+    Subclasses define ``STATES`` (with ``IDLE`` and ``DONE``) and ``EVENTS``
+    (with ``START``, ``CANCEL``, ``TIMER_RETRY``, ``TIMER_EXHAUSTED``) enums,
+    a ``TRANSITIONS`` table and ``_act_<action>(now, msg)`` methods
+    returning the messages to send.
 
     Parameters
     ----------
@@ -60,18 +162,15 @@ class Operation:
         Optional callback, called with the new progress each time it grows.
     """
 
-    TRANSITIONS: ClassVar[TransitionTable] = {}
-    INITIAL_STATE: ClassVar[Enum]
-    DONE_STATE: ClassVar[Enum]
-    EVENT_START: ClassVar[Enum]
-    EVENT_CANCEL: ClassVar[Enum]
+    _REQUIRED_STATES: ClassVar[tuple[str, ...]] = ("IDLE", "DONE")
+    _REQUIRED_EVENTS: ClassVar[tuple[str, ...]] = ("START", "CANCEL", "TIMER_RETRY", "TIMER_EXHAUSTED")
 
     def __init__(
         self,
         *,
         target_system: int,
         target_component: int,
-        mission_type: int,
+        mission_type: int = MissionType.MISSION,
         config: TransferConfig | None = None,
         own_system: int | None = None,
         own_component: int | None = None,
@@ -89,16 +188,18 @@ class Operation:
         self.own_system = own_system
         self.own_component = own_component
         self._on_progress = on_progress
-        self._state: Enum = self.INITIAL_STATE
+        self._state = self.STATES["IDLE"]
         self._outcome: TransferOutcome | None = None
         self._progress = 0.0
-        self._deadline: float | None = None
+        self._deadline = None
+        self._sends = 0
         self._started = False
+        self._opaque_id: int | None = None  # mission id reported with an error ACK
 
     # ------------------------------------------------------------------ state
     @property
     def state(self) -> Enum:
-        """Current state (a member of the subclass's ``State`` enum)."""
+        """Current state (a member of the subclass's ``STATES`` enum)."""
         return self._state
 
     @property
@@ -147,19 +248,12 @@ class Operation:
             return []
         return self._fire(event, now, msg)
 
-    def on_timer(self, now: float) -> list[MavMessage]:
-        """Call when ``now >= next_deadline()``; earlier calls do nothing."""
-        deadline = self.next_deadline()
-        if deadline is None or now < deadline:
-            return []
-        return self._fire(self._timer_event(), now, None)
-
     def cancel(self, now: float) -> list[MavMessage]:
         """Abort the operation with :attr:`Result.CANCELLED`."""
         if self.done:
             return []
         self._started = True
-        return self._fire(self.EVENT_CANCEL, now, None)
+        return self._fire(self.EVENTS["CANCEL"], now, None)
 
     def reject(self, result: Result, detail: str = "") -> None:
         """Finish an operation that was never started, sending nothing.
@@ -186,27 +280,18 @@ class Operation:
 
     # ------------------------------------------------------------ machinery
     def _start_event(self) -> Enum:
-        return self.EVENT_START
+        return self.EVENTS["START"]
 
     def _classify(self, msg: MavMessage) -> Enum | None:
         """Turn an accepted message into an event (``None``: ignore it)."""
         raise NotImplementedError
 
-    def _timer_event(self) -> Enum:
-        """Event for an expired deadline (retry or give up)."""
-        raise NotImplementedError
-
-    def _fire(self, event: Enum, now: float, msg: MavMessage | None) -> list[MavMessage]:
-        entry = self.TRANSITIONS.get((self._state, event))
-        if entry is None:
-            return []
-        next_state, action = entry
-        self._state = next_state
-        handler: Callable[[float, MavMessage | None], list[MavMessage]] = getattr(self, "_act_" + action)
-        return handler(now, msg)
-
-    def _arm(self, now: float, timeout_s: float) -> None:
-        self._deadline = now + timeout_s
+    def _classify_ack(self, msg: MavMessage, accepted: Enum | None) -> Enum | None:
+        """``accepted`` for ``MISSION_ACK(ACCEPTED)``, ``EVENTS.ACK_ERROR`` for an error code."""
+        code = int_field(msg, "type")
+        if code is None:
+            return None
+        return accepted if code == MAV_MISSION_ACCEPTED else self.EVENTS["ACK_ERROR"]
 
     def _advance_progress(self, value: float) -> None:
         value = min(1.0, max(0.0, value))
@@ -225,7 +310,7 @@ class Operation:
     ) -> None:
         if items is None:
             items = self._outcome_items()
-        self._state = self.DONE_STATE
+        self._state = self.STATES["DONE"]
         self._deadline = None
         if result is Result.SUCCESS:
             self._advance_progress(1.0)
@@ -234,13 +319,12 @@ class Operation:
         )
 
     def _outcome_items(self) -> tuple[MissionItemInt, ...]:
-        """Items reported when an operation ends without naming them (timeout, cancel)."""
+        """Items reported when an operation ends without naming them (timeout, cancel, error)."""
         return ()
 
-    def _cancel_ack(self) -> MavMessage:
-        return mission_ack(
-            self.target_system, self.target_component, _MAV_MISSION_OPERATION_CANCELLED, self.mission_type
-        )
+    def _ack(self, mav_result: int) -> MavMessage:
+        """``MISSION_ACK(mav_result)`` to the vehicle for this mission type."""
+        return mission_ack(self.target_system, self.target_component, mav_result, self.mission_type)
 
     # Common actions.
     def _act_cancel_unstarted(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
@@ -249,8 +333,16 @@ class Operation:
 
     def _act_send_cancel(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         self._finish(Result.CANCELLED, "cancelled by the GCS")
-        return [self._cancel_ack()]
+        return [self._ack(MAV_MISSION_OPERATION_CANCELLED)]
 
     def _act_time_out(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         self._finish(Result.TIMEOUT, f"no answer after {self.config.retries} retries")
+        return []
+
+    def _act_fail_from_ack(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
+        code = int_field(msg, "type")
+        assert code is not None
+        self._finish(
+            result_from_mav_result(code), f"vehicle answered MISSION_ACK type {code}", opaque_id=self._opaque_id
+        )
         return []

@@ -18,9 +18,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from enum import Enum
-from typing import ClassVar
+from typing import ClassVar, Unpack
 
-from gcs.protocol.base import Operation, ProgressCallback, TransitionTable
+from gcs.protocol.base import Operation, ProgressCallback, TargetOptions, TransitionTable
 from gcs.protocol.download import MissionDownload
 from gcs.protocol.items import MissionItemInt, MissionType
 from gcs.protocol.messages import (
@@ -32,219 +32,122 @@ from gcs.protocol.messages import (
     mission_set_current,
     msg_id,
 )
-from gcs.protocol.result import Result, TransferConfig, result_from_mav_result
+from gcs.protocol.result import Result, TransferConfig
 from gcs.protocol.upload import MissionUpload
 
 __all__ = [
     "CLEAR_TRANSITIONS",
+    "REQUEST_TRANSITIONS",
     "SET_CURRENT_TRANSITIONS",
     "ClearEvent",
     "ClearState",
     "MissionClear",
     "MissionClient",
     "MissionSetCurrent",
+    "RequestEvent",
+    "RequestState",
     "SetCurrentEvent",
     "SetCurrentState",
 ]
 
-_MAV_MISSION_ACCEPTED = 0
 
-
-class ClearState(Enum):
-    """States of :class:`MissionClear`."""
+class RequestState(Enum):
+    """States of :class:`MissionClear` and :class:`MissionSetCurrent`."""
 
     IDLE = "idle"
-    WAIT_ACK = "wait_ack"
+    WAITING = "waiting"  # request sent, waiting for the answer
     DONE = "done"
 
 
-class ClearEvent(Enum):
-    """Inputs of :class:`MissionClear`."""
+class RequestEvent(Enum):
+    """Inputs of :class:`MissionClear` and :class:`MissionSetCurrent`."""
 
     START = "start"
-    ACK_ACCEPTED = "ack_accepted"
-    ACK_ERROR = "ack_error"
+    START_INVALID = "start_invalid"  # set-current: seq out of range
+    ANSWER = "answer"  # clear: MISSION_ACK(ACCEPTED); set-current: MISSION_CURRENT(seq)
+    ACK_ERROR = "ack_error"  # clear: MISSION_ACK with an error code
     TIMER_RETRY = "timer_retry"
     TIMER_EXHAUSTED = "timer_exhausted"
     CANCEL = "cancel"
 
 
-CLEAR_TRANSITIONS: TransitionTable = {
-    (ClearState.IDLE, ClearEvent.START): (ClearState.WAIT_ACK, "send_clear"),
-    (ClearState.IDLE, ClearEvent.CANCEL): (ClearState.DONE, "cancel_unstarted"),
-    (ClearState.WAIT_ACK, ClearEvent.ACK_ACCEPTED): (ClearState.DONE, "succeed"),
-    (ClearState.WAIT_ACK, ClearEvent.ACK_ERROR): (ClearState.DONE, "fail_from_ack"),
-    (ClearState.WAIT_ACK, ClearEvent.TIMER_RETRY): (ClearState.WAIT_ACK, "send_clear"),
-    (ClearState.WAIT_ACK, ClearEvent.TIMER_EXHAUSTED): (ClearState.DONE, "time_out"),
-    # Clearing is quick and not undoable: cancelling only stops waiting.
-    (ClearState.WAIT_ACK, ClearEvent.CANCEL): (ClearState.DONE, "cancel_unstarted"),
+_S = RequestState
+_E = RequestEvent
+
+#: One request, one answer, re-sent every ``timeout_s``.  Both operations are
+#: quick and not undoable: cancelling only stops waiting.
+REQUEST_TRANSITIONS: TransitionTable = {
+    (_S.IDLE, _E.START): (_S.WAITING, "send"),
+    (_S.IDLE, _E.START_INVALID): (_S.DONE, "refuse"),
+    (_S.IDLE, _E.CANCEL): (_S.DONE, "cancel_unstarted"),
+    (_S.WAITING, _E.ANSWER): (_S.DONE, "succeed"),
+    (_S.WAITING, _E.ACK_ERROR): (_S.DONE, "fail_from_ack"),
+    (_S.WAITING, _E.TIMER_RETRY): (_S.WAITING, "send"),
+    (_S.WAITING, _E.TIMER_EXHAUSTED): (_S.DONE, "time_out"),
+    (_S.WAITING, _E.CANCEL): (_S.DONE, "cancel_unstarted"),
 }
 
+# Names of the time when each operation had its own table.
+ClearState = SetCurrentState = RequestState
+ClearEvent = SetCurrentEvent = RequestEvent
+CLEAR_TRANSITIONS = SET_CURRENT_TRANSITIONS = REQUEST_TRANSITIONS
 
-class _SimpleRetrying(Operation):
-    """One request, one expected answer, re-sent on timeout."""
 
-    def __init__(self, **kwargs: object) -> None:
-        super().__init__(**kwargs)  # type: ignore[arg-type]
-        self._sends = 0
+class _SingleRequest(Operation):
+    """One request (``_request``), one expected answer, re-sent every ``timeout_s``."""
+
+    TRANSITIONS: ClassVar[TransitionTable] = REQUEST_TRANSITIONS
+    STATES: ClassVar[type[Enum]] = RequestState
+    EVENTS: ClassVar[type[Enum]] = RequestEvent
 
     def _request(self) -> MavMessage:
         raise NotImplementedError
 
-    def _timer_event(self) -> Enum:
-        exhausted = self._sends > self.config.retries
-        return self._timer_exhausted if exhausted else self._timer_retry
-
-    _timer_retry: ClassVar[Enum]
-    _timer_exhausted: ClassVar[Enum]
-
-    def _send(self, now: float) -> list[MavMessage]:
-        self._sends += 1
-        self._arm(now, self.config.timeout_s)
-        return [self._request()]
+    def _act_send(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
+        return self._send_counted(now, self.config.timeout_s, self._request())
 
     def _act_succeed(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         self._finish(Result.SUCCESS)
         return []
 
 
-class MissionClear(_SimpleRetrying):
-    """Clear the ``mission_type`` list of one vehicle (sans-IO)."""
+class MissionClear(_SingleRequest):
+    """Clear the ``mission_type`` list of one vehicle (sans-IO).
 
-    TRANSITIONS: ClassVar[TransitionTable] = CLEAR_TRANSITIONS
-    INITIAL_STATE: ClassVar[Enum] = ClearState.IDLE
-    DONE_STATE: ClassVar[Enum] = ClearState.DONE
-    EVENT_START: ClassVar[Enum] = ClearEvent.START
-    EVENT_CANCEL: ClassVar[Enum] = ClearEvent.CANCEL
-    _timer_retry: ClassVar[Enum] = ClearEvent.TIMER_RETRY
-    _timer_exhausted: ClassVar[Enum] = ClearEvent.TIMER_EXHAUSTED
-
-    def __init__(
-        self,
-        *,
-        target_system: int,
-        target_component: int,
-        mission_type: int = MissionType.MISSION,
-        config: TransferConfig | None = None,
-        own_system: int | None = None,
-        own_component: int | None = None,
-        on_progress: ProgressCallback | None = None,
-    ) -> None:
-        super().__init__(
-            target_system=target_system,
-            target_component=target_component,
-            mission_type=mission_type,
-            config=config,
-            own_system=own_system,
-            own_component=own_component,
-            on_progress=on_progress,
-        )
+    Takes the keyword arguments of :class:`~gcs.protocol.base.Operation`.
+    """
 
     def _request(self) -> MavMessage:
         return mission_clear_all(self.target_system, self.target_component, self.mission_type)
 
     def _classify(self, msg: MavMessage) -> Enum | None:
-        if msg_id(msg) != MSG_ID_MISSION_ACK:
-            return None
-        code = int_field(msg, "type")
-        if code is None:
-            return None
-        return ClearEvent.ACK_ACCEPTED if code == _MAV_MISSION_ACCEPTED else ClearEvent.ACK_ERROR
-
-    def _act_send_clear(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
-        return self._send(now)
-
-    def _act_fail_from_ack(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
-        code = int_field(msg, "type")
-        assert code is not None
-        self._finish(result_from_mav_result(code), f"vehicle answered MISSION_ACK type {code}")
-        return []
+        return self._classify_ack(msg, RequestEvent.ANSWER) if msg_id(msg) == MSG_ID_MISSION_ACK else None
 
 
-class SetCurrentState(Enum):
-    """States of :class:`MissionSetCurrent`."""
-
-    IDLE = "idle"
-    WAIT_CURRENT = "wait_current"
-    DONE = "done"
-
-
-class SetCurrentEvent(Enum):
-    """Inputs of :class:`MissionSetCurrent`."""
-
-    START = "start"
-    START_INVALID = "start_invalid"
-    CURRENT_MATCH = "current_match"
-    TIMER_RETRY = "timer_retry"
-    TIMER_EXHAUSTED = "timer_exhausted"
-    CANCEL = "cancel"
-
-
-SET_CURRENT_TRANSITIONS: TransitionTable = {
-    (SetCurrentState.IDLE, SetCurrentEvent.START): (SetCurrentState.WAIT_CURRENT, "send_set_current"),
-    (SetCurrentState.IDLE, SetCurrentEvent.START_INVALID): (SetCurrentState.DONE, "refuse"),
-    (SetCurrentState.IDLE, SetCurrentEvent.CANCEL): (SetCurrentState.DONE, "cancel_unstarted"),
-    (SetCurrentState.WAIT_CURRENT, SetCurrentEvent.CURRENT_MATCH): (SetCurrentState.DONE, "succeed"),
-    (SetCurrentState.WAIT_CURRENT, SetCurrentEvent.TIMER_RETRY): (
-        SetCurrentState.WAIT_CURRENT,
-        "send_set_current",
-    ),
-    (SetCurrentState.WAIT_CURRENT, SetCurrentEvent.TIMER_EXHAUSTED): (SetCurrentState.DONE, "time_out"),
-    (SetCurrentState.WAIT_CURRENT, SetCurrentEvent.CANCEL): (SetCurrentState.DONE, "cancel_unstarted"),
-}
-
-
-class MissionSetCurrent(_SimpleRetrying):
+class MissionSetCurrent(_SingleRequest):
     """Make item ``seq`` the vehicle's current MISSION item (sans-IO).
 
     ``seq`` outside [0, 65535] finishes at once with
-    :attr:`Result.CURRENT_INVALID` and sends nothing.
+    :attr:`Result.CURRENT_INVALID` and sends nothing.  The other keyword
+    arguments are those of :class:`~gcs.protocol.base.Operation` but
+    ``mission_type`` (always MISSION).
     """
 
-    TRANSITIONS: ClassVar[TransitionTable] = SET_CURRENT_TRANSITIONS
-    INITIAL_STATE: ClassVar[Enum] = SetCurrentState.IDLE
-    DONE_STATE: ClassVar[Enum] = SetCurrentState.DONE
-    EVENT_START: ClassVar[Enum] = SetCurrentEvent.START
-    EVENT_CANCEL: ClassVar[Enum] = SetCurrentEvent.CANCEL
-    _timer_retry: ClassVar[Enum] = SetCurrentEvent.TIMER_RETRY
-    _timer_exhausted: ClassVar[Enum] = SetCurrentEvent.TIMER_EXHAUSTED
-
-    def __init__(
-        self,
-        seq: int,
-        *,
-        target_system: int,
-        target_component: int,
-        config: TransferConfig | None = None,
-        own_system: int | None = None,
-        own_component: int | None = None,
-        on_progress: ProgressCallback | None = None,
-    ) -> None:
-        super().__init__(
-            target_system=target_system,
-            target_component=target_component,
-            mission_type=MissionType.MISSION,
-            config=config,
-            own_system=own_system,
-            own_component=own_component,
-            on_progress=on_progress,
-        )
+    def __init__(self, seq: int, **options: Unpack[TargetOptions]) -> None:
+        super().__init__(mission_type=MissionType.MISSION, **options)
         self.seq = seq
 
     def _start_event(self) -> Enum:
         valid = isinstance(self.seq, int) and not isinstance(self.seq, bool) and 0 <= self.seq <= 65535
-        return SetCurrentEvent.START if valid else SetCurrentEvent.START_INVALID
+        return RequestEvent.START if valid else RequestEvent.START_INVALID
 
     def _request(self) -> MavMessage:
         return mission_set_current(self.target_system, self.target_component, self.seq)
 
     def _classify(self, msg: MavMessage) -> Enum | None:
         if msg_id(msg) == MSG_ID_MISSION_CURRENT and int_field(msg, "seq") == self.seq:
-            return SetCurrentEvent.CURRENT_MATCH
+            return RequestEvent.ANSWER
         return None
-
-    def _act_send_set_current(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
-        return self._send(now)
 
     def _act_refuse(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         self._finish(Result.CURRENT_INVALID, f"seq must be an int in [0, 65535], got {self.seq!r}")
@@ -292,6 +195,17 @@ class MissionClient:
         self._active: Operation | None = None
 
     # ------------------------------------------------------------ builders
+    def _target(self, on_progress: ProgressCallback | None = None) -> TargetOptions:
+        """Address and config shared by every operation this client builds."""
+        return {
+            "target_system": self.target_system,
+            "target_component": self.target_component,
+            "config": self.config,
+            "own_system": self.own_system,
+            "own_component": self.own_component,
+            "on_progress": on_progress,
+        }
+
     def upload(
         self,
         items: Sequence[MissionItemInt],
@@ -300,52 +214,21 @@ class MissionClient:
         on_progress: ProgressCallback | None = None,
     ) -> MissionUpload:
         """Build (not start) an upload of ``items``."""
-        return MissionUpload(
-            items,
-            target_system=self.target_system,
-            target_component=self.target_component,
-            mission_type=mission_type,
-            config=self.config,
-            own_system=self.own_system,
-            own_component=self.own_component,
-            on_progress=on_progress,
-        )
+        return MissionUpload(items, mission_type=mission_type, **self._target(on_progress))
 
     def download(
         self, *, mission_type: int = MissionType.MISSION, on_progress: ProgressCallback | None = None
     ) -> MissionDownload:
         """Build (not start) a download of the ``mission_type`` list."""
-        return MissionDownload(
-            target_system=self.target_system,
-            target_component=self.target_component,
-            mission_type=mission_type,
-            config=self.config,
-            own_system=self.own_system,
-            own_component=self.own_component,
-            on_progress=on_progress,
-        )
+        return MissionDownload(mission_type=mission_type, **self._target(on_progress))
 
     def clear(self, *, mission_type: int = MissionType.MISSION) -> MissionClear:
         """Build (not start) a clear of the ``mission_type`` list."""
-        return MissionClear(
-            target_system=self.target_system,
-            target_component=self.target_component,
-            mission_type=mission_type,
-            config=self.config,
-            own_system=self.own_system,
-            own_component=self.own_component,
-        )
+        return MissionClear(mission_type=mission_type, **self._target())
 
     def set_current(self, seq: int) -> MissionSetCurrent:
         """Build (not start) a set-current of MISSION item ``seq``."""
-        return MissionSetCurrent(
-            seq,
-            target_system=self.target_system,
-            target_component=self.target_component,
-            config=self.config,
-            own_system=self.own_system,
-            own_component=self.own_component,
-        )
+        return MissionSetCurrent(seq, **self._target())
 
     # ------------------------------------------------------------- running
     @property

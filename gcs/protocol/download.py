@@ -23,11 +23,12 @@ with a different count (the mission changed) restarts the item requests.
 from __future__ import annotations
 
 from enum import Enum
-from typing import ClassVar
+from typing import ClassVar, Unpack
 
-from gcs.protocol.base import Operation, ProgressCallback, TransitionTable
-from gcs.protocol.items import MissionItemInt, MissionType
+from gcs.protocol.base import Operation, OperationOptions, TransitionTable
+from gcs.protocol.items import MissionItemInt
 from gcs.protocol.messages import (
+    MAV_MISSION_ACCEPTED,
     MSG_ID_MISSION_ACK,
     MSG_ID_MISSION_COUNT,
     MSG_ID_MISSION_ITEM,
@@ -35,17 +36,14 @@ from gcs.protocol.messages import (
     MavMessage,
     int_field,
     item_from_message,
-    mission_ack,
     mission_request_int,
     mission_request_list,
     msg_id,
     opaque_id_of,
 )
-from gcs.protocol.result import Result, TransferConfig, result_from_mav_result
+from gcs.protocol.result import Result
 
 __all__ = ["DOWNLOAD_TRANSITIONS", "DownloadEvent", "DownloadState", "MissionDownload"]
-
-_MAV_MISSION_ACCEPTED = 0
 
 
 class DownloadState(Enum):
@@ -112,35 +110,13 @@ class MissionDownload(Operation):
     """
 
     TRANSITIONS: ClassVar[TransitionTable] = DOWNLOAD_TRANSITIONS
-    INITIAL_STATE: ClassVar[Enum] = DownloadState.IDLE
-    DONE_STATE: ClassVar[Enum] = DownloadState.DONE
-    EVENT_START: ClassVar[Enum] = DownloadEvent.START
-    EVENT_CANCEL: ClassVar[Enum] = DownloadEvent.CANCEL
+    STATES: ClassVar[type[Enum]] = DownloadState
+    EVENTS: ClassVar[type[Enum]] = DownloadEvent
 
-    def __init__(
-        self,
-        *,
-        target_system: int,
-        target_component: int,
-        mission_type: int = MissionType.MISSION,
-        config: TransferConfig | None = None,
-        own_system: int | None = None,
-        own_component: int | None = None,
-        on_progress: ProgressCallback | None = None,
-    ) -> None:
-        super().__init__(
-            target_system=target_system,
-            target_component=target_component,
-            mission_type=mission_type,
-            config=config,
-            own_system=own_system,
-            own_component=own_component,
-            on_progress=on_progress,
-        )
+    def __init__(self, **options: Unpack[OperationOptions]) -> None:
+        super().__init__(**options)
         self._items: list[MissionItemInt] = []
         self._expected = 0
-        self._sends = 0  # sends of the current request (list or item)
-        self._opaque_id: int | None = None
         self._pending_item: MissionItemInt | None = None
 
     @property
@@ -175,31 +151,18 @@ class MissionDownload(Operation):
             self._pending_item = item
             return DownloadEvent.ITEM_FINAL if item.seq == self._expected - 1 else DownloadEvent.ITEM_NEXT
         if kind == MSG_ID_MISSION_ACK:
-            code = int_field(msg, "type")
-            if code is None or code == _MAV_MISSION_ACCEPTED:
-                return None
-            return DownloadEvent.ACK_ERROR
+            return self._classify_ack(msg, None)  # ACCEPTED is the GCS's word, not the vehicle's
         return None
-
-    def _timer_event(self) -> Enum:
-        if self._sends > self.config.retries:
-            return DownloadEvent.TIMER_EXHAUSTED
-        return DownloadEvent.TIMER_RETRY
 
     # ------------------------------------------------------------- actions
     def _request_item(self, now: float) -> list[MavMessage]:
-        self._sends += 1
-        self._arm(now, self.config.item_timeout_s)
-        return [
-            mission_request_int(
-                self.target_system, self.target_component, len(self._items), self.mission_type
-            )
-        ]
+        seq = len(self._items)
+        request = mission_request_int(self.target_system, self.target_component, seq, self.mission_type)
+        return self._send_counted(now, self.config.item_timeout_s, request)
 
     def _act_request_list(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
-        self._sends += 1
-        self._arm(now, self.config.timeout_s)
-        return [mission_request_list(self.target_system, self.target_component, self.mission_type)]
+        request = mission_request_list(self.target_system, self.target_component, self.mission_type)
+        return self._send_counted(now, self.config.timeout_s, request)
 
     def _act_begin_items(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         count = int_field(msg, "count")
@@ -214,7 +177,7 @@ class MissionDownload(Operation):
         self._items.clear()
         self._expected = 0
         self._finish(Result.SUCCESS, items=(), opaque_id=opaque_id_of(msg))
-        return [self._accepted_ack()]
+        return [self._ack(MAV_MISSION_ACCEPTED)]
 
     def _store_pending(self) -> None:
         assert self._pending_item is not None
@@ -229,24 +192,8 @@ class MissionDownload(Operation):
 
     def _act_store_and_finish(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         self._store_pending()
-        self._finish(Result.SUCCESS, items=tuple(self._items), opaque_id=self._opaque_id)
-        return [self._accepted_ack()]
+        self._finish(Result.SUCCESS, opaque_id=self._opaque_id)
+        return [self._ack(MAV_MISSION_ACCEPTED)]
 
     def _act_resend_request(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         return self._request_item(now)
-
-    def _act_fail_from_ack(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
-        code = int_field(msg, "type")
-        assert code is not None
-        self._finish(
-            result_from_mav_result(code),
-            f"vehicle answered MISSION_ACK type {code}",
-            items=tuple(self._items),
-            opaque_id=self._opaque_id,
-        )
-        return []
-
-    def _accepted_ack(self) -> MavMessage:
-        return mission_ack(
-            self.target_system, self.target_component, _MAV_MISSION_ACCEPTED, self.mission_type
-        )

@@ -28,6 +28,13 @@ from gcs.protocol.items import MissionItemInt
 __all__ = [
     "GLOBAL_FRAMES",
     "LOCAL_FRAMES",
+    "MAV_MISSION_ACCEPTED",
+    "MAV_MISSION_DENIED",
+    "MAV_MISSION_ERROR",
+    "MAV_MISSION_INVALID_SEQUENCE",
+    "MAV_MISSION_NO_SPACE",
+    "MAV_MISSION_OPERATION_CANCELLED",
+    "MAV_MISSION_UNSUPPORTED",
     "MSG_ID_MISSION_ACK",
     "MSG_ID_MISSION_CLEAR_ALL",
     "MSG_ID_MISSION_COUNT",
@@ -72,6 +79,15 @@ MSG_ID_MISSION_CLEAR_ALL: int = mavlink2.MAVLINK_MSG_ID_MISSION_CLEAR_ALL
 MSG_ID_MISSION_ACK: int = mavlink2.MAVLINK_MSG_ID_MISSION_ACK
 MSG_ID_MISSION_REQUEST_INT: int = mavlink2.MAVLINK_MSG_ID_MISSION_REQUEST_INT
 MSG_ID_MISSION_ITEM_INT: int = mavlink2.MAVLINK_MSG_ID_MISSION_ITEM_INT
+
+#: ``MAV_MISSION_RESULT`` codes (``MISSION_ACK.type``) the state machines send or test for.
+MAV_MISSION_ACCEPTED: int = mavlink2.MAV_MISSION_ACCEPTED
+MAV_MISSION_ERROR: int = mavlink2.MAV_MISSION_ERROR
+MAV_MISSION_UNSUPPORTED: int = mavlink2.MAV_MISSION_UNSUPPORTED
+MAV_MISSION_NO_SPACE: int = mavlink2.MAV_MISSION_NO_SPACE
+MAV_MISSION_INVALID_SEQUENCE: int = mavlink2.MAV_MISSION_INVALID_SEQUENCE
+MAV_MISSION_DENIED: int = mavlink2.MAV_MISSION_DENIED
+MAV_MISSION_OPERATION_CANCELLED: int = mavlink2.MAV_MISSION_OPERATION_CANCELLED
 
 #: Frames whose ``x``/``y`` are latitude/longitude (degE7 in MISSION_ITEM_INT).
 GLOBAL_FRAMES: frozenset[int] = frozenset(
@@ -208,19 +224,18 @@ def item_to_message(
         target_system,
         target_component,
         item.seq if seq is None else seq,
-        item.frame,
-        item.command,
-        item.current,
-        item.autocontinue,
-        item.param1,
-        item.param2,
-        item.param3,
-        item.param4,
+        *_command_fields(item),
         item.x,
         item.y,
         item.z,
         item.mission_type,
     )
+
+
+def _command_fields(item: MissionItemInt) -> tuple[int | float, ...]:
+    """``frame`` ... ``param4``, in the order of ``MISSION_ITEM`` and ``MISSION_ITEM_INT``."""
+    params = (item.param1, item.param2, item.param3, item.param4)
+    return (item.frame, item.command, item.current, item.autocontinue, *params)
 
 
 def _xy_scale(frame: int) -> float:
@@ -242,14 +257,7 @@ def item_to_legacy_message(item: MissionItemInt, target_system: int, target_comp
         target_system,
         target_component,
         item.seq,
-        item.frame,
-        item.command,
-        item.current,
-        item.autocontinue,
-        item.param1,
-        item.param2,
-        item.param3,
-        item.param4,
+        *_command_fields(item),
         item.x / scale,
         item.y / scale,
         item.z,
@@ -317,15 +325,19 @@ def item_from_message(msg: object) -> MissionItemInt | None:
     )
 
 
+def _with_opaque_id(msg: MavMessage, dialect_has_field: bool, opaque_id: int) -> MavMessage:
+    if dialect_has_field or opaque_id:
+        # Without dialect support the attribute survives in-process links only.
+        msg.opaque_id = opaque_id
+    return msg
+
+
 def mission_count(
     target_system: int, target_component: int, count: int, mission_type: int = 0, opaque_id: int = 0
 ) -> MavMessage:
     """``MISSION_COUNT``; ``opaque_id`` is set only if the dialect has the field."""
     msg = mavlink2.MAVLink_mission_count_message(target_system, target_component, count, mission_type)
-    if _COUNT_HAS_OPAQUE or opaque_id:
-        # Without dialect support the attribute survives in-process links only.
-        msg.opaque_id = opaque_id
-    return msg
+    return _with_opaque_id(msg, _COUNT_HAS_OPAQUE, opaque_id)
 
 
 def mission_ack(
@@ -333,9 +345,7 @@ def mission_ack(
 ) -> MavMessage:
     """``MISSION_ACK`` with ``type = mav_result`` (a ``MAV_MISSION_RESULT`` code)."""
     msg = mavlink2.MAVLink_mission_ack_message(target_system, target_component, mav_result, mission_type)
-    if _ACK_HAS_OPAQUE or opaque_id:
-        msg.opaque_id = opaque_id
-    return msg
+    return _with_opaque_id(msg, _ACK_HAS_OPAQUE, opaque_id)
 
 
 def mission_request_int(

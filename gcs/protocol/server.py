@@ -38,9 +38,17 @@ import zlib
 from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
 from enum import Enum
+from typing import ClassVar
 
+from gcs.protocol.base import TableMachine, TransitionTable
 from gcs.protocol.items import MissionItemInt, MissionType
 from gcs.protocol.messages import (
+    MAV_MISSION_ACCEPTED,
+    MAV_MISSION_DENIED,
+    MAV_MISSION_INVALID_SEQUENCE,
+    MAV_MISSION_NO_SPACE,
+    MAV_MISSION_OPERATION_CANCELLED,
+    MAV_MISSION_UNSUPPORTED,
     MSG_ID_MISSION_ACK,
     MSG_ID_MISSION_CLEAR_ALL,
     MSG_ID_MISSION_COUNT,
@@ -75,12 +83,6 @@ __all__ = [
     "mission_opaque_id",
 ]
 
-_ACCEPTED = 0
-_UNSUPPORTED = 3
-_NO_SPACE = 4
-_INVALID_SEQUENCE = 13
-_DENIED = 14
-_OPERATION_CANCELLED = 15
 _MISSION_TYPE_ALL = 255
 _MISSION_STATE_NO_MISSION = 1
 _MISSION_STATE_NOT_STARTED = 2
@@ -145,7 +147,7 @@ _S = ServerState
 _E = ServerEvent
 
 #: The whole server state machine, ``{(state, event): (next_state, action)}``.
-SERVER_TRANSITIONS: Mapping[tuple[ServerState, ServerEvent], tuple[ServerState, str]] = {
+SERVER_TRANSITIONS: TransitionTable = {
     (_S.IDLE, _E.COUNT_START): (_S.RECEIVING, "begin_upload"),
     (_S.IDLE, _E.COUNT_EMPTY): (_S.IDLE, "accept_empty"),
     (_S.IDLE, _E.COUNT_REFUSED): (_S.IDLE, "refuse_count"),
@@ -201,7 +203,7 @@ def mission_opaque_id(mission_type: int, items: Sequence[MissionItemInt]) -> int
     return crc or 1
 
 
-class MissionServer:
+class MissionServer(TableMachine):
     """Mission lists of one vehicle and the protocol that serves them.
 
     Parameters
@@ -232,6 +234,11 @@ class MissionServer:
     >>> server.mission(0)
     ()
     """
+
+    TRANSITIONS: ClassVar[TransitionTable] = SERVER_TRANSITIONS
+    STATES: ClassVar[type[Enum]] = ServerState
+    EVENTS: ClassVar[type[Enum]] = ServerEvent
+    _state: ServerState
 
     def __init__(
         self,
@@ -278,7 +285,7 @@ class MissionServer:
         self._last_accept: tuple[tuple[int, int], int, int] | None = None
         # Scratch values set by classification for the action.
         self._src: tuple[int, int] = (0, 0)
-        self._nack = _ACCEPTED
+        self._nack = MAV_MISSION_ACCEPTED
         self._item: MissionItemInt | None = None
 
     # ----------------------------------------------------------- inspection
@@ -336,14 +343,6 @@ class MissionServer:
             return []
         return self._fire(event, now, msg)
 
-    def on_timer(self, now: float) -> list[MavMessage]:
-        """Call when ``now >= next_deadline()``; earlier calls do nothing."""
-        deadline = self.next_deadline()
-        if deadline is None or now < deadline:
-            return []
-        event = ServerEvent.TIMER_EXHAUSTED if self._sends > self.config.retries else ServerEvent.TIMER_RETRY
-        return self._fire(event, now, None)
-
     # -------------------------------------------------------- classification
     def _for_me(self, msg: MavMessage) -> bool:
         system = int_field(msg, "target_system")
@@ -386,15 +385,15 @@ class MissionServer:
             return None
         if self._state is ServerState.RECEIVING:
             if src != self._partner or mission_type != self._rx_type:
-                self._nack = _DENIED
+                self._nack = MAV_MISSION_DENIED
                 return ServerEvent.COUNT_BUSY
             # Same GCS again (it missed our request, or restarted): start over
             # from item 0, as ArduPilot does.
         if mission_type not in self.supported_types:
-            self._nack = _UNSUPPORTED
+            self._nack = MAV_MISSION_UNSUPPORTED
             return ServerEvent.COUNT_REFUSED
         if (self.no_space_until is not None and now < self.no_space_until) or count > self.max_items:
-            self._nack = _NO_SPACE
+            self._nack = MAV_MISSION_NO_SPACE
             return ServerEvent.COUNT_REFUSED
         return ServerEvent.COUNT_EMPTY if count == 0 else ServerEvent.COUNT_START
 
@@ -412,23 +411,13 @@ class MissionServer:
         return ServerEvent.ITEM_FINAL if item.seq == self._rx_count - 1 else ServerEvent.ITEM_NEXT
 
     # --------------------------------------------------------------- actions
-    def _fire(self, event: ServerEvent, now: float, msg: MavMessage | None) -> list[MavMessage]:
-        entry = SERVER_TRANSITIONS.get((self._state, event))
-        if entry is None:
-            return []
-        self._state, action = entry
-        handler: Callable[[float, MavMessage | None], list[MavMessage]] = getattr(self, "_act_" + action)
-        return handler(now, msg)
-
     def _reply_ack(self, code: int, mission_type: int, opaque_id: int = 0) -> MavMessage:
         return mission_ack(self._src[0], self._src[1], code, mission_type, opaque_id)
 
     def _request(self, now: float) -> list[MavMessage]:
-        self._sends += 1
-        self._deadline = now + self.config.item_timeout_s
         build = mission_request if self.use_legacy_request else mission_request_int
-        seq = len(self._rx_items)
-        return [build(self._partner[0], self._partner[1], seq, self._rx_type)]
+        request = build(self._partner[0], self._partner[1], len(self._rx_items), self._rx_type)
+        return self._send_counted(now, self.config.item_timeout_s, request)
 
     def _commit(
         self, mission_type: int, items: tuple[MissionItemInt, ...], now: float, partner: tuple[int, int]
@@ -461,14 +450,14 @@ class MissionServer:
         mission_type = int_field(msg, "mission_type") or 0
         opaque = self._commit(mission_type, (), now, self._src)
         self._deadline = None
-        return [self._reply_ack(_ACCEPTED, mission_type, opaque)]
+        return [self._reply_ack(MAV_MISSION_ACCEPTED, mission_type, opaque)]
 
     def _act_refuse_count(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         self._deadline = None
         return [self._reply_ack(self._nack, int_field(msg, "mission_type") or 0)]
 
     def _act_deny(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
-        return [self._reply_ack(_DENIED, int_field(msg, "mission_type") or 0)]
+        return [self._reply_ack(MAV_MISSION_DENIED, int_field(msg, "mission_type") or 0)]
 
     def _act_request_again(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         return self._request(now)
@@ -487,11 +476,11 @@ class MissionServer:
         self._deadline = None
         opaque = self._commit(self._rx_type, items, now, self._partner)
         self._last_accept = (self._partner, self._rx_type, len(items) - 1)
-        return [mission_ack(self._partner[0], self._partner[1], _ACCEPTED, self._rx_type, opaque)]
+        return [mission_ack(self._partner[0], self._partner[1], MAV_MISSION_ACCEPTED, self._rx_type, opaque)]
 
     def _act_resend_accept(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         mission_type = int_field(msg, "mission_type") or 0
-        return [self._reply_ack(_ACCEPTED, mission_type, self.opaque_id(mission_type))]
+        return [self._reply_ack(MAV_MISSION_ACCEPTED, mission_type, self.opaque_id(mission_type))]
 
     def _act_abort(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         self._rx_items = []
@@ -501,12 +490,12 @@ class MissionServer:
     def _act_give_up(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         self._rx_items = []
         self._deadline = None
-        return [mission_ack(self._partner[0], self._partner[1], _OPERATION_CANCELLED, self._rx_type)]
+        return [mission_ack(self._partner[0], self._partner[1], MAV_MISSION_OPERATION_CANCELLED, self._rx_type)]
 
     def _act_send_count(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         mission_type = int_field(msg, "mission_type") or 0
         if mission_type not in self.supported_types:
-            return [self._reply_ack(_UNSUPPORTED, mission_type)]
+            return [self._reply_ack(MAV_MISSION_UNSUPPORTED, mission_type)]
         items = self._lists[mission_type]
         return [mission_count(self._src[0], self._src[1], len(items), mission_type, self._ids[mission_type])]
 
@@ -514,10 +503,10 @@ class MissionServer:
         mission_type = int_field(msg, "mission_type") or 0
         seq = int_field(msg, "seq")
         if mission_type not in self.supported_types:
-            return [self._reply_ack(_UNSUPPORTED, mission_type)]
+            return [self._reply_ack(MAV_MISSION_UNSUPPORTED, mission_type)]
         items = self._lists[mission_type]
         if seq is None or not 0 <= seq < len(items):
-            return [self._reply_ack(_INVALID_SEQUENCE, mission_type)]
+            return [self._reply_ack(MAV_MISSION_INVALID_SEQUENCE, mission_type)]
         if msg_id(msg) == MSG_ID_MISSION_REQUEST:
             return [item_to_legacy_message(items[seq], self._src[0], self._src[1])]
         return [item_to_message(items[seq], self._src[0], self._src[1])]
@@ -525,12 +514,12 @@ class MissionServer:
     def _act_clear(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         mission_type = int_field(msg, "mission_type") or 0
         if mission_type != _MISSION_TYPE_ALL and mission_type not in self.supported_types:
-            return [self._reply_ack(_UNSUPPORTED, mission_type)]
+            return [self._reply_ack(MAV_MISSION_UNSUPPORTED, mission_type)]
         targets = sorted(self.supported_types) if mission_type == _MISSION_TYPE_ALL else [mission_type]
         for t in targets:
             self._commit(t, (), now, self._src)
         self._last_accept = None
-        return [self._reply_ack(_ACCEPTED, mission_type)]
+        return [self._reply_ack(MAV_MISSION_ACCEPTED, mission_type)]
 
     def _act_set_current(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         seq = int_field(msg, "seq")

@@ -35,29 +35,26 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from enum import Enum
-from typing import ClassVar
+from typing import ClassVar, Unpack
 
-from gcs.protocol.base import Operation, ProgressCallback, TransitionTable
-from gcs.protocol.items import MissionItemInt, MissionType
+from gcs.protocol.base import Operation, OperationOptions, TransitionTable
+from gcs.protocol.items import MissionItemInt
 from gcs.protocol.messages import (
+    MAV_MISSION_INVALID_SEQUENCE,
     MSG_ID_MISSION_ACK,
     MSG_ID_MISSION_REQUEST,
     MSG_ID_MISSION_REQUEST_INT,
     MavMessage,
     int_field,
     item_to_message,
-    mission_ack,
     mission_count,
     msg_id,
     opaque_id_of,
 )
-from gcs.protocol.result import Result, TransferConfig, result_from_mav_result
+from gcs.protocol.result import Result
 from gcs.protocol.validate import ItemProblem, check_items
 
 __all__ = ["UPLOAD_TRANSITIONS", "MissionUpload", "UploadEvent", "UploadState"]
-
-_MAV_MISSION_ACCEPTED = 0
-_MAV_MISSION_INVALID_SEQUENCE = 13
 
 
 class UploadState(Enum):
@@ -102,7 +99,7 @@ UPLOAD_TRANSITIONS: TransitionTable = {
     (_S.SEND_COUNT, _E.ACK_COMPLETE): (_S.DONE, "succeed"),
     (_S.SEND_COUNT, _E.ACK_EARLY): (_S.DONE, "ack_too_early"),
     (_S.SEND_COUNT, _E.ACK_ERROR): (_S.DONE, "fail_from_ack"),
-    (_S.SEND_COUNT, _E.TIMER_RETRY): (_S.SEND_COUNT, "resend_count"),
+    (_S.SEND_COUNT, _E.TIMER_RETRY): (_S.SEND_COUNT, "send_count"),
     (_S.SEND_COUNT, _E.TIMER_EXHAUSTED): (_S.DONE, "time_out"),
     (_S.SEND_COUNT, _E.CANCEL): (_S.DONE, "send_cancel"),
     (_S.SEND_ITEMS, _E.REQUEST_ITEM): (_S.SEND_ITEMS, "send_item"),
@@ -151,36 +148,14 @@ class MissionUpload(Operation):
     """
 
     TRANSITIONS: ClassVar[TransitionTable] = UPLOAD_TRANSITIONS
-    INITIAL_STATE: ClassVar[Enum] = UploadState.IDLE
-    DONE_STATE: ClassVar[Enum] = UploadState.DONE
-    EVENT_START: ClassVar[Enum] = UploadEvent.START
-    EVENT_CANCEL: ClassVar[Enum] = UploadEvent.CANCEL
+    STATES: ClassVar[type[Enum]] = UploadState
+    EVENTS: ClassVar[type[Enum]] = UploadEvent
 
-    def __init__(
-        self,
-        items: Sequence[MissionItemInt],
-        *,
-        target_system: int,
-        target_component: int,
-        mission_type: int = MissionType.MISSION,
-        config: TransferConfig | None = None,
-        own_system: int | None = None,
-        own_component: int | None = None,
-        on_progress: ProgressCallback | None = None,
-    ) -> None:
-        super().__init__(
-            target_system=target_system,
-            target_component=target_component,
-            mission_type=mission_type,
-            config=config,
-            own_system=own_system,
-            own_component=own_component,
-            on_progress=on_progress,
-        )
+    def __init__(self, items: Sequence[MissionItemInt], **options: Unpack[OperationOptions]) -> None:
+        super().__init__(**options)
         self.items: tuple[MissionItemInt, ...] = tuple(items)
         self._problem: ItemProblem | None = None
         self._highest_sent = -1  # items 0..highest_sent have been sent at least once
-        self._count_sends = 0
         self._resends: dict[int, int] = {}  # seq -> times re-sent
         self._silent = 0  # expired deadlines since the last valid request
 
@@ -221,37 +196,25 @@ class MissionUpload(Operation):
                 return UploadEvent.REQUEST_EXHAUSTED
             return UploadEvent.REQUEST_FINAL_ITEM if seq == self.count - 1 else UploadEvent.REQUEST_ITEM
         if kind == MSG_ID_MISSION_ACK:
-            code = int_field(msg, "type")
-            if code is None:
-                return None
-            if code != _MAV_MISSION_ACCEPTED:
-                return UploadEvent.ACK_ERROR
-            return UploadEvent.ACK_COMPLETE if self.all_items_sent else UploadEvent.ACK_EARLY
+            complete = UploadEvent.ACK_COMPLETE if self.all_items_sent else UploadEvent.ACK_EARLY
+            return self._classify_ack(msg, complete)
         return None
 
     def _timer_event(self) -> Enum:
         if self._state is UploadState.SEND_COUNT:
-            exhausted = self._count_sends > self.config.retries
-        else:
-            exhausted = self._silent >= self.config.retries
+            return super()._timer_event()  # counts MISSION_COUNT sends
+        exhausted = self._silent >= self.config.retries
         return UploadEvent.TIMER_EXHAUSTED if exhausted else UploadEvent.TIMER_RETRY
 
     # ------------------------------------------------------------- actions
-    def _count_message(self) -> MavMessage:
-        self._count_sends += 1
-        return mission_count(self.target_system, self.target_component, self.count, self.mission_type)
-
     def _act_refuse(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         assert self._problem is not None
-        self._finish(self._problem.result, self._problem.message, items=self.items)
+        self._finish(self._problem.result, self._problem.message)
         return []
 
     def _act_send_count(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
-        self._arm(now, self.config.timeout_s)
-        return [self._count_message()]
-
-    def _act_resend_count(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
-        return self._act_send_count(now, msg)
+        count = mission_count(self.target_system, self.target_component, self.count, self.mission_type)
+        return self._send_counted(now, self.config.timeout_s, count)
 
     def _act_send_item(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         seq = int_field(msg, "seq")
@@ -275,35 +238,15 @@ class MissionUpload(Operation):
         return []
 
     def _act_succeed(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
-        self._finish(Result.SUCCESS, items=self.items, opaque_id=opaque_id_of(msg))
+        self._finish(Result.SUCCESS, opaque_id=opaque_id_of(msg))
         return []
 
     def _act_ack_too_early(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
-        self._finish(
-            Result.PROTOCOL_ERROR,
-            f"MISSION_ACK(ACCEPTED) after {self._highest_sent + 1} of {self.count} items",
-            items=self.items,
-            opaque_id=opaque_id_of(msg),
-        )
-        return []
-
-    def _act_fail_from_ack(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
-        code = int_field(msg, "type")
-        assert code is not None
-        self._finish(
-            result_from_mav_result(code), f"vehicle answered MISSION_ACK type {code}", items=self.items
-        )
+        sent = f"after {self._highest_sent + 1} of {self.count} items"
+        self._finish(Result.PROTOCOL_ERROR, f"MISSION_ACK(ACCEPTED) {sent}", opaque_id=opaque_id_of(msg))
         return []
 
     def _act_reject_sequence(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         seq = int_field(msg, "seq")
-        self._finish(
-            Result.PROTOCOL_ERROR,
-            f"vehicle requested item {seq} of a {self.count}-item mission",
-            items=self.items,
-        )
-        return [
-            mission_ack(
-                self.target_system, self.target_component, _MAV_MISSION_INVALID_SEQUENCE, self.mission_type
-            )
-        ]
+        self._finish(Result.PROTOCOL_ERROR, f"vehicle requested item {seq} of a {self.count}-item mission")
+        return [self._ack(MAV_MISSION_INVALID_SEQUENCE)]
