@@ -50,13 +50,22 @@ Item conventions (ArduPilot)
   x = y = z = 0.
 * The mission ends with ``MAV_CMD_NAV_LOITER_UNLIM`` at the last point
   (param3 = loiter radius, positive clockwise; 0 = autopilot default).
-* ``current`` is 0 on every item: ArduPilot ignores it on upload and the
-  active item is set with MISSION_SET_CURRENT instead.
+* ``current`` is 1 on the home item (seq 0) and 0 on every other item, so
+  every mission has exactly one current item.  MAVSDK (4.x ``MissionRaw``)
+  refuses to upload a list whose ``current`` fields do not sum to exactly 1
+  (``CURRENT_INVALID``, checked before it sends anything), and QGroundControl
+  uploads the same way (it flags the first item it sends, which for
+  ArduPilot is home).  ArduPilot ignores ``current`` 0/1 on upload (the
+  active item is set with MISSION_SET_CURRENT; 2 and 3 outside an upload mean
+  a guided "go to" or an altitude change) and on download reports
+  ``current = 1`` on the item it is flying.
 * ``seq`` equals the list index.
 
 Fence items are ``MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION`` (the search
 area) and ``..._EXCLUSION`` (each grown obstacle) in ``MAV_FRAME_GLOBAL``,
-param1 = vertex count of the polygon, mission type FENCE.
+param1 = vertex count of the polygon, mission type FENCE.  The first fence
+item has ``current = 1`` (MAVSDK applies the same check to geofence
+uploads; ArduPilot ignores the field).
 """
 
 from __future__ import annotations
@@ -97,6 +106,7 @@ __all__ = [
     "build_vehicle_mission",
     "fence_from_plan",
     "from_file_frame",
+    "home_item",
     "is_global_frame",
     "last_commanded_speed",
     "missions_from_plan",
@@ -505,6 +515,28 @@ def build_segment_items(
     return items
 
 
+def home_item(lat_e7: int, lon_e7: int, alt_m: float) -> MissionItemInt:
+    """The home item (seq 0): ``NAV_WAYPOINT`` in ``MAV_FRAME_GLOBAL``, altitude AMSL, ``current = 1``.
+
+    It is the mission's one current item (see the module docstring).
+
+    Examples
+    --------
+    >>> home = home_item(-353632620, 1491652370, 584.0)
+    >>> (home.seq, home.command, home.frame, home.current, home.z)
+    (0, 16, 0, 1, 584.0)
+    """
+    return MissionItemInt(
+        seq=0,
+        frame=MAV_FRAME_GLOBAL,
+        command=MAV_CMD_NAV_WAYPOINT,
+        current=1,
+        x=int(lat_e7),
+        y=int(lon_e7),
+        z=float(alt_m),
+    )
+
+
 def _change_speed(seq: int, speed_m_s: float) -> MissionItemInt:
     return MissionItemInt(
         seq=seq,
@@ -563,7 +595,8 @@ def build_vehicle_mission(
     Returns
     -------
     list of MissionItemInt
-        Items with ``seq`` equal to their index; seq 0 is home.
+        Items with ``seq`` equal to their index; seq 0 is home, the one item
+        with ``current = 1``.
 
     Examples
     --------
@@ -587,16 +620,7 @@ def build_vehicle_mission(
     lat_e7, lon_e7 = _lat_lon_e7(
         frame, [home_xy[0], arr[0, 1], arr[-1, 1]], [home_xy[1], arr[0, 2], arr[-1, 2]]
     )
-    items: list[MissionItemInt] = [
-        MissionItemInt(
-            seq=0,
-            frame=MAV_FRAME_GLOBAL,
-            command=MAV_CMD_NAV_WAYPOINT,
-            x=int(lat_e7[0]),
-            y=int(lon_e7[0]),
-            z=float(frame.origin.alt_m),
-        )
-    ]
+    items: list[MissionItemInt] = [home_item(int(lat_e7[0]), int(lon_e7[0]), float(frame.origin.alt_m))]
     if include_takeoff:
         items.append(
             MissionItemInt(
@@ -670,8 +694,9 @@ def build_fence(
     Returns
     -------
     list of MissionItemInt
-        ``mission_type = FENCE``, frame ``MAV_FRAME_GLOBAL``, seq = index;
-        each vertex item carries the vertex count of its polygon in param1.
+        ``mission_type = FENCE``, frame ``MAV_FRAME_GLOBAL``, seq = index,
+        ``current = 1`` on the first item only; each vertex item carries the
+        vertex count of its polygon in param1.
 
     Examples
     --------
@@ -711,6 +736,7 @@ def build_fence(
                     seq=k,
                     frame=MAV_FRAME_GLOBAL,
                     command=command,
+                    current=int(k == 0),
                     param1=float(count),
                     x=int(lat_e7[k]),
                     y=int(lon_e7[k]),

@@ -17,22 +17,31 @@ error), they are never skipped.
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
+import json
 import math
-from collections.abc import AsyncIterator, Awaitable, Callable, Sequence
+from collections.abc import AsyncIterator, Sequence
 from dataclasses import fields, replace
-from typing import Any, cast
+from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pytest
 from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
 from mavsdk.plugins.mission_raw import MissionRawError, MissionRawResult
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+from test_link import run, stop_fleet
 
+from gcs.geodesy import LocalFrame
 from gcs.link import MavLink
 from gcs.mavsdk_bridge import from_mavsdk, mavsdk_vehicle, to_mavsdk
-from gcs.protocol import MissionItemInt, Result, quantize_item
+from gcs.mission_build import MissionOptions, fence_from_plan, missions_from_plan
+from gcs.mission_cli import DEFAULT_ORIGIN
+from gcs.plan_io import plan_to_dict
+from gcs.protocol import MissionItemInt, MissionType, Result, quantize_item
+from gcs.scenario_io import parse_scenario
 from gcs.transfer import download, upload
+from planner.search import plan_mission
 from sitl_stub.server import SitlFleet, SitlOptions
 
 pytestmark = pytest.mark.timeout(60)
@@ -42,13 +51,10 @@ _LON0_E7 = 1491652370
 _HOME_ALT_M = 584.3
 _FRAME_REL = mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 _DISCOVERY_TIMEOUT_S = 10.0
+SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
 
 
 # --------------------------------------------------------------------------- helpers
-
-
-def run(coro: Callable[[], Awaitable[None]]) -> None:
-    asyncio.run(cast(Any, coro()))
 
 
 def mission_30(variant: int = 0) -> list[MissionItemInt]:
@@ -115,21 +121,6 @@ def quantized(items: Sequence[MissionItemInt]) -> list[MissionItemInt]:
     return [quantize_item(it) for it in items]
 
 
-async def stop_fleet(fleet: SitlFleet) -> None:
-    """``fleet.stop()``, re-sending the cancel until the task ends.
-
-    On Python 3.11 ``asyncio.wait_for`` (used in ``SitlFleet._run``) can swallow a
-    cancel that arrives while its wake event is being set (see ``tests/test_link.py``).
-    """
-    task = fleet._task  # noqa: SLF001 (work-around, see docstring)
-    stopping = asyncio.ensure_future(fleet.stop())
-    while not stopping.done():
-        await asyncio.sleep(0.05)
-        if task is not None and not task.done():
-            task.cancel()
-    await stopping
-
-
 @contextlib.asynccontextmanager
 async def one_vehicle() -> AsyncIterator[SitlFleet]:
     fleet = SitlFleet(1, base_port=0, options=SitlOptions(seed=1))
@@ -153,6 +144,16 @@ async def our_link(port: int) -> AsyncIterator[MavLink]:
     async with MavLink(f"udp:127.0.0.1:{port}", name="vehicle-1") as link:
         await link.wait_heartbeat(5.0)
         yield link
+
+
+@pytest.fixture(scope="module")
+def real_plan() -> dict[str, Any]:
+    """plan.json content planned for scenario 2 (obstacles): 2 segments of ACO_R, 3 iterations, seed 1."""
+    raw = json.loads((SCENARIO_DIR / "scenario-2.json").read_text())
+    raw["stop"] = {"mode": "segments", "segments": 2}
+    raw["acor"]["iterations"] = 3
+    scenario = parse_scenario(raw, base_dir=SCENARIO_DIR, source="scenario-2 (2 segments)")
+    return plan_to_dict(plan_mission(scenario, "acor", np.random.default_rng(1), seed=1))
 
 
 # --------------------------------------------------------------------------- tests
@@ -213,9 +214,9 @@ def test_mission_uploaded_by_mavsdk_reads_back_identically_in_mavsdk_and_in_our_
 def test_mavsdk_refuses_a_mission_without_exactly_one_current_item_and_the_stub_keeps_the_old_one() -> None:
     """MAVSDK 4.1 checks ``current`` itself (CURRENT_INVALID) before sending anything.
 
-    Our mission builder writes ``current = 0`` on every item (ArduPilot ignores it), so
-    a mission from :mod:`gcs.mission_build` must get ``current = 1`` on item 0 before
-    MAVSDK will upload it.
+    The ``current`` fields must sum to exactly 1; that is why :mod:`gcs.mission_build`
+    puts ``current = 1`` on the home item (and on the first fence item), see the test
+    with a real plan below.
     """
     first = mission_30()
     no_current = [replace(it, current=0) for it in mission_30(variant=3)]
@@ -230,5 +231,42 @@ def test_mavsdk_refuses_a_mission_without_exactly_one_current_item_and_the_stub_
                         await mission_raw.upload_mission(to_mavsdk(bad))
                     assert info.value.result == MissionRawResult.CURRENT_INVALID
             assert differences(quantized(first), fleet.endpoints[0].mission_server.mission()) == []
+
+    run(main)
+
+
+def test_mission_and_fence_built_from_a_real_plan_are_uploaded_by_mavsdk_as_is_and_downloaded_identically(
+    real_plan: dict[str, Any],
+) -> None:
+    """MAVSDK takes ``gcs.mission_build``'s lists unchanged (one ``current`` item each, the first).
+
+    The stub stores them field by field, still starts the mission at seq 1 (the home's
+    ``current = 1`` does not make it fly home), and our download returns exactly what
+    was built (float32-rounded), ``current`` included.
+    """
+    frame = LocalFrame(DEFAULT_ORIGIN)
+    mission = missions_from_plan(real_plan, frame, MissionOptions())["follower_1"]
+    fence = fence_from_plan(real_plan, frame)
+    assert len(mission) > 30 and len(fence) > 30  # a real mission, and the obstacles' exclusion polygons
+
+    async def main() -> None:
+        async with one_vehicle() as fleet:
+            async with mavsdk_mission_raw(fleet.ports[0]) as mission_raw:
+                await mission_raw.upload_mission(to_mavsdk(mission))  # raises MissionRawError if refused
+                await mission_raw.upload_geofence(to_mavsdk(fence))
+            endpoint = fleet.endpoints[0]
+            assert differences(quantized(mission), endpoint.mission_server.mission()) == []
+            assert differences(quantized(fence), endpoint.mission_server.mission(MissionType.FENCE)) == []
+            assert len(endpoint.sim.mission) == len(mission) and endpoint.sim.current_seq == 1
+            async with our_link(fleet.ports[0]) as link:
+                report = await link.wait_for(lambda m: m.get_type() == "MISSION_CURRENT", timeout_s=5.0)
+                ours = await download(link, timeout_s=20.0)
+                ours_fence = await download(link, mission_type=MissionType.FENCE, timeout_s=20.0)
+        assert report.seq == 1
+        assert ours.result is Result.SUCCESS, ours.detail
+        assert ours_fence.result is Result.SUCCESS, ours_fence.detail
+        assert differences(quantized(mission), list(ours.items)) == []
+        assert differences(quantized(fence), list(ours_fence.items)) == []
+        assert [it.current for it in ours.items] == [1] + [0] * (len(mission) - 1)
 
     run(main)

@@ -113,7 +113,7 @@ def test_mission_starts_with_home_then_takeoff_and_ends_with_loiter(synthetic_mi
     samples, items = synthetic_mission
     assert [it.seq for it in items] == list(range(len(items)))
     home, takeoff, last = items[0], items[1], items[-1]
-    assert (home.command, home.frame, home.current) == (MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL, 0)
+    assert (home.command, home.frame, home.current) == (MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL, 1)
     assert home.z == pytest.approx(488.0)
     assert takeoff.command == MAV_CMD_NAV_TAKEOFF
     assert takeoff.param1 == pytest.approx(15.0)
@@ -122,7 +122,7 @@ def test_mission_starts_with_home_then_takeoff_and_ends_with_loiter(synthetic_mi
     assert last.command == MAV_CMD_NAV_LOITER_UNLIM
     np.testing.assert_allclose(local_xy([home, takeoff])[0], samples[0, 1:3], atol=0.02)
     np.testing.assert_allclose(local_xy([last])[0], samples[-1, 1:3], atol=0.02)
-    assert all(it.current == 0 for it in items)
+    assert [it.current for it in items] == [1] + [0] * (len(items) - 1)  # exactly one current item: home
     assert all(it.mission_type == MissionType.MISSION for it in items)
 
 
@@ -342,6 +342,37 @@ def test_mission_for_a_later_segment_keeps_home_and_slices_the_trajectory() -> N
     assert first[1].command == MAV_CMD_NAV_TAKEOFF
     both = build_mission_for_segments(plan, "leader", [0, 1], FRAME, OPTS)
     assert both == missions_from_plan(plan, FRAME, OPTS)["leader"]
+
+
+def _mavsdk_upload_problem(items: list[MissionItemInt]) -> str | None:
+    """MAVSDK 4.x's checks before an upload (``UploadWorkItem::start``), or None when it would send the list."""
+    if not items:
+        return "no items"
+    if [it.seq for it in items] != list(range(len(items))):
+        return "seq is not the list index"
+    if sum(it.current for it in items) != 1:
+        return f"current sums to {sum(it.current for it in items)}, expected exactly 1"
+    if len({it.mission_type for it in items}) != 1:
+        return "mixed mission types"
+    return None
+
+
+def test_every_built_mission_and_fence_has_exactly_one_current_item_the_first() -> None:
+    plan = make_plan()
+    samples = make_trajectory([(10.0, 0.0, 20.0)])
+    built = [
+        *missions_from_plan(plan, FRAME, OPTS).values(),
+        build_mission_for_segments(plan, "follower_1", [1], FRAME, OPTS),  # no takeoff
+        build_mission_for_segments(plan, "leader", [1], FRAME, OPTS, final_loiter=False, last_commanded_speed_m_s=20.0),
+        build_vehicle_mission(samples, FRAME, OPTS, include_takeoff=False, final_loiter=False),
+        fence_from_plan(plan, FRAME),
+        build_fence(100.0, 100.0, [], FRAME),
+    ]
+    for items in built:
+        assert _mavsdk_upload_problem(items) is None
+        assert [it.current for it in items] == [1] + [0] * (len(items) - 1)
+    # the stretch builder makes items to append after a home: none of them is current
+    assert all(it.current == 0 for it in build_segment_items(samples, FRAME, OPTS, start_seq=1))
 
 
 @pytest.mark.parametrize(
