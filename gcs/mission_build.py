@@ -577,12 +577,9 @@ def build_vehicle_mission(
 
     Parameters
     ----------
-    samples : array_like, shape (n, 5)
-        ``[t_s, x_m, y_m, heading_rad, speed_m_s]`` rows sorted by time.
-    frame : LocalFrame
-        Local frame of the samples.
-    opts : MissionOptions
-        Placement options.
+    samples, frame, opts
+        The trajectory table, its local frame and the placement options, as
+        for :func:`build_segment_items`.
     home_m : (float, float) or None
         Home position ``(x_m, y_m)``; ``None`` uses the first sample.
     include_takeoff : bool
