@@ -49,18 +49,16 @@ def _blocked(x: float, y: float, raster: Any, res: float, width: float, height: 
 
 @numba.njit(cache=True)  # type: ignore[untyped-decorator,unused-ignore]
 def check_step(
-    lx: float, ly: float, heading: float, f0x: float, f0y: float, f1x: float, f1y: float, checked: bool,
+    lx: float, ly: float, ch: float, sh: float, f0x: float, f0y: float, f1x: float, f1y: float, checked: bool,
     raster: Any, res: float, width: float, height: float, d: float, dtol: float, azlo: float, azhi: float,
     minsep: float, rs: float,
 ) -> tuple[bool, float]:
     """One time step of the formation (numba): ``(violated, Bandwidth'_1 + Bandwidth'_2)``.
 
-    The constraints are only tested when ``checked``; the swath is always
-    measured.  Shared by :func:`check_candidates` and the fused evaluation
-    (:mod:`planner.rollout`).
+    ``ch, sh``: cosine and sine of the leader's heading.  The constraints are
+    only tested when ``checked``; the swath is always measured.  Shared by
+    :func:`check_candidates` and the fused evaluation (:mod:`planner.rollout`).
     """
-    ch = math.cos(heading)
-    sh = math.sin(heading)
     bad = checked and _blocked(lx, ly, raster, res, width, height)
     bw = 0.0
     for f in range(2):
@@ -104,7 +102,8 @@ def _check_kernel(
         steps = max(min(check_count[c], nt), min(cost_count[c], nt))
         for t in range(steps):
             step_bad, step_bw = check_step(
-                leader[c, t, 0], leader[c, t, 1], leader[c, t, 2], followers[c, 0, t, 0], followers[c, 0, t, 1],
+                leader[c, t, 0], leader[c, t, 1], math.cos(leader[c, t, 2]), math.sin(leader[c, t, 2]),
+                followers[c, 0, t, 0], followers[c, 0, t, 1],
                 followers[c, 1, t, 0], followers[c, 1, t, 1], t < check_count[c] and not bad[c],
                 raster, res, width, height, d, dtol, azlo, azhi, minsep, rs,
             )

@@ -50,14 +50,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
 from planner.belief import BeliefGrid
 from planner.constraints import ConstraintLimits, check_candidates
 from planner.cost import expected_detection_time
-from planner.dubins import DubinsPaths, pose_at, shortest_paths
+from planner.dubins import DubinsPaths, pose_at
+from planner.dubins_numba import shortest_paths_numba
 from planner.formation import (
     FollowerModel,
     azimuth_schedule_rad,
@@ -196,6 +199,28 @@ class SegmentTrajectories:
     def positions_m(self) -> FloatArray:
         """All three vehicles' positions, ``(n, 3, T, 2)`` (leader first)."""
         return np.concatenate([self.leader[:, None, :, :2], self.followers[..., :2]], axis=1)
+
+
+@numba.njit(cache=True)  # type: ignore[untyped-decorator,unused-ignore]
+def _mean_distance_kernel(points: Any, cell_xy: Any, cell_b: Any) -> Any:
+    n, m = points.shape[0], cell_xy.shape[0]
+    out = np.empty(n)
+    total = 0.0
+    for i in range(m):
+        total += cell_b[i]
+    for k in range(n):
+        acc = 0.0
+        for i in range(m):
+            dx = points[k, 0] - cell_xy[i, 0]
+            dy = points[k, 1] - cell_xy[i, 1]
+            acc += cell_b[i] * math.sqrt(dx * dx + dy * dy)
+        out[k] = acc / total
+    return out
+
+
+def _mean_distance(points_m: FloatArray, cell_xy_m: FloatArray, cell_b: FloatArray) -> FloatArray:
+    """Belief-weighted mean straight distance from each point ``(n, 2)`` to the cells ``(m, 2)``."""
+    return np.asarray(_mean_distance_kernel(points_m, cell_xy_m, cell_b), dtype=np.float64)
 
 
 class SegmentProblem:
@@ -368,7 +393,7 @@ class SegmentProblem:
         goal[:, 2] = x[:, 1] + x[:, 2]
         psi_for_radius = np.maximum(x[:, 3], st.azimuth_deg)
         radius = leader_turn_radius_m(ctx.rmin_m, ctx.distance_m, psi_for_radius)
-        paths = shortest_paths(np.broadcast_to(lead, (n, 3)), goal, radius)
+        paths = shortest_paths_numba(lead, goal, radius)
         step = ctx.speed_m_s * ctx.dt_s
         count = (np.floor(paths.total_length_m / step + 1e-9).astype(np.int64) + 1)
         return paths, count
@@ -559,8 +584,7 @@ class SegmentProblem:
         if ell > 0:
             heading = end_pose[:, 2]
             end = end + ell * np.stack([np.cos(heading), np.sin(heading)], axis=1)
-        d = np.hypot(end[:, None, 0] - self._cell_xy[None, :, 0], end[:, None, 1] - self._cell_xy[None, :, 1])
-        mean_d = (d * self._cell_b).sum(axis=1) / self._cell_b.sum() + ell
+        mean_d = _mean_distance(np.ascontiguousarray(end), self._cell_xy, self._cell_b) + ell
         if geo is not None:
             far = np.hypot(*(end - self.state.leader[:2]).T).max(initial=0.0) > self.reach_m
             if far:  # e.g. a lawnmower lane: the skipped sources would be wrong out there

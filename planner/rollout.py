@@ -81,11 +81,14 @@ def _wrap(a: float) -> float:
 
 @numba.njit(cache=True)  # type: ignore[untyped-decorator,unused-ignore]
 def _fill(
-    lead: Any, slot: Any, az: Any, lo: int, hi: int, px: Any, py: Any, ph: Any, ps: Any, pk: Any,
+    lead: Any, trig: Any, slot: Any, az: Any, lo: int, hi: int, px: Any, py: Any, ph: Any, ps: Any, pk: Any,
     last: int, total_len: float, cnt: int, step: float, psi_from: float, psi_to: float, rate: float,
     dt: float, d: float,
 ) -> None:
-    """Leader pose, azimuth and both slots of steps ``lo .. hi - 1`` of one candidate."""
+    """Leader pose (and the cosine and sine of its heading), azimuth and both slots of steps ``lo .. hi - 1``."""
+    a_prev = math.nan
+    lx = 0.0
+    ly = 0.0
     for k in range(lo, hi):
         s = min(k, cnt - 1) * step
         s = min(max(s, 0.0), total_len)
@@ -104,8 +107,12 @@ def _fill(
         az[k] = a
         c = math.cos(h)
         sn = math.sin(h)
-        lx = -d * math.cos(a)
-        ly = d * math.sin(a)
+        trig[k, 0] = c
+        trig[k, 1] = sn
+        if a != a_prev:  # constant once the ramp is done
+            lx = -d * math.cos(a)
+            ly = d * math.sin(a)
+            a_prev = a
         slot[k, 0, 0] = x + c * lx - sn * 1.0 * ly
         slot[k, 0, 1] = y + sn * lx + c * 1.0 * ly
         slot[k, 1, 0] = x + c * lx - sn * -1.0 * ly
@@ -129,6 +136,7 @@ def _rollout_kernel(
     seen = np.zeros(rows * cols, dtype=np.bool_)
     touched = np.empty(rows * cols, dtype=np.int64)  # each point is marked once per candidate
     lead = np.empty((n_total, 3))
+    trig = np.empty((n_total, 2))
     slot = np.empty((n_total, 2, 2))
     az = np.empty(n_total)
     px = np.empty(3)
@@ -157,7 +165,7 @@ def _rollout_kernel(
         sim_count = min(cnt + n_esc, n_total)
         cost_count = min(cnt, horizon)
         filled = n_total if store else min(preview + 2, n_total)
-        _fill(lead, slot, az, 0, filled, px, py, ph, ps, pk, last, total_len, cnt, step, psi_from, psi_to[c],
+        _fill(lead, trig, slot, az, 0, filled, px, py, ph, ps, pk, last, total_len, cnt, step, psi_from, psi_to[c],
               rate, dt, d)
         for f in range(2):
             for q in range(4):
@@ -168,7 +176,7 @@ def _rollout_kernel(
         b = 0.0
         for t in range(sim_count):
             step_bad, step_bw = check_step(
-                lead[t, 0], lead[t, 1], lead[t, 2], fs[0, 0], fs[0, 1], fs[1, 0], fs[1, 1], not bad[c],
+                lead[t, 0], lead[t, 1], trig[t, 0], trig[t, 1], fs[0, 0], fs[0, 1], fs[1, 0], fs[1, 1], not bad[c],
                 raster, res, width, height, d, dtol, azlo, azhi, minsep, rs,
             )
             if step_bad:
@@ -195,7 +203,7 @@ def _rollout_kernel(
                 need = max(tp, t + 1) + 1  # steps that must be filled
                 if need > filled:
                     hi = min(need + 16, n_total)
-                    _fill(lead, slot, az, filled, hi, px, py, ph, ps, pk, last, total_len, cnt, step, psi_from,
+                    _fill(lead, trig, slot, az, filled, hi, px, py, ph, ps, pk, last, total_len, cnt, step, psi_from,
                           psi_to[c], rate, dt, d)
                     filled = hi
                 for f in range(2):

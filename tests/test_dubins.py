@@ -9,6 +9,7 @@ every candidate is checked by integrating its pieces before it may count.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -24,6 +25,10 @@ from planner.dubins import (
     shortest_paths,
     wrap_angle_rad,
 )
+from planner.dubins_numba import shortest_paths_numba
+
+Solver = Callable[..., DubinsPaths]
+SOLVERS = pytest.mark.parametrize("solve", [shortest_paths, shortest_paths_numba], ids=["numpy", "numba"])
 
 TWO_PI = 2.0 * math.pi
 Pose = tuple[float, float, float]
@@ -208,31 +213,35 @@ PROP = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCh
 # --------------------------------------------------------------------------------------
 
 
+@SOLVERS
 @pytest.mark.parametrize("r", [1.0, 7.5, 120.0])
-def test_goal_straight_ahead_same_heading_is_pure_straight_of_distance(r: float) -> None:
-    p = shortest_paths([0.0, 0.0, 0.0], [4.0 * r, 0.0, 0.0], r)
+def test_goal_straight_ahead_same_heading_is_pure_straight_of_distance(solve: Solver, r: float) -> None:
+    p = solve([0.0, 0.0, 0.0], [4.0 * r, 0.0, 0.0], r)
     assert p.lengths_m[0].tolist() == [0.0, 4.0 * r, 0.0]
     assert p.total_length_m[0] == 4.0 * r
 
 
-def test_goal_straight_ahead_along_oblique_heading_is_pure_straight() -> None:
+@SOLVERS
+def test_goal_straight_ahead_along_oblique_heading_is_pure_straight(solve: Solver) -> None:
     h = 1.234
     r = 30.0
-    p = shortest_paths([10.0, -5.0, h], [10.0 + 500.0 * math.cos(h), -5.0 + 500.0 * math.sin(h), h], r)
+    p = solve([10.0, -5.0, h], [10.0 + 500.0 * math.cos(h), -5.0 + 500.0 * math.sin(h), h], r)
     assert p.lengths_m[0, 0] == 0.0 and p.lengths_m[0, 2] == 0.0
     assert p.lengths_m[0, 1] == pytest.approx(500.0, abs=1e-9)
 
 
+@SOLVERS
 @pytest.mark.parametrize("r", [1.0, 25.0])
-def test_half_circle_left_to_reversed_heading_is_lsl_of_pi_r(r: float) -> None:
-    p = shortest_paths([0.0, 0.0, 0.0], [0.0, 2.0 * r, math.pi], r)
+def test_half_circle_left_to_reversed_heading_is_lsl_of_pi_r(solve: Solver, r: float) -> None:
+    p = solve([0.0, 0.0, 0.0], [0.0, 2.0 * r, math.pi], r)
     assert WORDS[int(p.word[0])] == "LSL"
     assert p.lengths_m[0, 0] == pytest.approx(math.pi * r, rel=1e-12)
     assert p.lengths_m[0, 1] == 0.0 and p.lengths_m[0, 2] == 0.0
 
 
-def test_half_circle_right_to_reversed_heading_is_rsr_of_pi_r() -> None:
-    p = shortest_paths([0.0, 0.0, 0.0], [0.0, -20.0, math.pi], 10.0)
+@SOLVERS
+def test_half_circle_right_to_reversed_heading_is_rsr_of_pi_r(solve: Solver) -> None:
+    p = solve([0.0, 0.0, 0.0], [0.0, -20.0, math.pi], 10.0)
     assert p.total_length_m[0] == pytest.approx(10.0 * math.pi, rel=1e-12)
     # Ties between words describing the same curve are allowed (e.g. LSR with empty L, S):
     # every non-empty piece must be the right arc.
@@ -241,16 +250,18 @@ def test_half_circle_right_to_reversed_heading_is_rsr_of_pi_r() -> None:
     assert (p.curvature_per_m[0][nonempty] == -0.1).all()
 
 
-def test_quarter_turn_then_straight_is_ls() -> None:
+@SOLVERS
+def test_quarter_turn_then_straight_is_ls(solve: Solver) -> None:
     # Start (0,0,0), R = 1: quarter circle left ends at (1, 1, pi/2); then 3 m straight.
-    p = shortest_paths([0.0, 0.0, 0.0], [1.0, 4.0, math.pi / 2], 1.0)
+    p = solve([0.0, 0.0, 0.0], [1.0, 4.0, math.pi / 2], 1.0)
     assert WORDS[int(p.word[0])] in ("LSL", "LSR")
     assert p.lengths_m[0].tolist() == pytest.approx([math.pi / 2, 3.0, 0.0], abs=1e-9)
 
 
-def test_coincident_pose_gives_zero_length_and_single_sample_equal_to_start() -> None:
+@SOLVERS
+def test_coincident_pose_gives_zero_length_and_single_sample_equal_to_start(solve: Solver) -> None:
     start = np.array([12.0, -3.0, 2.5])
-    p = shortest_paths(start, start, 15.0)
+    p = solve(start, start, 15.0)
     assert p.lengths_m[0].tolist() == [0.0, 0.0, 0.0]
     assert p.total_length_m[0] == 0.0
     smp = sample(p, 1.0)
@@ -261,41 +272,46 @@ def test_coincident_pose_gives_zero_length_and_single_sample_equal_to_start() ->
     assert smp.valid.tolist() == [[True]]
 
 
-def test_coincident_pose_with_unwrapped_heading_gives_zero_length() -> None:
-    p = shortest_paths([1.0, 2.0, 0.5], [1.0, 2.0, 0.5 + 6.0 * math.pi], 3.0)
+@SOLVERS
+def test_coincident_pose_with_unwrapped_heading_gives_zero_length(solve: Solver) -> None:
+    p = solve([1.0, 2.0, 0.5], [1.0, 2.0, 0.5 + 6.0 * math.pi], 3.0)
     assert p.total_length_m[0] == 0.0
 
 
+@SOLVERS
 @pytest.mark.parametrize("dh", [1e-12, -1e-12, 5e-10, -5e-10, TWO_PI - 1e-12])
-def test_heading_change_below_snap_tolerance_gives_zero_length_not_a_loop(dh: float) -> None:
-    p = shortest_paths([5.0, 6.0, 1.0], [5.0, 6.0, 1.0 + dh], 10.0)
+def test_heading_change_below_snap_tolerance_gives_zero_length_not_a_loop(solve: Solver, dh: float) -> None:
+    p = solve([5.0, 6.0, 1.0], [5.0, 6.0, 1.0 + dh], 10.0)
     assert p.lengths_m[0].tolist() == [0.0, 0.0, 0.0]
 
 
+@SOLVERS
 @pytest.mark.parametrize("dx_r, dy_r", [(1e-13, 0.0), (0.0, 5e-10), (-3e-10, 3e-10)])
-def test_goal_offset_below_snap_tolerance_gives_zero_length(dx_r: float, dy_r: float) -> None:
+def test_goal_offset_below_snap_tolerance_gives_zero_length(solve: Solver, dx_r: float, dy_r: float) -> None:
     r = 20.0
-    p = shortest_paths([0.0, 0.0, 0.3], [dx_r * r, dy_r * r, 0.3], r)
+    p = solve([0.0, 0.0, 0.3], [dx_r * r, dy_r * r, 0.3], r)
     assert p.total_length_m[0] == 0.0
 
 
-def test_heading_change_just_above_snap_tolerance_needs_a_full_loop() -> None:
+@SOLVERS
+def test_heading_change_just_above_snap_tolerance_needs_a_full_loop(solve: Solver) -> None:
     # 1e-6 rad to the left at the same point: the shortest path is (about) one full loop.
-    p = shortest_paths([0.0, 0.0, 0.0], [0.0, 0.0, 1e-6], 1.0)
+    p = solve([0.0, 0.0, 0.0], [0.0, 0.0, 1e-6], 1.0)
     ref = ref_shortest_length((0.0, 0.0, 0.0), (0.0, 0.0, 1e-6), 1.0)
     assert p.total_length_m[0] == pytest.approx(ref, abs=1e-9)
     assert p.total_length_m[0] > 6.0
 
 
+@SOLVERS
 @pytest.mark.parametrize("turn", [1.0, -1.0])
 @pytest.mark.parametrize("phi", [1e-6, 0.3, 1.0, math.pi / 2, 3.0, math.pi, 3.5, 5.0, 6.2, TWO_PI - 1e-6])
-def test_goal_on_start_turning_circle_gives_single_arc_without_loop(turn: float, phi: float) -> None:
+def test_goal_on_start_turning_circle_gives_single_arc_without_loop(solve: Solver, turn: float, phi: float) -> None:
     r = 40.0
     x0, y0, h0 = 100.0, -50.0, 0.7
     cx, cy = x0 - turn * r * math.sin(h0), y0 + turn * r * math.cos(h0)
     h1 = h0 + turn * phi
     goal = (cx + turn * r * math.sin(h1), cy - turn * r * math.cos(h1), h1)
-    p = shortest_paths([x0, y0, h0], goal, r)
+    p = solve([x0, y0, h0], goal, r)
     assert p.total_length_m[0] == pytest.approx(r * phi, abs=1e-7 * r)
     # Several words describe this one arc (e.g. LSL with empty S and L, LSR with empty S, R);
     # whichever is reported, exactly one piece is non-empty and it is the arc.
@@ -306,17 +322,19 @@ def test_goal_on_start_turning_circle_gives_single_arc_without_loop(turn: float,
     assert p.curvature_per_m[0][nonempty][0] == turn / r
 
 
-def test_goal_on_start_turning_circle_matches_brute_force_reference() -> None:
+@SOLVERS
+def test_goal_on_start_turning_circle_matches_brute_force_reference(solve: Solver) -> None:
     r = 1.0
     for phi in np.linspace(0.01, TWO_PI - 0.01, 60):
         goal = (math.sin(phi), 1.0 - math.cos(phi), float(phi))
-        p = shortest_paths([0.0, 0.0, 0.0], goal, r)
+        p = solve([0.0, 0.0, 0.0], goal, r)
         assert p.total_length_m[0] == pytest.approx(ref_shortest_length((0.0, 0.0, 0.0), goal, r), abs=1e-9)
 
 
-def test_goal_one_radius_behind_with_same_heading_is_a_loop_of_two_pi_r_plus_r() -> None:
+@SOLVERS
+def test_goal_one_radius_behind_with_same_heading_is_a_loop_of_two_pi_r_plus_r(solve: Solver) -> None:
     # Turn around (pi R), go back 1 R, turn around again (pi R): LSL or RSR (a tie).
-    p = shortest_paths([0.0, 0.0, 0.0], [-1.0, 0.0, 0.0], 1.0)
+    p = solve([0.0, 0.0, 0.0], [-1.0, 0.0, 0.0], 1.0)
     assert p.total_length_m[0] == pytest.approx(TWO_PI + 1.0, abs=1e-12)
     assert p.total_length_m[0] == pytest.approx(
         ref_shortest_length((0.0, 0.0, 0.0), (-1.0, 0.0, 0.0), 1.0), abs=1e-9
@@ -325,9 +343,10 @@ def test_goal_one_radius_behind_with_same_heading_is_a_loop_of_two_pi_r_plus_r()
     np.testing.assert_allclose(p.lengths_m[0], [math.pi, 1.0, math.pi], atol=1e-12)
 
 
-def test_ccc_word_chosen_for_close_goal_with_reversed_heading() -> None:
+@SOLVERS
+def test_ccc_word_chosen_for_close_goal_with_reversed_heading(solve: Solver) -> None:
     # Start (0,0,0), goal (0, 0.5, pi), R = 1: circles overlap, so a CCC word is optimal.
-    p = shortest_paths([0.0, 0.0, 0.0], [0.0, 0.5, math.pi], 1.0)
+    p = solve([0.0, 0.0, 0.0], [0.0, 0.5, math.pi], 1.0)
     assert WORDS[int(p.word[0])] in ("RLR", "LRL")
     assert p.lengths_m[0, 1] >= math.pi  # Dubins: middle arc of an optimal CCC exceeds pi*R
     assert p.total_length_m[0] == pytest.approx(
@@ -335,12 +354,13 @@ def test_ccc_word_chosen_for_close_goal_with_reversed_heading() -> None:
     )
 
 
-def test_each_word_is_chosen_somewhere_in_a_random_batch() -> None:
+@SOLVERS
+def test_each_word_is_chosen_somewhere_in_a_random_batch(solve: Solver) -> None:
     rng = np.random.default_rng(1)
     n = 20_000
     start = np.column_stack([np.zeros(n), np.zeros(n), rng.uniform(-math.pi, math.pi, n)])
     goal = np.column_stack([rng.uniform(-4, 4, n), rng.uniform(-4, 4, n), rng.uniform(-math.pi, math.pi, n)])
-    p = shortest_paths(start, goal, 1.0)
+    p = solve(start, goal, 1.0)
     assert set(np.unique(p.word).tolist()) == set(range(len(WORDS)))
 
 
@@ -349,7 +369,8 @@ def test_each_word_is_chosen_somewhere_in_a_random_batch() -> None:
 # --------------------------------------------------------------------------------------
 
 
-def test_length_equals_brute_force_reference_for_random_pairs() -> None:
+@SOLVERS
+def test_length_equals_brute_force_reference_for_random_pairs(solve: Solver) -> None:
     rng = np.random.default_rng(20240501)
     n = 400
     r = rng.uniform(0.5, 100.0, n)
@@ -362,7 +383,7 @@ def test_length_equals_brute_force_reference_for_random_pairs() -> None:
             rng.uniform(-7, 7, n),
         ]
     )
-    p = shortest_paths(start, goal, r)
+    p = solve(start, goal, r)
     for i in range(n):
         s, g, ri, word, lengths = _one(p, i)
         ref = ref_shortest_length(s, g, ri)
@@ -370,23 +391,25 @@ def test_length_equals_brute_force_reference_for_random_pairs() -> None:
         assert _pose_close(ref_end(s, word, lengths, ri), g, 1e-6 * ri + 1e-9), (i, word)
 
 
+@SOLVERS
 @PROP
 @given(pairs())
-def test_property_length_matches_reference_and_path_reaches_goal(case: tuple[Pose, Pose, float]) -> None:
+def test_property_length_matches_reference_and_path_reaches_goal(solve: Solver, case: tuple[Pose, Pose, float]) -> None:
     start, goal, r = case
-    p = shortest_paths(start, goal, r)
+    p = solve(start, goal, r)
     s, g, ri, word, lengths = _one(p)
     assert p.total_length_m[0] == pytest.approx(ref_shortest_length(s, g, ri), abs=1e-7 * r)
     assert _pose_close(ref_end(s, word, lengths, ri), g, 1e-6 * r + 1e-9)
 
 
+@SOLVERS
 @PROP
 @given(pairs())
-def test_property_lengths_are_well_formed_and_at_least_the_straight_line(
+def test_property_lengths_are_well_formed_and_at_least_the_straight_line(solve: Solver,
     case: tuple[Pose, Pose, float],
 ) -> None:
     start, goal, r = case
-    p = shortest_paths(start, goal, r)
+    p = solve(start, goal, r)
     lengths = p.lengths_m[0]
     assert (lengths >= 0.0).all()
     assert lengths[0] < TWO_PI * r and lengths[2] < TWO_PI * r
@@ -398,9 +421,10 @@ def test_property_lengths_are_well_formed_and_at_least_the_straight_line(
     assert p.total_length_m[0] >= chord - 2e-9 * r - 1e-12 * chord
 
 
+@SOLVERS
 @PROP
 @given(pairs(), st.floats(-1e3, 1e3), st.floats(-1e3, 1e3), st.floats(-math.pi, math.pi))
-def test_property_length_is_invariant_to_rigid_motion(
+def test_property_length_is_invariant_to_rigid_motion(solve: Solver,
     case: tuple[Pose, Pose, float], tx: float, ty: float, rot: float
 ) -> None:
     start, goal, r = case
@@ -409,8 +433,8 @@ def test_property_length_is_invariant_to_rigid_motion(
     def move(pose: Pose) -> Pose:
         return (c * pose[0] - s * pose[1] + tx, s * pose[0] + c * pose[1] + ty, pose[2] + rot)
 
-    a = shortest_paths(start, goal, r).total_length_m[0]
-    b = shortest_paths(move(start), move(goal), r).total_length_m[0]
+    a = solve(start, goal, r).total_length_m[0]
+    b = solve(move(start), move(goal), r).total_length_m[0]
     # Near-ties between words may flip, but the optimal length itself is continuous.
     assert b == pytest.approx(a, abs=1e-6 * r)
 
@@ -420,14 +444,15 @@ def test_property_length_is_invariant_to_rigid_motion(
 # --------------------------------------------------------------------------------------
 
 
+@SOLVERS
 @PROP
 @given(pairs(), st.floats(0.05, 3.0))
-def test_property_sampled_path_ends_exactly_at_goal_and_is_curvature_bounded(
+def test_property_sampled_path_ends_exactly_at_goal_and_is_curvature_bounded(solve: Solver,
     case: tuple[Pose, Pose, float], step_frac: float
 ) -> None:
     start, goal, r = case
     step = step_frac * r
-    p = shortest_paths(start, goal, r)
+    p = solve(start, goal, r)
     smp = sample(p, step)
     c = int(smp.count[0])
     assert smp.valid[0].sum() == c and smp.valid[0, :c].all()
@@ -461,13 +486,14 @@ def test_property_sampled_path_ends_exactly_at_goal_and_is_curvature_bounded(
     assert np.isin(np.round(smp.curvature_per_m[0] * r, 12), [-1.0, 0.0, 1.0]).all()
 
 
+@SOLVERS
 @PROP
 @given(pairs(), st.floats(0.1, 2.0))
-def test_property_samples_agree_with_independent_piecewise_integration(
+def test_property_samples_agree_with_independent_piecewise_integration(solve: Solver,
     case: tuple[Pose, Pose, float], step_frac: float
 ) -> None:
     start, goal, r = case
-    p = shortest_paths(start, goal, r)
+    p = solve(start, goal, r)
     smp = sample(p, step_frac * r)
     s0, g0, ri, word, lengths = _one(p)
     bounds = np.cumsum(lengths)
@@ -485,13 +511,14 @@ def test_property_samples_agree_with_independent_piecewise_integration(
             assert smp.curvature_per_m[0, j] == pytest.approx(expect, rel=1e-12)
 
 
-def test_sample_positions_match_numerical_integration_of_sampled_curvature() -> None:
+@SOLVERS
+def test_sample_positions_match_numerical_integration_of_sampled_curvature(solve: Solver) -> None:
     rng = np.random.default_rng(7)
     n = 30
     start = np.column_stack([rng.uniform(-50, 50, n), rng.uniform(-50, 50, n), rng.uniform(-4, 4, n)])
     goal = np.column_stack([rng.uniform(-50, 50, n), rng.uniform(-50, 50, n), rng.uniform(-4, 4, n)])
     r = rng.uniform(5.0, 20.0, n)
-    p = shortest_paths(start, goal, r)
+    p = solve(start, goal, r)
     fine = 2000
     s_grid = np.linspace(0.0, 1.0, fine + 1)[None, :] * p.total_length_m[:, None]
     poses = pose_at(p, s_grid)
@@ -509,26 +536,29 @@ def test_sample_positions_match_numerical_integration_of_sampled_curvature() -> 
         assert (np.abs(np.diff(h)) <= ds / r[i] + 1e-9).all()
 
 
-def test_sample_total_multiple_of_step_has_no_duplicate_end() -> None:
-    p = shortest_paths([0.0, 0.0, 0.0], [30.0, 0.0, 0.0], 10.0)
+@SOLVERS
+def test_sample_total_multiple_of_step_has_no_duplicate_end(solve: Solver) -> None:
+    p = solve([0.0, 0.0, 0.0], [30.0, 0.0, 0.0], 10.0)
     smp = sample(p, 10.0)
     assert smp.count.tolist() == [4]
     assert smp.arclength_m[0].tolist() == [0.0, 10.0, 20.0, 30.0]
     np.testing.assert_allclose(smp.pose[0, :, 0], [0.0, 10.0, 20.0, 30.0], atol=1e-12)
 
 
-def test_sample_total_not_multiple_of_step_has_short_last_interval() -> None:
-    p = shortest_paths([0.0, 0.0, 0.0], [25.0, 0.0, 0.0], 10.0)
+@SOLVERS
+def test_sample_total_not_multiple_of_step_has_short_last_interval(solve: Solver) -> None:
+    p = solve([0.0, 0.0, 0.0], [25.0, 0.0, 0.0], 10.0)
     smp = sample(p, 10.0)
     assert smp.arclength_m[0].tolist() == [0.0, 10.0, 20.0, 25.0]
     assert smp.pose[0, -1].tolist() == [25.0, 0.0, 0.0]
     assert (smp.curvature_per_m[0] == 0.0).all()
 
 
-def test_sample_pads_with_invalid_entries_repeating_end_pose() -> None:
+@SOLVERS
+def test_sample_pads_with_invalid_entries_repeating_end_pose(solve: Solver) -> None:
     start = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [5.0, 5.0, 1.0]])
     goal = np.array([[10.0, 0.0, 0.0], [0.0, 20.0, math.pi], [5.0, 5.0, 1.0]])
-    p = shortest_paths(start, goal, 10.0)
+    p = solve(start, goal, 10.0)
     smp = sample(p, 4.0)
     assert isinstance(smp, DubinsSamples)
     m = smp.pose.shape[1]
@@ -546,8 +576,9 @@ def test_sample_pads_with_invalid_entries_repeating_end_pose() -> None:
     np.testing.assert_allclose(smp.curvature_per_m[1], 0.1, rtol=1e-15)
 
 
-def test_sample_with_max_samples_pads_to_that_width_and_rejects_too_small() -> None:
-    p = shortest_paths([0.0, 0.0, 0.0], [25.0, 0.0, 0.0], 10.0)
+@SOLVERS
+def test_sample_with_max_samples_pads_to_that_width_and_rejects_too_small(solve: Solver) -> None:
+    p = solve([0.0, 0.0, 0.0], [25.0, 0.0, 0.0], 10.0)
     smp = sample(p, 10.0, max_samples=7)
     assert smp.pose.shape == (1, 7, 3)
     assert smp.count.tolist() == [4]
@@ -558,16 +589,18 @@ def test_sample_with_max_samples_pads_to_that_width_and_rejects_too_small() -> N
         sample(p, 10.0, max_samples=0)
 
 
+@SOLVERS
 @pytest.mark.parametrize("step", [0.0, -1.0, float("nan"), float("inf")])
-def test_sample_rejects_bad_step_naming_step_m(step: float) -> None:
-    p = shortest_paths([0.0, 0.0, 0.0], [25.0, 0.0, 0.0], 10.0)
+def test_sample_rejects_bad_step_naming_step_m(solve: Solver, step: float) -> None:
+    p = solve([0.0, 0.0, 0.0], [25.0, 0.0, 0.0], 10.0)
     with pytest.raises(ValueError, match="step_m"):
         sample(p, step)
 
 
-def test_sample_curvature_of_lsl_with_straight_reports_each_piece() -> None:
+@SOLVERS
+def test_sample_curvature_of_lsl_with_straight_reports_each_piece(solve: Solver) -> None:
     # R = 1: quarter left (pi/2), 3 m straight; sample on a fine grid.
-    p = shortest_paths([0.0, 0.0, 0.0], [1.0, 4.0, math.pi / 2], 1.0)
+    p = solve([0.0, 0.0, 0.0], [1.0, 4.0, math.pi / 2], 1.0)
     smp = sample(p, 0.25)
     s_m = smp.arclength_m[0, : smp.count[0]]
     k = smp.curvature_per_m[0, : smp.count[0]]
@@ -576,8 +609,9 @@ def test_sample_curvature_of_lsl_with_straight_reports_each_piece() -> None:
     assert k[-1] == 0.0  # end belongs to the last non-empty piece
 
 
-def test_pose_at_clamps_to_path_and_accepts_shared_arclengths() -> None:
-    p = shortest_paths([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]], [[0.0, 20.0, math.pi], [30.0, 0.0, 0.0]], 10.0)
+@SOLVERS
+def test_pose_at_clamps_to_path_and_accepts_shared_arclengths(solve: Solver) -> None:
+    p = solve([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]], [[0.0, 20.0, math.pi], [30.0, 0.0, 0.0]], 10.0)
     got = pose_at(p, [-5.0, 0.0, 5.0 * math.pi, 1e9])
     assert got.shape == (2, 4, 3)
     np.testing.assert_allclose(got[0, 0], [0.0, 0.0, 0.0], atol=1e-12)
@@ -587,18 +621,20 @@ def test_pose_at_clamps_to_path_and_accepts_shared_arclengths() -> None:
     np.testing.assert_allclose(got[1, 3], [30.0, 0.0, 0.0], atol=1e-12)
 
 
+@SOLVERS
 @PROP
 @given(pairs())
-def test_property_pose_at_total_length_is_goal(case: tuple[Pose, Pose, float]) -> None:
+def test_property_pose_at_total_length_is_goal(solve: Solver, case: tuple[Pose, Pose, float]) -> None:
     start, goal, r = case
-    p = shortest_paths(start, goal, r)
+    p = solve(start, goal, r)
     end = pose_at(p, p.total_length_m[:, None])[0, 0]
     assert math.hypot(end[0] - goal[0], end[1] - goal[1]) <= 1e-6 * r + 1e-9
     _assert_heading_equal(float(end[2]), goal[2], 1e-8)
 
 
-def test_pose_at_rejects_bad_arclengths_naming_s_m() -> None:
-    p = shortest_paths([0.0, 0.0, 0.0], [25.0, 0.0, 0.0], 10.0)
+@SOLVERS
+def test_pose_at_rejects_bad_arclengths_naming_s_m(solve: Solver) -> None:
+    p = solve([0.0, 0.0, 0.0], [25.0, 0.0, 0.0], 10.0)
     with pytest.raises(ValueError, match="s_m"):
         pose_at(p, np.zeros((2, 3)))
     with pytest.raises(ValueError, match="s_m"):
@@ -612,17 +648,18 @@ def test_pose_at_rejects_bad_arclengths_naming_s_m() -> None:
 # --------------------------------------------------------------------------------------
 
 
-def test_batched_result_equals_each_pair_computed_alone() -> None:
+@SOLVERS
+def test_batched_result_equals_each_pair_computed_alone(solve: Solver) -> None:
     rng = np.random.default_rng(99)
     n = 300
     r = rng.uniform(1.0, 50.0, n)
     start = np.column_stack([rng.uniform(-100, 100, n), rng.uniform(-100, 100, n), rng.uniform(-7, 7, n)])
     goal = np.column_stack([rng.uniform(-100, 100, n), rng.uniform(-100, 100, n), rng.uniform(-7, 7, n)])
     goal[::10] = start[::10]  # some coincident pairs
-    p = shortest_paths(start, goal, r)
+    p = solve(start, goal, r)
     smp = sample(p, 3.0)
     for i in range(n):
-        q = shortest_paths(start[i], goal[i], r[i])
+        q = solve(start[i], goal[i], r[i])
         assert len(q) == 1
         assert q.word[0] == p.word[i]
         np.testing.assert_array_equal(q.lengths_m[0], p.lengths_m[i])
@@ -644,36 +681,40 @@ def test_batch_larger_than_internal_block_matches_small_batches() -> None:
     np.testing.assert_allclose(whole.lengths_m, np.concatenate([q.lengths_m for q in parts]), rtol=1e-13)
 
 
-def test_single_start_broadcasts_against_many_goals_and_radii() -> None:
+@SOLVERS
+def test_single_start_broadcasts_against_many_goals_and_radii(solve: Solver) -> None:
     goals = np.array([[40.0, 0.0, 0.0], [0.0, 20.0, math.pi], [0.0, -20.0, math.pi]])
-    p = shortest_paths([0.0, 0.0, 0.0], goals, np.array([10.0, 10.0, 10.0]))
+    p = solve([0.0, 0.0, 0.0], goals, np.array([10.0, 10.0, 10.0]))
     assert len(p) == 3 and p.start.shape == (3, 3) and p.radius_m.shape == (3,)
     np.testing.assert_allclose(p.total_length_m, [40.0, 10 * math.pi, 10 * math.pi], rtol=1e-12)
 
 
-def test_radius_can_differ_per_path_and_length_scales_with_radius() -> None:
+@SOLVERS
+def test_radius_can_differ_per_path_and_length_scales_with_radius(solve: Solver) -> None:
     rng = np.random.default_rng(3)
     n = 200
     start = np.column_stack([np.zeros(n), np.zeros(n), rng.uniform(-4, 4, n)])
     goal_unit = np.column_stack([rng.uniform(-5, 5, n), rng.uniform(-5, 5, n), rng.uniform(-4, 4, n)])
     r = rng.uniform(1.0, 100.0, n)
     goal = goal_unit * np.column_stack([r, r, np.ones(n)])
-    p = shortest_paths(start, goal, r)
-    unit = shortest_paths(start, goal_unit, 1.0)
+    p = solve(start, goal, r)
+    unit = solve(start, goal_unit, 1.0)
     np.testing.assert_allclose(p.total_length_m, unit.total_length_m * r, rtol=1e-9)
     assert np.array_equal(p.radius_m, r)
 
 
-def test_results_are_frozen_and_read_only() -> None:
-    p = shortest_paths([0.0, 0.0, 0.0], [25.0, 0.0, 0.0], 10.0)
+@SOLVERS
+def test_results_are_frozen_and_read_only(solve: Solver) -> None:
+    p = solve([0.0, 0.0, 0.0], [25.0, 0.0, 0.0], 10.0)
     with pytest.raises(AttributeError):
         p.word = np.zeros(1, dtype=np.int64)  # type: ignore[misc]
     with pytest.raises(ValueError):
         p.lengths_m[0, 0] = 1.0
 
 
-def test_empty_batch_gives_empty_results() -> None:
-    p = shortest_paths(np.zeros((0, 3)), np.zeros((0, 3)), 1.0)
+@SOLVERS
+def test_empty_batch_gives_empty_results(solve: Solver) -> None:
+    p = solve(np.zeros((0, 3)), np.zeros((0, 3)), 1.0)
     assert len(p) == 0 and p.total_length_m.shape == (0,)
     smp = sample(p, 1.0)
     assert smp.count.shape == (0,) and smp.pose.shape[0] == 0
@@ -684,12 +725,13 @@ def test_empty_batch_gives_empty_results() -> None:
 # --------------------------------------------------------------------------------------
 
 
+@SOLVERS
 @pytest.mark.parametrize("bad_r", [0.0, -1.0, np.array([1.0, 0.0]), float("nan"), float("inf")])
-def test_non_positive_or_non_finite_radius_raises_naming_radius_m(bad_r: object) -> None:
+def test_non_positive_or_non_finite_radius_raises_naming_radius_m(solve: Solver, bad_r: object) -> None:
     start = np.zeros((2, 3))
     goal = np.ones((2, 3))
     with pytest.raises(ValueError, match="radius_m"):
-        shortest_paths(start, goal, bad_r)  # type: ignore[arg-type]
+        solve(start, goal, bad_r)  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize("name", ["start", "goal"])
@@ -697,21 +739,23 @@ def test_non_positive_or_non_finite_radius_raises_naming_radius_m(bad_r: object)
     "bad",
     [np.zeros(2), np.zeros((2, 2)), np.zeros((2, 3, 1)), np.array([0.0, float("nan"), 0.0]), "abc"],
 )
-def test_bad_pose_input_raises_naming_the_argument(name: str, bad: object) -> None:
+@SOLVERS
+def test_bad_pose_input_raises_naming_the_argument(solve: Solver, name: str, bad: object) -> None:
     ok = np.zeros(3)
     args = {"start": ok, "goal": ok, "radius_m": 1.0}
     args[name] = bad
     with pytest.raises(ValueError, match=name):
-        shortest_paths(**args)  # type: ignore[arg-type]
+        solve(**args)  # type: ignore[arg-type]
 
 
-def test_mismatched_batch_sizes_raise() -> None:
+@SOLVERS
+def test_mismatched_batch_sizes_raise(solve: Solver) -> None:
     with pytest.raises(ValueError, match="number of pairs"):
-        shortest_paths(np.zeros((2, 3)), np.zeros((3, 3)), 1.0)
+        solve(np.zeros((2, 3)), np.zeros((3, 3)), 1.0)
     with pytest.raises(ValueError, match="radius_m"):
-        shortest_paths(np.zeros((2, 3)), np.zeros((2, 3)), np.ones(3))
+        solve(np.zeros((2, 3)), np.zeros((2, 3)), np.ones(3))
     with pytest.raises(ValueError, match="radius_m"):
-        shortest_paths(np.zeros((2, 3)), np.zeros((2, 3)), np.ones((2, 1)))
+        solve(np.zeros((2, 3)), np.zeros((2, 3)), np.ones((2, 1)))
 
 
 def test_dubins_paths_constructor_checks_shapes() -> None:
@@ -734,7 +778,23 @@ def test_wrap_angle_maps_into_half_open_interval() -> None:
     assert w[0] == math.pi and w[1] == math.pi
 
 
-def test_same_position_different_heading_matches_reference() -> None:
-    p = shortest_paths([3.0, 4.0, 0.0], [3.0, 4.0, math.pi / 2], 2.0)
+@SOLVERS
+def test_same_position_different_heading_matches_reference(solve: Solver) -> None:
+    p = solve([3.0, 4.0, 0.0], [3.0, 4.0, math.pi / 2], 2.0)
     ref = ref_shortest_length((3.0, 4.0, 0.0), (3.0, 4.0, math.pi / 2), 2.0)
     assert p.total_length_m[0] == pytest.approx(ref, abs=1e-9)
+
+
+def test_numba_twin_agrees_with_the_numpy_solver_on_random_and_degenerate_pairs() -> None:
+    rng = np.random.default_rng(11)
+    n = 20_000
+    start = np.column_stack([rng.uniform(-50, 50, n), rng.uniform(-50, 50, n), rng.uniform(-10, 10, n)])
+    goal = np.column_stack([rng.uniform(-50, 50, n), rng.uniform(-50, 50, n), rng.uniform(-10, 10, n)])
+    goal[:1000] = start[:1000]  # coincident poses
+    goal[500:1000, 2] += TWO_PI  # the same with an unwrapped heading
+    r = rng.uniform(1.0, 30.0, n)
+    a, b = shortest_paths(start, goal, r), shortest_paths_numba(start, goal, r)
+    assert np.array_equal(a.word, b.word)
+    # numpy's arctan2/arccos and libm's differ in the last bit now and then
+    np.testing.assert_allclose(b.lengths_m, a.lengths_m, rtol=0, atol=1e-9)
+    assert (b.lengths_m[:1000] == 0.0).all()

@@ -57,13 +57,15 @@ def _sigma_kernel(x: Any, periodic: Any) -> Any:
     two_pi = 2.0 * math.pi
     for j in range(d):
         for a in range(k):
-            acc = 0.0
-            for r in range(k):
-                diff = x[a, j] - x[r, j]
+            for r in range(a + 1, k):
+                diff = abs(x[a, j] - x[r, j])
                 if periodic[j]:
-                    diff = (diff + math.pi) % two_pi - math.pi
-                acc += abs(diff)
-            out[a, j] = acc
+                    if diff >= two_pi:  # archive angles are wrapped, so this is rare
+                        diff = diff % two_pi
+                    if diff > math.pi:
+                        diff = two_pi - diff
+                out[a, j] += diff
+                out[r, j] += diff
     return out
 
 
