@@ -388,14 +388,8 @@ def shortest_paths(start: ArrayLike, goal: ArrayLike, radius_m: ArrayLike) -> Du
     >>> WORDS[int(p.word[0])], p.lengths_m[0].round(9).tolist()
     ('LSL', [31.415926536, 0.0, 0.0])
     """
-    s = _as_poses("start", start)
-    g = _as_poses("goal", goal)
-    r = _as_radius(radius_m)
-    n = _broadcast_n(start=s.shape[0], goal=g.shape[0], radius_m=r.shape[0])
-    s = np.ascontiguousarray(np.broadcast_to(s, (n, 3)), dtype=np.float64)
-    g = np.ascontiguousarray(np.broadcast_to(g, (n, 3)), dtype=np.float64)
-    r = np.ascontiguousarray(np.broadcast_to(r, (n,)), dtype=np.float64)
-
+    s, g, r = checked_pairs(start, goal, radius_m)
+    n = r.shape[0]
     word = np.empty(n, dtype=np.int64)
     lengths = np.empty((n, 3), dtype=np.float64)
     for lo in range(0, n, _CHUNK):  # blocks of pairs (cache locality), not a per-pair loop
@@ -404,9 +398,31 @@ def shortest_paths(start: ArrayLike, goal: ArrayLike, radius_m: ArrayLike) -> Du
         word[lo:hi] = w
         lengths[lo:hi] = tpq * r[lo:hi, None]
 
-    for arr in (s, g, r, word, lengths):
+    return frozen_paths(s, g, r, word, lengths)
+
+
+def checked_pairs(
+    start: ArrayLike, goal: ArrayLike, radius_m: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Validated, broadcast, contiguous ``start (n, 3)``, ``goal (n, 3)``, ``radius_m (n,)``."""
+    s = _as_poses("start", start)
+    g = _as_poses("goal", goal)
+    r = _as_radius(radius_m)
+    n = _broadcast_n(start=s.shape[0], goal=g.shape[0], radius_m=r.shape[0])
+    s = np.ascontiguousarray(np.broadcast_to(s, (n, 3)), dtype=np.float64)
+    g = np.ascontiguousarray(np.broadcast_to(g, (n, 3)), dtype=np.float64)
+    r = np.ascontiguousarray(np.broadcast_to(r, (n,)), dtype=np.float64)
+    return s, g, r
+
+
+def frozen_paths(
+    start: NDArray[np.float64], goal: NDArray[np.float64], radius_m: NDArray[np.float64],
+    word: NDArray[np.int64], lengths_m: NDArray[np.float64],
+) -> DubinsPaths:
+    """A :class:`DubinsPaths` over read-only arrays."""
+    for arr in (start, goal, radius_m, word, lengths_m):
         arr.setflags(write=False)
-    return DubinsPaths(start=s, goal=g, radius_m=r, word=word, lengths_m=lengths)
+    return DubinsPaths(start=start, goal=goal, radius_m=radius_m, word=word, lengths_m=lengths_m)
 
 
 # --------------------------------------------------------------------------------------

@@ -25,7 +25,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
-from planner.dubins import DubinsPaths, _as_poses, _as_radius, _broadcast_n
+from planner.dubins import DubinsPaths, checked_pairs, frozen_paths
 
 _TWO_PI = 2.0 * math.pi
 _INV_TWO_PI = 1.0 / _TWO_PI
@@ -133,17 +133,6 @@ def _solve_kernel(start: Any, goal: Any, radius: Any) -> Any:
 
 def shortest_paths_numba(start: ArrayLike, goal: ArrayLike, radius_m: ArrayLike) -> DubinsPaths:
     """:func:`planner.dubins.shortest_paths` (same arguments, checks and result), compiled per pair."""
-    s = _as_poses("start", start)
-    g = _as_poses("goal", goal)
-    r = _as_radius(radius_m)
-    n = _broadcast_n(start=s.shape[0], goal=g.shape[0], radius_m=r.shape[0])
-    s = np.ascontiguousarray(np.broadcast_to(s, (n, 3)), dtype=np.float64)
-    g = np.ascontiguousarray(np.broadcast_to(g, (n, 3)), dtype=np.float64)
-    r = np.ascontiguousarray(np.broadcast_to(r, (n,)), dtype=np.float64)
+    s, g, r = checked_pairs(start, goal, radius_m)
     word, lengths = _solve_kernel(s, g, r)
-    word = np.asarray(word, dtype=np.int64)
-    lengths = np.asarray(lengths, dtype=np.float64)
-    for arr in (s, g, r, word, lengths):
-        arr.setflags(write=False)
-    return DubinsPaths(start=s, goal=g, radius_m=r, word=word, lengths_m=lengths)
-
+    return frozen_paths(s, g, r, np.asarray(word, dtype=np.int64), np.asarray(lengths, dtype=np.float64))
