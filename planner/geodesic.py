@@ -49,7 +49,8 @@ True
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections import OrderedDict
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -121,6 +122,10 @@ class FreeSpace:
     clearance_m: float
     obstacle_zone: BaseGeometry | None  # grown obstacles buffered by the clearance plus two nodes
     outside_grid_m: FloatArray  # (ny, nx) distance from each node to the nearest free node (0 if free)
+    _trees: OrderedDict[int, tuple[FloatArray, IntArray]] = field(
+        default_factory=OrderedDict, init=False, repr=False, compare=False
+    )  # Dijkstra results by source node (LRU, see shortest_from)
+    tree_cache_size: int = field(default=32, init=False, repr=False, compare=False)
 
     @classmethod
     def build(cls, obstacles: ObstacleField, clearance_m: float, resolution_m: float = 100.0) -> FreeSpace:
@@ -185,6 +190,36 @@ class FreeSpace:
     @property
     def shape(self) -> tuple[int, int]:
         return self.free.shape[0], self.free.shape[1]
+
+    def __getstate__(self) -> dict[str, object]:
+        state = dict(self.__dict__)
+        state["_trees"] = OrderedDict()  # a cache: not worth pickling to a worker process
+        return state
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        for key, value in state.items():
+            object.__setattr__(self, key, value)
+
+    def shortest_from(self, nodes: IntArray) -> tuple[FloatArray, IntArray]:
+        """Lattice distances ``(k, ny*nx)`` (m, ``inf`` if unreachable) and predecessors from ``nodes``.
+
+        The free space does not change during a mission and successive
+        segments usually share their belief's representative points, so each
+        source's Dijkstra tree is kept (the last :attr:`tree_cache_size` of them).
+        """
+        missing = [int(j) for j in dict.fromkeys(np.asarray(nodes, dtype=np.int64).tolist()) if j not in self._trees]
+        if missing:
+            dist, pred = dijkstra(self.graph, directed=False, indices=missing, return_predecessors=True)
+            for j, d_row, p_row in zip(missing, dist, pred, strict=True):
+                self._trees[j] = (d_row, np.asarray(p_row, dtype=np.int64))
+        out_d = np.empty((len(nodes), self.free.size))
+        out_p = np.empty((len(nodes), self.free.size), dtype=np.int64)
+        for i, j in enumerate(np.asarray(nodes, dtype=np.int64).tolist()):
+            self._trees.move_to_end(j)
+            out_d[i], out_p[i] = self._trees[j]
+        while len(self._trees) > self.tree_cache_size:
+            self._trees.popitem(last=False)
+        return out_d, out_p
 
     def node_of(self, xy_m: FloatArray) -> IntArray:
         """Flat index of the nearest *free* node to each point ``(..., 2)``."""
@@ -311,7 +346,7 @@ class GeodesicField:
         wn = w / w.sum()
         combined = np.zeros(ny * nx)
         if need.any():
-            dist, pr = dijkstra(space.graph, directed=False, indices=src[need], return_predecessors=True)
+            dist, pr = space.shortest_from(src[need])
             r, c = np.divmod(np.arange(ny * nx), nx)
             sr, sc = np.divmod(src[need], nx)
             free_lattice = lattice_free_distance(r[None, :] - sr[:, None], c[None, :] - sc[:, None])

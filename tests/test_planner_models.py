@@ -294,3 +294,19 @@ def test_weight_zero_is_the_papers_eq9_exactly() -> None:
     ev = pb0.evaluate(x, complete=True)
     assert np.array_equal(ev.J, ev.ET + ev.CB)
     assert np.array_equal(ev.feasible, pb.evaluate(x).feasible)
+
+
+def test_free_space_reuses_dijkstra_trees_and_pickles_without_them() -> None:
+    import pickle
+
+    pb = _problem_at("scenario-2", (5000.0, 10000.0, 0.0))
+    fs = pb.ctx.free_space
+    assert fs is not None
+    nodes = fs.node_of(np.array([[15000.0, 10000.0], [15000.0, 4000.0]]))
+    d1, p1 = fs.shortest_from(nodes)
+    d2, p2 = fs.shortest_from(nodes[::-1])
+    assert np.array_equal(d1[::-1], d2) and np.array_equal(p1[::-1], p2)
+    assert np.isfinite(d1[:, nodes]).all() and (d1[np.arange(2), nodes] == 0).all()
+    clone = pickle.loads(pickle.dumps(fs))
+    assert len(clone._trees) == 0 and len(fs._trees) >= 2
+    assert np.array_equal(clone.shortest_from(nodes)[0], d1)
