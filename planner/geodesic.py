@@ -51,7 +51,9 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from typing import Any
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 import shapely
@@ -93,20 +95,38 @@ def lattice_free_distance(a: FloatArray | IntArray, b: FloatArray | IntArray) ->
     )
 
 
-def bilinear(grid: FloatArray, resolution_m: float, xy_m: FloatArray) -> FloatArray:
-    """Bilinear interpolation of a node grid (node centres at ``(i + 0.5) resolution``), clamped."""
+@numba.njit(cache=True)  # type: ignore[untyped-decorator,unused-ignore]
+def _bilinear_kernel(grid: Any, resolution_m: float, xy: Any) -> Any:
     ny, nx = grid.shape
-    fx = np.clip(xy_m[..., 0] / resolution_m - 0.5, 0.0, nx - 1.0)
-    fy = np.clip(xy_m[..., 1] / resolution_m - 0.5, 0.0, ny - 1.0)
-    c0 = np.minimum(np.floor(fx).astype(np.int64), max(nx - 2, 0))
-    r0 = np.minimum(np.floor(fy).astype(np.int64), max(ny - 2, 0))
-    c1 = np.minimum(c0 + 1, nx - 1)
-    r1 = np.minimum(r0 + 1, ny - 1)
-    tx = fx - c0
-    ty = fy - r0
-    top = grid[r1, c0] * (1 - tx) + grid[r1, c1] * tx
-    bot = grid[r0, c0] * (1 - tx) + grid[r0, c1] * tx
-    return np.asarray(bot * (1 - ty) + top * ty, dtype=np.float64)
+    out = np.empty(xy.shape[0])
+    for i in range(xy.shape[0]):
+        fx = min(max(xy[i, 0] / resolution_m - 0.5, 0.0), nx - 1.0)
+        fy = min(max(xy[i, 1] / resolution_m - 0.5, 0.0), ny - 1.0)
+        c0 = min(int(math.floor(fx)), max(nx - 2, 0))
+        r0 = min(int(math.floor(fy)), max(ny - 2, 0))
+        c1 = min(c0 + 1, nx - 1)
+        r1 = min(r0 + 1, ny - 1)
+        tx = fx - c0
+        ty = fy - r0
+        top = grid[r1, c0] * (1 - tx) + grid[r1, c1] * tx
+        bot = grid[r0, c0] * (1 - tx) + grid[r0, c1] * tx
+        out[i] = bot * (1 - ty) + top * ty
+    return out
+
+
+def bilinear(grid: FloatArray, resolution_m: float, xy_m: FloatArray) -> FloatArray:
+    """Bilinear interpolation of a node grid (node centres at ``(i + 0.5) resolution``), clamped.
+
+    Examples
+    --------
+    >>> g = np.array([[0.0, 1.0], [2.0, 3.0]])
+    >>> bilinear(g, 10.0, np.array([[5.0, 5.0], [10.0, 10.0], [100.0, -3.0]])).tolist()
+    [0.0, 1.5, 1.0]
+    """
+    xy = np.asarray(xy_m, dtype=np.float64)
+    flat = np.ascontiguousarray(xy.reshape(-1, 2))
+    out = _bilinear_kernel(np.ascontiguousarray(grid, dtype=np.float64), float(resolution_m), flat)
+    return np.asarray(out, dtype=np.float64).reshape(xy.shape[:-1])
 
 
 @dataclass(frozen=True, eq=False)
