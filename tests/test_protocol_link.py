@@ -8,6 +8,7 @@ types, target ids) and carries the sender's address in its header.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -73,7 +74,9 @@ class FakeLink:
     ``loss``, ``duplicate`` and ``reorder`` are per-message probabilities
     drawn from ``rng``; ``keep_objects`` passes the (header-stamped) message
     objects instead of parsed copies, so attributes the dialect lacks
-    (``opaque_id``) survive.
+    (``opaque_id``) survive.  ``drop(direction, msg)`` returning ``True``
+    loses that one message on purpose (it still shows in ``log``, and in
+    ``dropped``).
     """
 
     gcs: Endpoint
@@ -84,6 +87,8 @@ class FakeLink:
     reorder: float = 0.0
     keep_objects: bool = False
     lossless_types: frozenset[str] = frozenset()
+    drop: Callable[[str, Any], bool] | None = None
+    dropped: list[tuple[str, Any]] = field(default_factory=list)
     to_vehicle: list[Any] = field(default_factory=list)
     to_gcs: list[Any] = field(default_factory=list)
     log: list[tuple[str, str]] = field(default_factory=list)
@@ -95,6 +100,9 @@ class FakeLink:
         for msg in msgs:
             self.log.append((direction, msg.get_type()))
             carried = self._carry(msg, src)
+            if self.drop is not None and self.drop(direction, carried):
+                self.dropped.append((direction, carried))
+                continue
             rng = self.rng
             if rng is not None and msg.get_type() not in self.lossless_types:
                 if rng.random() < self.loss:
@@ -145,6 +153,35 @@ class FakeLink:
             self.send_to_gcs(self.vehicle.on_timer(now))
 
 
+def drop_first(direction: str, kind: str, times: int = 1, **fields: int) -> Callable[[str, Any], bool]:
+    """A ``FakeLink.drop`` that loses the first ``times`` messages of ``kind`` with ``fields``."""
+    left = [times]
+
+    def drop(d: str, msg: Any) -> bool:
+        if d != direction or msg.get_type() != kind or left[0] == 0:
+            return False
+        if any(getattr(msg, name, None) != value for name, value in fields.items()):
+            return False
+        left[0] -= 1
+        return True
+
+    return drop
+
+
+def sent(link: FakeLink, direction: str, kind: str) -> int:
+    """How many ``kind`` messages were sent in ``direction`` (delivered or not)."""
+    return link.log.count((direction, kind))
+
+
+def expire_timers(op: Endpoint, now: float = 0.0) -> tuple[list[Any], float]:
+    """Call ``on_timer`` at each deadline until none is left; returns what it sent and the last ``now``."""
+    out: list[Any] = []
+    while (deadline := op.next_deadline()) is not None:
+        now = deadline
+        out += op.on_timer(now)
+    return out, now
+
+
 def test_wire_round_trip_sets_source_address_and_keeps_fields() -> None:
     msg = wire(mavlink2.MAVLink_mission_count_message(1, 1, 7, 1), src=GCS)
     assert (msg.get_srcSystem(), msg.get_srcComponent()) == GCS
@@ -171,6 +208,15 @@ def test_fake_link_without_loss_delivers_everything_in_order() -> None:
     link.send_to_gcs([mavlink2.MAVLink_mission_request_int_message(255, 190, i, 0) for i in range(5)])
     link.pump(0.0)
     assert echo.seen == [0, 1, 2, 3, 4]
+
+
+def test_fake_link_drop_loses_only_the_chosen_messages() -> None:
+    server = MissionServer()
+    link = FakeLink(gcs=server, vehicle=server, drop=drop_first("gcs->vehicle", "MISSION_REQUEST_LIST", times=2))
+    link.send_to_vehicle([mavlink2.MAVLink_mission_request_list_message(1, 1, t) for t in (0, 0, 1, 0)])
+    assert [m.mission_type for m in link.to_vehicle] == [1, 0]
+    assert len(link.dropped) == 2
+    assert sent(link, "gcs->vehicle", "MISSION_REQUEST_LIST") == 4
 
 
 def test_fake_link_loss_is_reproducible_for_a_seed() -> None:

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
-from test_protocol_link import GCS, VEHICLE, FakeLink, make_items, types, wire
+from test_protocol_link import GCS, VEHICLE, FakeLink, drop_first, make_items, sent, types, wire
 
 from gcs.protocol import (
     MissionClient,
@@ -245,6 +245,69 @@ def test_server_resends_ack_when_last_item_repeats() -> None:
     assert types(final) == types(again) == ["MISSION_ACK"]
     assert wire(again[0]).type == mavlink2.MAV_MISSION_ACCEPTED
     assert len(server.events) == 1
+
+
+def test_server_resends_the_same_ack_for_every_repeat_of_the_last_item_and_commits_once() -> None:
+    server = MissionServer()
+    items = make_items(2)
+    server.on_message(count(2), 0.0)
+    server.on_message(from_gcs(item_to_message(items[0], *VEHICLE)), 0.1)
+    final = wire(server.on_message(from_gcs(item_to_message(items[1], *VEHICLE)), 0.2)[0])
+    repeats = [wire(server.on_message(from_gcs(item_to_message(items[1], *VEHICLE)), 0.3 + k)[0]) for k in range(3)]
+    assert [(a.type, a.mission_type, a.target_system) for a in repeats] == [(0, 0, GCS[0])] * 3
+    assert server.pop_events()[0].opaque_id == server.opaque_id() and server.pop_events() == []
+    assert server.mission() == tuple(items) and server.state is ServerState.IDLE
+    assert getattr(final, "opaque_id", 0) == getattr(repeats[0], "opaque_id", 0)
+
+
+def test_server_ignores_a_repeated_last_item_from_another_gcs_or_after_the_list_changed() -> None:
+    server = MissionServer()
+    items = make_items(2)
+    server.on_message(count(2), 0.0)
+    server.on_message(from_gcs(item_to_message(items[0], *VEHICLE)), 0.1)
+    server.on_message(from_gcs(item_to_message(items[1], *VEHICLE)), 0.2)
+    assert server.on_message(wire(item_to_message(items[1], *VEHICLE), (200, 1)), 0.3) == []
+    server.on_message(wire(mavlink2.MAVLink_mission_clear_all_message(*VEHICLE, 0), GCS), 0.4)
+    assert server.on_message(from_gcs(item_to_message(items[1], *VEHICLE)), 0.5) == []
+
+
+def test_upload_finishes_after_one_round_trip_when_final_ack_is_lost() -> None:
+    # Before: the GCS waited silently and gave up with TIMEOUT after (retries + 1) x timeout_s = 9 s.
+    client, server, link = pair(drop=drop_first("vehicle->gcs", "MISSION_ACK", type=0))
+    items = make_items(10)
+    up = client.upload(items)
+    end = run_op(client, link, up)
+    assert up.result is Result.SUCCESS and up.progress == 1.0
+    assert end == pytest.approx(CFG.timeout_s)  # one timeout, then one (zero-latency) round trip
+    assert len(link.dropped) == 1
+    assert sent(link, "gcs->vehicle", "MISSION_ITEM_INT") == len(items) + 1  # the last item once more
+    assert sent(link, "vehicle->gcs", "MISSION_ACK") == 2  # the lost ACK and its repeat
+    assert len(server.pop_events()) == 1 and server.mission() == tuple(items)
+    assert up.outcome is not None and up.outcome.items == tuple(items)
+
+
+def test_upload_whose_final_ack_is_always_lost_times_out_with_all_items_sent_and_the_mission_stored() -> None:
+    client, server, link = pair(drop=drop_first("vehicle->gcs", "MISSION_ACK", times=1000, type=0))
+    items = make_items(4)
+    up = client.upload(items)
+    end = run_op(client, link, up)
+    assert up.result is Result.TIMEOUT and up.all_items_sent
+    assert end == pytest.approx((CFG.retries + 1) * CFG.timeout_s)
+    assert sent(link, "gcs->vehicle", "MISSION_ITEM_INT") == len(items) + CFG.retries
+    assert sent(link, "vehicle->gcs", "MISSION_ACK") == 1 + CFG.retries
+    assert len(server.pop_events()) == 1 and server.mission() == tuple(items)
+
+
+def test_upload_recovers_a_lost_last_item_and_a_lost_final_ack_in_one_transfer() -> None:
+    drops = [drop_first("gcs->vehicle", "MISSION_ITEM_INT", seq=4), drop_first("vehicle->gcs", "MISSION_ACK", type=0)]
+    client, server, link = pair(drop=lambda d, m: any(f(d, m) for f in drops))
+    items = make_items(5)
+    up = client.upload(items)
+    end = run_op(client, link, up)
+    assert up.result is Result.SUCCESS and len(link.dropped) == 2
+    # The vehicle re-requests the lost item after item_timeout_s; the lost ACK costs one timeout_s more.
+    assert end == pytest.approx(CFG.item_timeout_s + CFG.timeout_s)
+    assert server.mission() == tuple(items)
 
 
 def test_server_answers_download_requests_including_legacy_ones() -> None:

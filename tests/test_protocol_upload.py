@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
-from test_protocol_link import GCS, VEHICLE, make_items, stamp, types, wire
+from test_protocol_link import GCS, VEHICLE, expire_timers, make_items, stamp, types, wire
 
 from gcs.protocol import MissionType, MissionUpload, Result, TransferConfig, UploadState, item_from_message
 
@@ -63,14 +63,9 @@ def test_upload_succeeds_with_all_items_and_ack() -> None:
 
 def test_upload_resends_count_then_times_out_after_retries() -> None:
     up = upload(2)
-    counts = len(up.start(0.0))
-    now = 0.0
-    while not up.done:
-        now = up.next_deadline()  # type: ignore[assignment]
-        out = up.on_timer(now)
-        assert set(types(out)) <= {"MISSION_COUNT"}
-        counts += len(out)
-    assert counts == CFG.retries + 1
+    first = up.start(0.0)
+    out, now = expire_timers(up)
+    assert types(first + out) == ["MISSION_COUNT"] * (CFG.retries + 1)
     assert up.result is Result.TIMEOUT
     assert now == pytest.approx((CFG.retries + 1) * CFG.timeout_s)
     assert up.on_timer(now + 100.0) == []
@@ -119,29 +114,69 @@ def test_upload_follows_vehicle_going_back_to_an_earlier_item() -> None:
     assert up.result is Result.SUCCESS
 
 
-def test_upload_never_resends_items_on_timer_and_times_out_after_silence() -> None:
+def test_upload_never_resends_items_but_the_last_on_timer_and_times_out_after_silence() -> None:
     up = upload(3)
     up.start(0.0)
     up.on_message(request(0), 0.0)
-    now, timer_output = 0.0, []
-    while not up.done:
-        now = up.next_deadline()  # type: ignore[assignment]
-        timer_output += up.on_timer(now)
+    timer_output, now = expire_timers(up)
     assert timer_output == []
     assert up.result is Result.TIMEOUT
     assert now == pytest.approx((CFG.retries + 1) * CFG.timeout_s)
 
 
-def test_upload_timing_out_after_the_last_item_reports_all_items_sent() -> None:
+def test_upload_resends_the_last_item_on_each_timeout_while_waiting_for_the_final_ack() -> None:
     up = upload(2)
     up.start(0.0)
     up.on_message(request(0), 0.0)
     assert not up.all_items_sent
     up.on_message(request(1), 0.0)
     assert up.state is UploadState.WAIT_ACK and up.all_items_sent
-    while not up.done:
-        assert up.on_timer(up.next_deadline()) == []  # type: ignore[arg-type]
+    out, now = expire_timers(up)
+    assert types(out) == ["MISSION_ITEM_INT"] * CFG.retries
+    assert [item_from_message(wire(m, GCS)) for m in out] == [up.items[1]] * CFG.retries
     assert up.result is Result.TIMEOUT and up.all_items_sent
+    assert now == pytest.approx((CFG.retries + 1) * CFG.timeout_s)  # a silent vehicle costs what it did
+
+
+def test_upload_finishes_one_timeout_after_the_last_item_when_the_resent_item_is_acked() -> None:
+    up = upload(3)
+    up.start(0.0)
+    for seq in range(3):
+        up.on_message(request(seq), 0.1)
+    resent = up.on_timer(0.1 + CFG.timeout_s)
+    assert [wire(m, GCS).seq for m in resent] == [2]
+    assert up.on_message(ack(mavlink2.MAV_MISSION_ACCEPTED), 0.2 + CFG.timeout_s) == []
+    assert up.result is Result.SUCCESS and up.progress == 1.0
+
+
+@pytest.mark.parametrize("code", [mavlink2.MAV_MISSION_ERROR, mavlink2.MAV_MISSION_INVALID_SEQUENCE])
+def test_upload_error_ack_answering_a_resent_last_item_means_the_final_ack_was_lost(code: int) -> None:
+    # ArduPilot answers an item that comes when no upload runs with MAV_MISSION_ERROR.
+    up = upload(2)
+    up.start(0.0)
+    up.on_message(request(0), 0.0)
+    up.on_message(request(1), 0.0)
+    assert types(up.on_timer(CFG.timeout_s)) == ["MISSION_ITEM_INT"]
+    assert up.on_message(ack(code), CFG.timeout_s + 0.05) == []
+    assert up.result is Result.TIMEOUT and up.all_items_sent
+    assert "final MISSION_ACK lost" in up.outcome.detail  # type: ignore[union-attr]
+    assert f"type {code}" in up.outcome.detail  # type: ignore[union-attr]
+
+
+def test_upload_error_ack_to_the_last_item_is_a_failure_unless_it_answers_a_timer_resend() -> None:
+    first = upload(2)
+    first.start(0.0)
+    first.on_message(request(0), 0.0)
+    first.on_message(request(1), 0.0)
+    first.on_message(ack(mavlink2.MAV_MISSION_ERROR), 0.1)  # answer to the item the vehicle asked for
+    asked_again = upload(2)
+    asked_again.start(0.0)
+    asked_again.on_message(request(0), 0.0)
+    asked_again.on_message(request(1), 0.0)
+    asked_again.on_timer(CFG.timeout_s)
+    asked_again.on_message(request(1), CFG.timeout_s + 0.1)  # still receiving: it wants the item
+    asked_again.on_message(ack(mavlink2.MAV_MISSION_ERROR), CFG.timeout_s + 0.2)
+    assert first.result is asked_again.result is Result.ERROR
 
 
 def test_upload_request_resets_the_silence_timer() -> None:

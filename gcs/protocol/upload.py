@@ -15,13 +15,22 @@ Retry policy:
 
 * ``MISSION_COUNT`` is re-sent every ``timeout_s`` until the first request
   arrives, at most ``retries`` times, then :attr:`Result.TIMEOUT`.
-* Items are sent only when requested, never on a timer.  A request for
-  an item already sent (the vehicle lost ours, a stale or duplicated
-  request, or the vehicle restarted the transfer) is answered again, at
-  most ``retries`` times per item; one more ends with
-  :attr:`Result.TIMEOUT`.  Once items flow, each
+* Items are sent when requested.  A request for an item already sent
+  (the vehicle lost ours, a stale or duplicated request, or the vehicle
+  restarted the transfer) is answered again, at most ``retries`` times per
+  item; one more ends with :attr:`Result.TIMEOUT`.  Once items flow, each
   ``timeout_s`` of silence uses one retry; after ``retries`` the upload
   ends with :attr:`Result.TIMEOUT`.
+* The only item sent on a timer is the last one: while the final
+  ``MISSION_ACK`` is awaited, each ``timeout_s`` of silence re-sends it.  A
+  vehicle that lost it stores it now; one that already accepted the upload
+  (and whose ACK was lost) answers with its ``MISSION_ACK(ACCEPTED)`` again
+  (:class:`~gcs.protocol.server.MissionServer`), so a lost final ACK costs
+  one ``timeout_s`` instead of ``retries + 1`` of them.  ArduPilot, which
+  is no longer receiving then, answers ``MISSION_ACK(MAV_MISSION_ERROR)``
+  (``INVALID_SEQUENCE`` in older versions): such an answer to a re-sent
+  last item ends the upload with :attr:`Result.TIMEOUT` (``all_items_sent``
+  stays ``True``, so a download can settle it) rather than a failure.
 * A request for ``seq >= count`` ends the upload with
   :attr:`Result.PROTOCOL_ERROR` and tells the vehicle with
   ``MISSION_ACK(MAV_MISSION_INVALID_SEQUENCE)``.  A request that skips
@@ -40,6 +49,7 @@ from typing import ClassVar, Unpack
 from gcs.protocol.base import Operation, OperationOptions, TransitionTable
 from gcs.protocol.items import MissionItemInt
 from gcs.protocol.messages import (
+    MAV_MISSION_ERROR,
     MAV_MISSION_INVALID_SEQUENCE,
     MSG_ID_MISSION_ACK,
     MSG_ID_MISSION_REQUEST,
@@ -55,6 +65,10 @@ from gcs.protocol.result import Result
 from gcs.protocol.validate import ItemProblem, check_items
 
 __all__ = ["UPLOAD_TRANSITIONS", "MissionUpload", "UploadEvent", "UploadState"]
+
+# What a vehicle that is no longer receiving answers to a stray MISSION_ITEM_INT
+# (ArduPilot's GCS_MAVLINK::handle_mission_item; INVALID_SEQUENCE in older versions).
+_NOT_RECEIVING_CODES = frozenset({MAV_MISSION_ERROR, MAV_MISSION_INVALID_SEQUENCE})
 
 
 class UploadState(Enum):
@@ -80,6 +94,7 @@ class UploadEvent(Enum):
     ACK_COMPLETE = "ack_complete"  # ACCEPTED after every item was sent
     ACK_EARLY = "ack_early"  # ACCEPTED before every item was sent
     ACK_ERROR = "ack_error"  # any error code
+    ACK_NOT_RECEIVING = "ack_not_receiving"  # ERROR / INVALID_SEQUENCE answering our timer re-send
     TIMER_RETRY = "timer_retry"
     TIMER_EXHAUSTED = "timer_exhausted"
     CANCEL = "cancel"
@@ -118,7 +133,8 @@ UPLOAD_TRANSITIONS: TransitionTable = {
     (_S.WAIT_ACK, _E.REQUEST_OUT_OF_RANGE): (_S.DONE, "reject_sequence"),
     (_S.WAIT_ACK, _E.ACK_COMPLETE): (_S.DONE, "succeed"),
     (_S.WAIT_ACK, _E.ACK_ERROR): (_S.DONE, "fail_from_ack"),
-    (_S.WAIT_ACK, _E.TIMER_RETRY): (_S.WAIT_ACK, "wait_more"),
+    (_S.WAIT_ACK, _E.ACK_NOT_RECEIVING): (_S.DONE, "final_ack_lost"),
+    (_S.WAIT_ACK, _E.TIMER_RETRY): (_S.WAIT_ACK, "resend_final_item"),
     (_S.WAIT_ACK, _E.TIMER_EXHAUSTED): (_S.DONE, "time_out"),
     (_S.WAIT_ACK, _E.CANCEL): (_S.DONE, "send_cancel"),
 }
@@ -158,6 +174,7 @@ class MissionUpload(Operation):
         self._highest_sent = -1  # items 0..highest_sent have been sent at least once
         self._resends: dict[int, int] = {}  # seq -> times re-sent
         self._silent = 0  # expired deadlines since the last valid request
+        self._final_resent = False  # last item re-sent on a timer, no request since
 
     @property
     def count(self) -> int:
@@ -196,6 +213,8 @@ class MissionUpload(Operation):
                 return UploadEvent.REQUEST_EXHAUSTED
             return UploadEvent.REQUEST_FINAL_ITEM if seq == self.count - 1 else UploadEvent.REQUEST_ITEM
         if kind == MSG_ID_MISSION_ACK:
+            if self._final_resent and int_field(msg, "type") in _NOT_RECEIVING_CODES:
+                return UploadEvent.ACK_NOT_RECEIVING
             complete = UploadEvent.ACK_COMPLETE if self.all_items_sent else UploadEvent.ACK_EARLY
             return self._classify_ack(msg, complete)
         return None
@@ -227,6 +246,7 @@ class MissionUpload(Operation):
         else:
             self._resends[seq] = self._resends.get(seq, 0) + 1
         self._silent = 0
+        self._final_resent = False
         self._arm(now, self.config.timeout_s)
         # One step is kept for the final ACK.
         self._advance_progress((self._highest_sent + 1) / (self.count + 1))
@@ -235,6 +255,20 @@ class MissionUpload(Operation):
     def _act_wait_more(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         self._silent += 1
         self._arm(now, self.config.timeout_s)
+        return []
+
+    def _act_resend_final_item(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
+        self._act_wait_more(now, msg)
+        self._final_resent = True
+        return [item_to_message(self.items[-1], self.target_system, self.target_component)]
+
+    def _act_final_ack_lost(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
+        code = int_field(msg, "type")
+        self._finish(
+            Result.TIMEOUT,
+            f"final MISSION_ACK lost: the vehicle answered the re-sent last item with MISSION_ACK type {code}"
+            " (no upload in progress, so it probably holds the new mission)",
+        )
         return []
 
     def _act_succeed(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
