@@ -18,6 +18,7 @@ from gcs.protocol import (
     TransferConfig,
 )
 from gcs.protocol.client import CLEAR_TRANSITIONS, SET_CURRENT_TRANSITIONS
+from gcs.protocol.messages import item_to_message
 
 CFG = TransferConfig()
 
@@ -110,6 +111,24 @@ def test_client_runs_one_operation_at_a_time_and_reports_busy() -> None:
     assert types(client.on_timer(0.3 + CFG.timeout_s)) == ["MISSION_SET_CURRENT"]
     assert client.cancel(2.0) == []
     assert third.result is Result.CANCELLED
+
+
+def test_client_routes_to_the_last_finished_operation_until_the_next_one_starts() -> None:
+    client = MissionClient(target_system=VEHICLE[0], target_component=VEHICLE[1])
+    items = make_items(2)
+    down = client.download()
+    client.start(down, 0.0)
+    client.on_message(wire(mavlink2.MAVLink_mission_count_message(GCS[0], GCS[1], 2, 0)), 0.1)
+    for it in items:
+        client.on_message(wire(item_to_message(it, GCS[0], GCS[1])), 0.2)
+    assert down.result is Result.SUCCESS and not client.busy and client.next_deadline() is None
+    last_again = wire(item_to_message(items[1], GCS[0], GCS[1]))
+    assert types(client.on_message(last_again, 0.5)) == ["MISSION_ACK"]  # the vehicle missed our ACK
+    assert client.on_timer(10.0) == [] and client.cancel(10.0) == []
+    clear = client.clear()
+    client.start(clear, 1.0)
+    assert client.on_message(last_again, 1.1) == []  # the clear does not care
+    assert client.active is clear
 
 
 def test_client_builders_bind_the_vehicle_address_and_config() -> None:

@@ -240,9 +240,16 @@ class Operation(TableMachine):
         return self._fire(self._start_event(), now, None)
 
     def on_message(self, msg: MavMessage, now: float) -> list[MavMessage]:
-        """Feed one received message; returns the messages to send in reply."""
-        if self.done or not self._started or not self.accepts(msg):
+        """Feed one received message; returns the messages to send in reply.
+
+        A finished operation still answers messages showing that the vehicle
+        missed its last word (a finished :class:`MissionDownload` re-sends its
+        final ``MISSION_ACK`` when the last item comes again).
+        """
+        if not self._started or not self.accepts(msg):
             return []
+        if self.done:
+            return self._answer_after_done(msg)
         event = self._classify(msg)
         if event is None:
             return []
@@ -285,6 +292,10 @@ class Operation(TableMachine):
     def _classify(self, msg: MavMessage) -> Enum | None:
         """Turn an accepted message into an event (``None``: ignore it)."""
         raise NotImplementedError
+
+    def _answer_after_done(self, msg: MavMessage) -> list[MavMessage]:
+        """Reply of a finished operation to an accepted message (default: none)."""
+        return []
 
     def _classify_ack(self, msg: MavMessage, accepted: Enum | None) -> Enum | None:
         """``accepted`` for ``MISSION_ACK(ACCEPTED)``, ``EVENTS.ACK_ERROR`` for an error code."""

@@ -192,7 +192,7 @@ class MissionClient:
         self.config = config if config is not None else TransferConfig()
         self.own_system = own_system
         self.own_component = own_component
-        self._active: Operation | None = None
+        self._last: Operation | None = None  # running, or finished and not yet replaced
 
     # ------------------------------------------------------------ builders
     def _target(self, on_progress: ProgressCallback | None = None) -> TargetOptions:
@@ -234,9 +234,7 @@ class MissionClient:
     @property
     def active(self) -> Operation | None:
         """The running operation, or ``None`` when idle."""
-        if self._active is not None and self._active.done:
-            self._active = None
-        return self._active
+        return None if self._last is None or self._last.done else self._last
 
     @property
     def busy(self) -> bool:
@@ -250,13 +248,16 @@ class MissionClient:
         if self.busy:
             op.reject(Result.BUSY, "another mission operation is running on this vehicle")
             return []
-        self._active = op
+        self._last = op
         return op.start(now)
 
     def on_message(self, msg: MavMessage, now: float) -> list[MavMessage]:
-        """Route a received message to the running operation."""
-        op = self.active
-        return [] if op is None else op.on_message(msg, now)
+        """Route a received message to the running operation, or else to the last finished one.
+
+        A finished operation only answers messages showing that the vehicle
+        missed its final word (a download re-sends its final ``MISSION_ACK``).
+        """
+        return [] if self._last is None else self._last.on_message(msg, now)
 
     def on_timer(self, now: float) -> list[MavMessage]:
         """Route a timer expiry to the running operation."""

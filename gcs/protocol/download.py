@@ -18,6 +18,12 @@ times each, then :attr:`Result.TIMEOUT`.  Items are stored only in order:
 a duplicate or out-of-order item is ignored, so the result never holds a
 duplicate.  A repeated ``MISSION_COUNT`` with the same count is ignored; one
 with a different count (the mission changed) restarts the item requests.
+
+After success the machine still answers the last item (or
+``MISSION_COUNT(0)``) with ``MISSION_ACK(ACCEPTED)`` again: a vehicle that
+re-sends it did not get the final ACK.  The driver must keep feeding the
+finished machine for that (:class:`~gcs.protocol.client.MissionClient`
+routes to the last finished operation until the next one starts).
 """
 
 from __future__ import annotations
@@ -131,6 +137,24 @@ class MissionDownload(Operation):
 
     def _outcome_items(self) -> tuple[MissionItemInt, ...]:
         return tuple(self._items)
+
+    def _answer_after_done(self, msg: MavMessage) -> list[MavMessage]:
+        """Re-send the final ``MISSION_ACK(ACCEPTED)`` when the vehicle shows it was lost.
+
+        A vehicle that waits for that ACK and re-sends the last item (or
+        ``MISSION_COUNT(0)``) gets it again at once, instead of retrying
+        until its own timeout.
+        """
+        if self.result is not Result.SUCCESS:
+            return []
+        kind = msg_id(msg)
+        if kind == MSG_ID_MISSION_COUNT:
+            repeated = self._expected == 0 and int_field(msg, "count") == 0
+        elif kind in (MSG_ID_MISSION_ITEM_INT, MSG_ID_MISSION_ITEM):
+            repeated = self._expected > 0 and int_field(msg, "seq") == self._expected - 1
+        else:
+            repeated = False
+        return [self._ack(MAV_MISSION_ACCEPTED)] if repeated else []
 
     # ------------------------------------------------------------ classify
     def _classify(self, msg: MavMessage) -> Enum | None:
