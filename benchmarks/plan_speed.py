@@ -2,20 +2,23 @@
 
 Measures
 
-1. Dubins shortest paths per second, batched (``planner.dubins.shortest_paths``), n = 1e5 and 1e6,
-   realistic leader radii (Eq. 16 range) and waypoint distances; best of 3.
-2. Candidate evaluations per second, ``SegmentProblem.evaluate`` on batches of 30 and 80 uniform
-   random candidates from the scenario-2 start state (numba warmed up first).
+1. Dubins shortest paths per second, batched: the numpy solver (``planner.dubins.shortest_paths``)
+   and its numba twin (``planner.dubins_numba``, what the planner uses for its small batches),
+   n = 80, 1e5 and 1e6, realistic leader radii (Eq. 16 range) and waypoint distances; best of 3.
+2. Candidate evaluations per second, ``SegmentProblem.evaluate`` on batches of 1, 10, 30 and 80
+   from the scenario-2 start state (numba warmed up first): uniform random candidates (mostly
+   infeasible, stopped at their first violated step), the same rolled out completely, and
+   feasible candidates only.  The target is checked on the feasible ones (the slowest case).
 3. Whole ACO_R plans of scenario-1 and scenario-2 (seed 0): wall time, warm (after one JIT
    warm-up plan), median of 3; and, in a fresh child process each, the tracemalloc peak of one
    plan and the process's peak RSS: Linux ``VmHWM`` (also its value before planning, i.e.
    interpreter, numpy, numba, shapely, ...) and ``ru_maxrss`` (which a ``subprocess`` child
    inherits from its parent, so it is an upper bound here).
-5. Where the time of each whole plan goes: cProfile top functions by own time, and the wall
-   time and candidate count of every segment attempt (including failed ones).
 4. Plan time vs grid size: scenario-1 with ``nx = ny = N`` for N = 40, 100, 200, 400 (prior
    components rescaled so the prior is the same in metres), **1 segment and 10 ACO_R
    iterations** (instead of 5 segments x 30), median of 3.
+5. Where the time of each whole plan goes: cProfile top functions by own time, and the wall
+   time and candidate count of every segment attempt (including failed ones).
 
 Run ``python benchmarks/plan_speed.py`` from the repository root; results also go to
 ``benchmarks/results/plan_speed.json``.  ``--quick`` uses fewer repeats.
@@ -48,6 +51,7 @@ if str(ROOT) not in sys.path:
 from gcs.atomic import atomic_write_text  # noqa: E402
 from planner.belief import BeliefGrid  # noqa: E402
 from planner.dubins import shortest_paths  # noqa: E402
+from planner.dubins_numba import shortest_paths_numba  # noqa: E402
 from planner.formation import initial_follower_state  # noqa: E402
 from planner.problem import FleetState, MissionContext, SegmentProblem  # noqa: E402
 from planner.scenario import Scenario  # noqa: E402
@@ -57,7 +61,7 @@ SCENARIOS = ROOT / "scenarios"
 RESULTS = ROOT / "benchmarks" / "results" / "plan_speed.json"
 TARGETS = {
     "scenario-2 plan wall time [s]": ("<", 1.0),
-    "evaluations/s (batch 80)": (">=", 20_000.0),
+    "evaluations/s (batch 80, all feasible)": (">=", 20_000.0),
     "Dubins paths/s (n=1e6)": (">=", 1e6),
     "peak memory, scenario-2 plan [MB]": ("<", 300.0),
 }
@@ -89,49 +93,70 @@ def timed(fn: Callable[[], object]) -> float:
 def bench_dubins(repeats: int) -> list[dict[str, Any]]:
     rng = np.random.default_rng(1)
     out = []
-    for n in (100_000, 1_000_000):
-        start = np.column_stack([rng.uniform(0, 20000, n), rng.uniform(0, 20000, n),
-                                 rng.uniform(-np.pi, np.pi, n)])
-        dist = rng.uniform(2040.0, 3060.0, n)  # [4, 6] Rmin
-        bearing = rng.uniform(-np.pi, np.pi, n)
-        goal = np.column_stack([start[:, 0] + dist * np.cos(bearing), start[:, 1] + dist * np.sin(bearing),
-                                rng.uniform(-np.pi, np.pi, n)])
-        radius = rng.uniform(760.0, 1010.0, n)  # Eq. 16 over psi in [30, 90] deg
-        shortest_paths(start[:1000], goal[:1000], radius[:1000])
-        best = min(timed(partial(shortest_paths, start, goal, radius)) for _ in range(repeats))
-        out.append({"n": n, "best_s": best, "paths_per_s": n / best})
+    for solver in (shortest_paths, shortest_paths_numba):
+        for n in (80, 100_000, 1_000_000):
+            start = np.column_stack([rng.uniform(0, 20000, n), rng.uniform(0, 20000, n),
+                                     rng.uniform(-np.pi, np.pi, n)])
+            dist = rng.uniform(2040.0, 3060.0, n)  # [4, 6] Rmin
+            bearing = rng.uniform(-np.pi, np.pi, n)
+            goal = np.column_stack([start[:, 0] + dist * np.cos(bearing), start[:, 1] + dist * np.sin(bearing),
+                                    rng.uniform(-np.pi, np.pi, n)])
+            radius = rng.uniform(760.0, 1010.0, n)  # Eq. 16 over psi in [30, 90] deg
+            solver(start[:1000], goal[:1000], radius[:1000])
+            inner = max(1, 100_000 // n)  # small batches: time many calls
+            best = min(timed(partial(_repeat, solver, inner, start, goal, radius)) for _ in range(repeats)) / inner
+            out.append({"solver": solver.__name__, "n": n, "best_s": best, "paths_per_s": n / best})
     return out
+
+
+def _repeat(solver: Callable[..., object], times: int, *args: object) -> None:
+    for _ in range(times):
+        solver(*args)
 
 
 # -- 2. candidate evaluations ---------------------------------------------------------------
 
 
 def bench_evaluations(min_time_s: float) -> list[dict[str, Any]]:
-    """Per-call timings of ``evaluate``; 1 and 10 are extra (they expose the fixed per-call cost)."""
+    """Per-call timings of ``evaluate``; batches 1 and 10 expose the fixed per-call cost.
+
+    Three candidate sets: ``random`` (uniform, what the benchmark always measured:
+    about 99 % infeasible, most stopped early by the fused rollout), ``random,
+    complete`` (the same rolled out to the end, ``evaluate(complete=True)``) and
+    ``feasible`` (drawn from a pool of feasible random/heuristic candidates: every
+    one is rolled out and costed in full, like the optimiser's later iterations).
+    """
     scenario = load_scenario("scenario-2")
     ctx = MissionContext.from_scenario(scenario)
     belief = BeliefGrid.from_scenario(scenario)
     problem = SegmentProblem(ctx, start_state(ctx, scenario), belief)
     rng = np.random.default_rng(7)
     problem.evaluate(problem.random(8, rng))  # numba warm-up (compile or load the cache)
+    pool = np.concatenate([problem.random(20_000, rng), problem.heuristic(4_000, rng)])
+    pool = pool[problem.feasible(pool)]
     out = []
-    for batch in (1, 10, 30, 80):
-        xs = [problem.random(batch, rng) for _ in range(20)]
-        problem.evaluate(xs[0])
-        calls: list[float] = []
-        feasible = 0
-        start = time.perf_counter()
-        while len(calls) < 10 or time.perf_counter() - start < min_time_s:
-            x = xs[len(calls) % len(xs)]
-            t0 = time.perf_counter()
-            ev = problem.evaluate(x)
-            calls.append(time.perf_counter() - t0)
-            feasible += int(ev.feasible.sum())
-        med, best = statistics.median(calls), min(calls)
-        out.append({"batch": batch, "calls": len(calls), "median_ms_per_call": 1e3 * med,
-                    "best_ms_per_call": 1e3 * best, "evaluations_per_s": batch / med,
-                    "evaluations_per_s_best": batch / best, "feasible_fraction": feasible / (batch * len(calls)),
-                    "horizon_steps": ctx.horizon_steps})
+    for kind in ("random", "random, complete", "feasible"):
+        complete = kind == "random, complete"
+        for batch in (1, 10, 30, 80):
+            if kind == "feasible":
+                xs = [pool[rng.choice(pool.shape[0], batch)] for _ in range(20)]
+            else:
+                xs = [problem.random(batch, rng) for _ in range(20)]
+            problem.evaluate(xs[0], complete=complete)
+            calls: list[float] = []
+            feasible = 0
+            start = time.perf_counter()
+            while len(calls) < 10 or time.perf_counter() - start < min_time_s:
+                x = xs[len(calls) % len(xs)]
+                t0 = time.perf_counter()
+                ev = problem.evaluate(x, complete=complete)
+                calls.append(time.perf_counter() - t0)
+                feasible += int(ev.feasible.sum())
+            med, best = statistics.median(calls), min(calls)
+            out.append({"candidates": kind, "batch": batch, "calls": len(calls),
+                        "median_ms_per_call": 1e3 * med, "best_ms_per_call": 1e3 * best,
+                        "evaluations_per_s": batch / med, "evaluations_per_s_best": batch / best,
+                        "feasible_fraction": feasible / (batch * len(calls)), "horizon_steps": ctx.horizon_steps})
     return out
 
 
@@ -298,9 +323,10 @@ def check_targets(res: dict[str, Any]) -> dict[str, dict[str, Any]]:
     s2 = next(p for p in res["plans"] if p["scenario"] == "scenario-2")
     measured = {
         "scenario-2 plan wall time [s]": s2["median_s"],
-        "evaluations/s (batch 80)": next(
-            e for e in res["evaluations"] if e["batch"] == 80)["evaluations_per_s"],
-        "Dubins paths/s (n=1e6)": next(d for d in res["dubins"] if d["n"] == 1_000_000)["paths_per_s"],
+        "evaluations/s (batch 80, all feasible)": next(
+            e for e in res["evaluations"] if e["batch"] == 80 and e["candidates"] == "feasible")["evaluations_per_s"],
+        "Dubins paths/s (n=1e6)": next(d for d in res["dubins"] if d["n"] == 1_000_000
+                                       and d["solver"] == "shortest_paths")["paths_per_s"],
         "peak memory, scenario-2 plan [MB]": s2["vm_hwm_MB"] or s2["ru_maxrss_MB"],
     }
     out = {}
@@ -315,15 +341,15 @@ def print_report(res: dict[str, Any]) -> None:
     m = res["machine"]
     print(f"machine: {m['processor'] or m['machine']}, {m['cpus']} CPUs, python {m['python']}, "
           f"numpy {m['numpy']}, load average before/after {m['loadavg_before']} / {m['loadavg_after']}")
-    print("\n1. Dubins shortest_paths (best of repeats)")
-    print(f"   {'n':>10} {'time [ms]':>10} {'paths/s':>14}")
+    print("\n1. Dubins shortest paths, batched (best of repeats)")
+    print(f"   {'solver':>22} {'n':>10} {'time [ms]':>10} {'paths/s':>14}")
     for d in res["dubins"]:
-        print(f"   {d['n']:>10,d} {d['best_s'] * 1e3:>10.1f} {d['paths_per_s']:>14,.0f}")
-    print("\n2. SegmentProblem.evaluate, scenario-2 start state, uniform random candidates (median call)")
-    print(f"   {'batch':>6} {'ms/call':>9} {'best ms':>8} {'evaluations/s':>14} {'best eval/s':>12} "
-          f"{'feasible':>9} {'horizon':>8}")
+        print(f"   {d['solver']:>22} {d['n']:>10,d} {d['best_s'] * 1e3:>10.3f} {d['paths_per_s']:>14,.0f}")
+    print("\n2. SegmentProblem.evaluate, scenario-2 start state (median call)")
+    print(f"   {'candidates':>17} {'batch':>6} {'ms/call':>9} {'best ms':>8} {'evaluations/s':>14} "
+          f"{'best eval/s':>12} {'feasible':>9} {'horizon':>8}")
     for e in res["evaluations"]:
-        print(f"   {e['batch']:>6} {e['median_ms_per_call']:>9.2f} {e['best_ms_per_call']:>8.2f} "
+        print(f"   {e['candidates']:>17} {e['batch']:>6} {e['median_ms_per_call']:>9.2f} {e['best_ms_per_call']:>8.2f} "
               f"{e['evaluations_per_s']:>14,.0f} {e['evaluations_per_s_best']:>12,.0f} "
               f"{e['feasible_fraction']:>9.2f} {e['horizon_steps']:>8}")
     print("\n3. whole ACO_R plans, seed 0 (warm median; memory in a fresh process; evals = planned segments)")

@@ -38,77 +38,9 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from planner.kernels import et_kernel
+
 FloatArray = NDArray[np.float64]
-
-
-@numba.njit(cache=True)  # type: ignore[untyped-decorator,unused-ignore]
-def observe_disk(
-    values: Any, seen: Any, touched: Any, nt: int, px: float, py: float, radius: float, dx: float, dy: float,
-) -> tuple[int, float]:
-    """Mark the not yet ``seen`` sample points within ``radius`` of ``(px, py)`` (numba).
-
-    ``seen`` is the flat ``(rows * cols,)`` mask, ``touched[:nt]`` the indices
-    marked so far (so the caller can clear them).  Returns the new ``nt`` and
-    the belief mass newly seen.  Shared by the ET kernel and the fused
-    evaluation (:mod:`planner.rollout`).
-    """
-    rows, cols = values.shape
-    rx = int(math.ceil(radius / dx))
-    ry = int(math.ceil(radius / dy))
-    r2 = radius * radius
-    c0 = int(math.floor(px / dx))
-    r0 = int(math.floor(py / dy))
-    mass = 0.0
-    for rr in range(max(r0 - ry, 0), min(r0 + ry, rows - 1) + 1):
-        oy = (rr + 0.5) * dy - py
-        oy2 = oy * oy
-        if oy2 > r2:
-            continue
-        base = rr * cols
-        for cc in range(max(c0 - rx, 0), min(c0 + rx, cols - 1) + 1):
-            k = base + cc
-            if seen[k]:
-                continue
-            ox = (cc + 0.5) * dx - px
-            if ox * ox + oy2 <= r2:
-                seen[k] = True
-                touched[nt] = k
-                nt += 1
-                mass += values[rr, cc]
-    return nt, mass
-
-
-@numba.njit(cache=True)  # type: ignore[untyped-decorator,unused-ignore]
-def _et_kernel(
-    values: Any,  # (rows, cols) belief of sample points
-    xy: Any,  # (n, U, T, 2) positions
-    count: Any,  # (n,) valid steps per candidate
-    horizon: int,
-    radius: float,
-    dx: float,
-    dy: float,
-) -> Any:
-    n, nu = xy.shape[0], xy.shape[1]
-    rows, cols = values.shape
-    seen = np.zeros(rows * cols, dtype=np.bool_)
-    touched = np.empty(rows * cols, dtype=np.int64)  # each point is marked once per candidate
-    out = np.zeros((n, 2))
-    for c in range(n):
-        nt = 0
-        gain = 0.0
-        observed = 0.0
-        steps = min(count[c], horizon)
-        for t in range(steps):
-            w = float(horizon - t)
-            for u in range(nu):
-                nt, mass = observe_disk(values, seen, touched, nt, xy[c, u, t, 0], xy[c, u, t, 1], radius, dx, dy)
-                gain += w * mass
-                observed += mass
-        for i in range(nt):
-            seen[touched[i]] = False
-        out[c, 0] = gain
-        out[c, 1] = observed
-    return out
 
 
 def expected_detection_time(
@@ -143,7 +75,7 @@ def expected_detection_time(
     """
     m0 = float(values.sum())
     xy = np.ascontiguousarray(positions_m[..., :2], dtype=np.float64)
-    res = _et_kernel(
+    res = et_kernel(
         np.ascontiguousarray(values, dtype=np.float64),
         xy,
         np.ascontiguousarray(count, dtype=np.int64),

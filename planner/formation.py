@@ -30,13 +30,12 @@ Examples
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from typing import Any
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
+
+from planner.kernels import simulate_kernel
 
 FloatArray = NDArray[np.float64]
 GRAVITY_M_S2 = 9.80665
@@ -87,131 +86,6 @@ class FollowerModel:
     substeps: int = 2
 
 
-@numba.njit(cache=True, fastmath=False)  # type: ignore[untyped-decorator,unused-ignore]
-def follower_output_step(
-    x: float, y: float, chi: float, v: float,
-    sx0: float, sy0: float, sx1: float, sy1: float, sxp: float, syp: float, ahead: int,
-    lx0: float, ly0: float, lx1: float, ly1: float,
-    dt: float, substeps: int, vmin: float, vmax: float, amax: float, rmin: float,
-    kp: float, kr: float, kchi: float, tau_v: float, dist: float,
-) -> tuple[float, float, float, float]:
-    """One output step ``dt`` of one follower (``substeps`` Euler steps), numba.
-
-    ``(sx0, sy0)``/``(sx1, sy1)``: its slot now and one step later; ``(sxp,
-    syp)`` the slot ``ahead`` steps later (preview feed-forward, used when
-    ``ahead > 1``); ``(lx0, ly0)``/``(lx1, ly1)``: the leader now and one step
-    later.  Returns the new ``x, y, chi, V`` (``chi`` wrapped to ``(-pi, pi]``).
-    Shared by :func:`simulate_followers` and the fused evaluation
-    (:mod:`planner.rollout`), so both give the same numbers.
-    """
-    h = dt / substeps
-    vsx = (sx1 - sx0) / dt
-    vsy = (sy1 - sy0) / dt
-    # preview feed-forward: mean slot velocity over the next `ahead` steps
-    if ahead > 1:
-        fvx = (sxp - sx0) / (dt * ahead)
-        fvy = (syp - sy0) / (dt * ahead)
-    else:
-        fvx = vsx
-        fvy = vsy
-    vlx = (lx1 - lx0) / dt
-    vly = (ly1 - ly0) / dt
-    for k in range(substeps):
-        tau = k * h
-        ex = sx0 + vsx * tau - x
-        ey = sy0 + vsy * tau - y
-        # radial error w.r.t. the leader: distance d_LF has priority over azimuth
-        rx = x - (lx0 + vlx * tau)
-        ry = y - (ly0 + vly * tau)
-        rn = math.sqrt(rx * rx + ry * ry) + 1e-9
-        er = dist - rn
-        vdx = 0.5 * (vsx + fvx) + kp * ex + kr * er * rx / rn
-        vdy = 0.5 * (vsy + fvy) + kp * ey + kr * er * ry / rn
-        vcmd = math.sqrt(vdx * vdx + vdy * vdy)
-        if vcmd < vmin:
-            vcmd = vmin
-        elif vcmd > vmax:
-            vcmd = vmax
-        chicmd = math.atan2(vdy, vdx)
-        err = chicmd - chi
-        while err > math.pi:
-            err -= 2.0 * math.pi
-        while err < -math.pi:
-            err += 2.0 * math.pi
-        rate = kchi * err
-        rlim = v / rmin  # Eq. 3 with the follower's own speed
-        if rate > rlim:
-            rate = rlim
-        elif rate < -rlim:
-            rate = -rlim
-        acc = (vcmd - v) / tau_v
-        if acc > amax:
-            acc = amax
-        elif acc < -amax:
-            acc = -amax
-        x += v * math.cos(chi) * h
-        y += v * math.sin(chi) * h
-        chi += rate * h
-        v += acc * h
-        if v < vmin:
-            v = vmin
-        elif v > vmax:
-            v = vmax
-    while chi > math.pi:
-        chi -= 2.0 * math.pi
-    while chi <= -math.pi:
-        chi += 2.0 * math.pi
-    return x, y, chi, v
-
-
-@numba.njit(cache=True, fastmath=False)  # type: ignore[untyped-decorator,unused-ignore]
-def _simulate_kernel(
-    slot: Any,  # (n, T, 2, 2) slot positions at output steps
-    leader: Any,  # (n, T, 2) leader positions at output steps
-    init: Any,  # (n, 2, 4) follower state at t=0: x, y, chi, V
-    count: Any,  # (n,) steps to simulate; later steps repeat the last state
-    dt: float,
-    substeps: int,
-    vmin: float,
-    vmax: float,
-    amax: float,
-    rmin: float,
-    kp: float,
-    kr: float,
-    kchi: float,
-    tau_v: float,
-    preview: int,
-    dist: float,
-) -> Any:
-    n, nt = slot.shape[0], slot.shape[1]
-    out = np.empty((n, 2, nt, 4))
-    for c in range(n):
-        for f in range(2):
-            x = init[c, f, 0]
-            y = init[c, f, 1]
-            chi = init[c, f, 2]
-            v = init[c, f, 3]
-            out[c, f, 0, 0] = x
-            out[c, f, 0, 1] = y
-            out[c, f, 0, 2] = chi
-            out[c, f, 0, 3] = v
-            for t in range(nt - 1):
-                if t + 1 < count[c]:
-                    tp = min(t + preview, nt - 1)
-                    x, y, chi, v = follower_output_step(
-                        x, y, chi, v,
-                        slot[c, t, f, 0], slot[c, t, f, 1], slot[c, t + 1, f, 0], slot[c, t + 1, f, 1],
-                        slot[c, tp, f, 0], slot[c, tp, f, 1], tp - t,
-                        leader[c, t, 0], leader[c, t, 1], leader[c, t + 1, 0], leader[c, t + 1, 1],
-                        dt, substeps, vmin, vmax, amax, rmin, kp, kr, kchi, tau_v, dist,
-                    )
-                out[c, f, t + 1, 0] = x
-                out[c, f, t + 1, 1] = y
-                out[c, f, t + 1, 2] = chi
-                out[c, f, t + 1, 3] = v
-    return out
-
-
 def simulate_followers(
     model: FollowerModel,
     leader_pose: FloatArray,
@@ -244,7 +118,7 @@ def simulate_followers(
     )
     init = np.ascontiguousarray(np.broadcast_to(init_state, (n, 2, 4)), dtype=np.float64)
     steps = np.full(n, leader_pose.shape[1], dtype=np.int64) if count is None else np.asarray(count, np.int64)
-    result: FloatArray = _simulate_kernel(
+    result: FloatArray = simulate_kernel(
         slots,
         np.ascontiguousarray(leader_pose[..., :2]),
         init,
