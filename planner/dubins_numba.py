@@ -23,7 +23,7 @@ from typing import Any
 
 import numba
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from planner.dubins import DubinsPaths, checked_pairs, frozen_paths
 
@@ -136,3 +136,16 @@ def shortest_paths_numba(start: ArrayLike, goal: ArrayLike, radius_m: ArrayLike)
     s, g, r = checked_pairs(start, goal, radius_m)
     word, lengths = _solve_kernel(s, g, r)
     return frozen_paths(s, g, r, np.asarray(word, dtype=np.int64), np.asarray(lengths, dtype=np.float64))
+
+
+def shortest_paths_unchecked(
+    start: NDArray[np.float64], goal: NDArray[np.float64], radius_m: NDArray[np.float64]
+) -> DubinsPaths:
+    """:func:`shortest_paths_numba` without the input checks, for the planner's own arrays.
+
+    ``start`` and ``goal`` must be finite C-contiguous float64 ``(n, 3)``
+    arrays and ``radius_m`` a positive ``(n,)`` one (the optimiser's
+    candidates are, after ``repair``); the arrays are made read-only.
+    """
+    word, lengths = _solve_kernel(start, goal, radius_m)
+    return frozen_paths(start, goal, radius_m, np.asarray(word, dtype=np.int64), np.asarray(lengths, dtype=np.float64))

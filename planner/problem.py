@@ -60,7 +60,7 @@ from planner.belief import BeliefGrid
 from planner.constraints import ConstraintLimits, check_candidates
 from planner.cost import expected_detection_time
 from planner.dubins import DubinsPaths, pose_at
-from planner.dubins_numba import shortest_paths_numba
+from planner.dubins_numba import shortest_paths_unchecked
 from planner.formation import (
     FollowerModel,
     azimuth_schedule_rad,
@@ -245,6 +245,7 @@ class SegmentProblem:
         self.ctx = ctx
         self.state = state
         self.belief = belief
+        self._mass = belief.mass
         self.lower = ctx.lower
         self.upper = ctx.upper
         self.periodic = ctx.periodic
@@ -392,8 +393,10 @@ class SegmentProblem:
         goal[:, 1] = lead[1] + x[:, 0] * np.sin(x[:, 1])
         goal[:, 2] = x[:, 1] + x[:, 2]
         psi_for_radius = np.maximum(x[:, 3], st.azimuth_deg)
-        radius = leader_turn_radius_m(ctx.rmin_m, ctx.distance_m, psi_for_radius)
-        paths = shortest_paths_numba(lead, goal, radius)
+        radius = np.ascontiguousarray(leader_turn_radius_m(ctx.rmin_m, ctx.distance_m, psi_for_radius))
+        start = np.empty((n, 3))
+        start[:] = lead
+        paths = shortest_paths_unchecked(start, goal, radius)
         step = ctx.speed_m_s * ctx.dt_s
         count = (np.floor(paths.total_length_m / step + 1e-9).astype(np.int64) + 1)
         return paths, count
@@ -521,7 +524,7 @@ class SegmentProblem:
         h = ctx.horizon_steps
         ro = self._rollout(x, h, paths, count, cost=True, early_exit=not complete, store=False)
         cost_count = np.minimum(count, h)
-        et = ctx.dt_s * (h * self.belief.mass - ro.gain)
+        et = ctx.dt_s * (h * self._mass - ro.gain)
         with np.errstate(divide="ignore"):
             cb = np.where(ro.bw_m > 0, 4.0 * cost_count * ctx.sensor_radius_m / np.maximum(ro.bw_m, 1e-12), np.inf)
         rows = np.flatnonzero(~ro.infeasible) if not complete else np.arange(x.shape[0])
@@ -591,5 +594,5 @@ class SegmentProblem:
                 geo = self.geodesic_everywhere()
             assert geo is not None
             mean_d = mean_d + geo.detour_m(end) + self.ctx.outside_weight * geo.space.outside_m(end)
-        remaining = np.maximum(self.belief.mass - observed, 0.0)
+        remaining = np.maximum(self._mass - observed, 0.0)
         return np.asarray(remaining * mean_d / self.ctx.speed_m_s, dtype=np.float64)
