@@ -128,6 +128,48 @@ async def fly(
     return run.record, summary
 
 
+SIM_AUTOPILOT_TRANSFER = TransferConfig(timeout_s=0.3, item_timeout_s=0.05, retries=40)
+"""The simulated autopilot's side of the mission protocol: it re-requests lost items after 50 ms (wall);
+at speed-up 50 the spec's 250 ms would cost 12 s of simulated flight per lost packet."""
+
+
+def sim_run_options(options: RunOptions, speedup: float) -> RunOptions:
+    """``options`` for flying simulated autopilots on loopback at ``speedup`` (``demo`` and the panel's sim fleet).
+
+    The GCS gives up on a lost packet much sooner than the spec's 1.5 s (a lost final ACK would
+    otherwise cost 7.5 s = 6 min of flight at 50x) unless ``options`` has its own transfer timings,
+    and at least ~8 wall seconds of flight are kept uploaded ahead: a lossy upload can take seconds
+    and a link can be cut for several (the runner's default is 300 s of flight).
+
+    Examples
+    --------
+    >>> o = sim_run_options(RunOptions(), 50.0)
+    >>> o.lookahead_s, o.transfer.timeout_s
+    (400.0, 0.4)
+    """
+    if options.transfer == TransferConfig():
+        options = replace(options, transfer=TransferConfig(timeout_s=0.4, item_timeout_s=0.1, retries=5))
+    return replace(options, lookahead_s=max(options.lookahead_s, 8.0 * speedup))
+
+
+async def cut_link_after_auto(run: SearchRun, fleet: SitlFleet, vehicle: int, at_wall_s: float,
+                              duration_s: float) -> bool:
+    """Once ``run`` flies, wait ``at_wall_s`` wall seconds, then cut ``vehicle``'s link for ``duration_s`` (wall).
+
+    The simulated radio drops every datagram in and out meanwhile; the run reports ``link_lost``
+    after its heartbeat timeout and ``link_regained`` when the cut ends.  Returns right after the cut
+    starts (``True``), or ``False`` when the run ended first.
+    """
+    while run.phase not in ("flying", "paused", "done"):
+        await asyncio.sleep(0.05)
+    if run.phase != "done":
+        await asyncio.sleep(at_wall_s)  # wall seconds after AUTO
+    if run.phase == "done":
+        return False
+    fleet.endpoints[vehicle].cut_link(fleet.now_s(), duration_s)
+    return True
+
+
 async def demo(
     scenario: Scenario,
     run_dir: Path,
@@ -149,28 +191,16 @@ async def demo(
         starts=fleet_starts(scenario, options.mission.altitude_m),
         params=airframe_for(scenario),
         slow_until_auto=True,
-        # the simulated autopilot re-requests lost items after 50 ms (wall): at --speedup 50 a
-        # 250 ms re-request costs 12 s of simulated flight per lost packet
-        transfer=TransferConfig(timeout_s=0.3, item_timeout_s=0.05, retries=40),
+        transfer=SIM_AUTOPILOT_TRANSFER,
     )
-    if options.transfer == TransferConfig():
-        # loopback to a simulated autopilot: the GCS side may give up on a lost packet much sooner
-        # than the spec's 1.5 s (a lost final ACK would otherwise cost 7.5 s = 6 min of flight at 50x)
-        options = replace(options, transfer=TransferConfig(timeout_s=0.4, item_timeout_s=0.1, retries=5))
-    # keep at least ~8 wall seconds of flight aboard: a lossy upload can take seconds and a link
-    # can be cut for several (the default is 300 s of flight)
-    options = replace(options, lookahead_s=max(options.lookahead_s, 8.0 * demo_options.speedup))
+    options = sim_run_options(options, demo_options.speedup)
     async with SitlFleet(3, base_port=0, options=sopt) as fleet:
         urls = [f"udp:127.0.0.1:{p}" for p in fleet.ports]
 
         async def cut(run: SearchRun) -> None:
-            if demo_options.cut_vehicle is None:
-                return
-            while run.phase not in ("flying", "paused", "done"):
-                await asyncio.sleep(0.05)
-            await asyncio.sleep(demo_options.cut_at_wall_s)  # wall seconds after AUTO
-            ep = fleet.endpoints[demo_options.cut_vehicle]
-            ep.cut_link(fleet.now_s(), demo_options.cut_duration_s)
+            if demo_options.cut_vehicle is not None:
+                await cut_link_after_auto(run, fleet, demo_options.cut_vehicle, demo_options.cut_at_wall_s,
+                                          demo_options.cut_duration_s)
 
         return await fly(scenario, urls, DEFAULT_ORIGIN, run_dir, options, on_event, on_run, cut)
 

@@ -7,23 +7,70 @@ follower 1, follower 2).  Its coroutines run on the engine loop
 * :class:`SitlFleetProvider` starts :class:`sitl_stub.server.SitlFleet` on free
   loopback ports with the scenario's start formation (airborne, followers in
   their slots) and hidden target, like ``mts-gcs demo``; ``fresh=True`` (every
-  run start) replaces the fleet by a new one at the start.
+  run start) replaces the fleet by a new one at the start.  Runs against it get
+  the demo's loopback timings (:func:`gcs.demo.sim_run_options`) and, with a
+  :class:`LinkCut`, one vehicle's link is cut once like ``demo --cut-vehicle``.
 * :class:`UrlFleet` returns fixed URLs (real autopilots, ArduPilot SITL or
   ``mts-gcs sitl``); the scenario does not move them.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any, Protocol
 
-from gcs.demo import DEFAULT_ORIGIN, airframe_for, fleet_starts
+from gcs.demo import (
+    DEFAULT_ORIGIN,
+    SIM_AUTOPILOT_TRANSFER,
+    airframe_for,
+    cut_link_after_auto,
+    fleet_starts,
+    sim_run_options,
+)
 from gcs.geodesy import GeoOrigin
 from gcs.link import LinkUrl
+from gcs.runner import RunOptions, SearchRun
 from planner.scenario import Scenario
+from planner.search import VEHICLES
 from sitl_stub.server import SitlFleet, SitlOptions
 
 N_VEHICLES = 3
+
+Emit = Callable[[str, str, str | None], None]
+"""``emit(kind, message, vehicle)``: how a fleet reports an event to the run service's event log."""
+
+
+@dataclass(frozen=True)
+class LinkCut:
+    """Cut one simulated vehicle's link once, ``at_wall_s`` after the run flies, for ``duration_s`` (wall).
+
+    ``vehicle`` is the index in :data:`planner.search.VEHICLES` (0 leader, 1 and 2 the followers),
+    as ``mts-gcs demo --cut-vehicle``.
+
+    Examples
+    --------
+    >>> LinkCut(1).duration_s
+    5.0
+    >>> LinkCut(3)
+    Traceback (most recent call last):
+    ...
+    ValueError: cut_vehicle: expected 0, 1 or 2 (leader, follower 1, follower 2), got 3
+    """
+
+    vehicle: int
+    at_wall_s: float = 3.0
+    duration_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        if self.vehicle not in range(N_VEHICLES):
+            raise ValueError(f"cut_vehicle: expected 0, 1 or 2 (leader, follower 1, follower 2), got {self.vehicle!r}")
+        for name in ("at_wall_s", "duration_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0 and (v > 0 or name == "at_wall_s")):
+                raise ValueError(f"cut_{name}: expected a finite number of seconds "
+                                 f"{'>= 0' if name == 'at_wall_s' else '> 0'}, got {v!r}")
 
 
 class FleetProvider(Protocol):
@@ -44,6 +91,14 @@ class FleetProvider(Protocol):
         """JSON-ready description for ``GET /config``."""
         ...
 
+    def run_options(self, options: RunOptions) -> RunOptions:
+        """The closed-loop run's options against this fleet (``options`` as the operator chose them)."""
+        ...
+
+    async def during_run(self, run: SearchRun, emit: Emit) -> None:
+        """Runs next to ``run`` on the engine loop, cancelled when it ends (simulated faults)."""
+        ...
+
 
 class SitlFleetProvider:
     """Three simulated ArduPlanes in this process, started per scenario (see module docstring).
@@ -60,12 +115,14 @@ class SitlFleetProvider:
         One-way latency (>= 0).
     rate_hz : float, optional
         Position report rate; default ``max(10, 1.2 * speedup)`` as ``mts-gcs demo``.
+    cut : LinkCut, optional
+        Cut one vehicle's link once, in the first run that flies (``mts-gcs demo --cut-vehicle``).
     """
 
     kind = "sitl"
 
     def __init__(self, speedup: float = 20.0, seed: int = 1, loss: float = 0.0, latency_ms: float = 0.0,
-                 rate_hz: float | None = None) -> None:
+                 rate_hz: float | None = None, cut: LinkCut | None = None) -> None:
         if not speedup > 0:
             raise ValueError(f"speedup: expected a positive number, got {speedup!r}")
         if not 0.0 <= loss < 1.0:
@@ -75,6 +132,8 @@ class SitlFleetProvider:
         self.loss = loss
         self.latency_ms = latency_ms
         self.rate_hz = rate_hz
+        self.cut = cut
+        self.cut_done = False
         self.origin = DEFAULT_ORIGIN
         self.fleet: SitlFleet | None = None
         self.scenario_name: str | None = None
@@ -99,6 +158,7 @@ class SitlFleetProvider:
             seed=self.seed + self.starts,
             starts=fleet_starts(scenario, 120.0),
             params=airframe_for(scenario),
+            transfer=SIM_AUTOPILOT_TRANSFER,
         )
         fleet = SitlFleet(N_VEHICLES, base_port=0, options=opts)
         await fleet.start()
@@ -116,8 +176,24 @@ class SitlFleetProvider:
             await fleet.stop()
 
     def describe(self) -> dict[str, Any]:
+        cut = self.cut
         return {"kind": self.kind, "vehicles": N_VEHICLES, "speedup": self.speedup, "loss": self.loss,
-                "scenario": self.scenario_name}
+                "scenario": self.scenario_name,
+                "link_cut": None if cut is None else {"vehicle": VEHICLES[cut.vehicle], "at_wall_s": cut.at_wall_s,
+                                                      "duration_s": cut.duration_s, "done": self.cut_done}}
+
+    def run_options(self, options: RunOptions) -> RunOptions:
+        return sim_run_options(options, self.speedup)
+
+    async def during_run(self, run: SearchRun, emit: Emit) -> None:
+        cut, fleet = self.cut, self.fleet
+        if cut is None or self.cut_done or fleet is None:
+            return
+        if not await cut_link_after_auto(run, fleet, cut.vehicle, cut.at_wall_s, cut.duration_s):
+            return
+        self.cut_done = True
+        name = VEHICLES[cut.vehicle]
+        emit("link_cut", f"{name}: link cut for {cut.duration_s:g} s (simulated radio blackout)", name)
 
 
 class UrlFleet:
@@ -160,3 +236,9 @@ class UrlFleet:
 
     def describe(self) -> dict[str, Any]:
         return {"kind": self.kind, "vehicles": N_VEHICLES, "urls": list(self._urls)}
+
+    def run_options(self, options: RunOptions) -> RunOptions:
+        return options
+
+    async def during_run(self, run: SearchRun, emit: Emit) -> None:
+        return None

@@ -358,6 +358,9 @@ class RunService:
             last = self._event_id
         return evs[:limit], last
 
+    def _fleet_event(self, kind: str, message: str, vehicle: str | None) -> None:
+        self.emit(kind, message, vehicle)
+
     def _on_run_event(self, ev: RunEvent) -> None:
         self.emit(ev.kind, ev.message, ev.vehicle, ev.data, run_wall_s=ev.wall_s)
 
@@ -753,8 +756,8 @@ class RunService:
             await self._ensure_vehicles(sc, fresh=True, tlog_dir=info.run_dir / "tlogs")
             if info.cancel_requested:
                 raise asyncio.CancelledError
-            run = SearchRun(sc, self._links, LocalFrame(self.fleet.origin), RunOptions(optimizer=info.optimizer,
-                            seed=info.seed), on_event=self._on_run_event)
+            opts = self.fleet.run_options(RunOptions(optimizer=info.optimizer, seed=info.seed))
+            run = SearchRun(sc, self._links, LocalFrame(self.fleet.origin), opts, on_event=self._on_run_event)
             b0 = BeliefGrid.from_scenario(sc)
             self._belief, self._belief_idx, self._belief_last = b0, [0, 0, 0], 0.0
             self._belief_scale = float(b0.cells().max())
@@ -765,7 +768,15 @@ class RunService:
             self._planned_count = -1
             self._run = run
             info.phase = "running"
-            await run.run()
+            beside = asyncio.ensure_future(self.fleet.during_run(run, self._fleet_event))
+            try:
+                await run.run()
+            finally:
+                beside.cancel()
+                with contextlib.suppress(asyncio.CancelledError, Exception):
+                    await beside
+                if beside.done() and not beside.cancelled() and beside.exception() is not None:
+                    self.emit("error", f"run {info.id}: the fleet's task failed: {beside.exception()}")
         except asyncio.CancelledError:
             if run is not None and not run.record.end_reason:
                 run.record.end_reason = "cancelled by the operator"
