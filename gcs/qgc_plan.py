@@ -24,9 +24,12 @@ Conventions
   ``GLOBAL_RELATIVE_ALT`` (3) and read back as 6 (see
   :func:`gcs.mission_build.to_file_frame`).
 * NaN parameters are written as ``null`` (as QGC does) and read back as NaN.
-* Not stored by the format, so not round-tripped: ``current`` (read as 0),
-  the inclusion group of fence polygons (param2, read as 0) and any fence
-  item order other than polygons, circles, return point.
+* ``current`` is not stored by the format; reading sets it to 1 on the home
+  item and on the first fence item, 0 elsewhere (the convention of
+  :mod:`gcs.mission_build`, which QGroundControl also follows on upload).
+* Not stored by the format, so not round-tripped: the inclusion group of
+  fence polygons (param2, read as 0) and any fence item order other than
+  polygons, circles, return point.
 * Only ``SimpleItem`` entries are supported; QGC ``ComplexItem`` (survey,
   corridor scan...) raises ``ValueError``.
 
@@ -59,6 +62,7 @@ from gcs.mission_build import (
     MAV_FRAME_GLOBAL_TERRAIN_ALT,
     MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
     from_file_frame,
+    home_item,
     is_global_frame,
     to_file_frame,
     xy_scale,
@@ -456,6 +460,7 @@ def _read_fence(r: _Reader, raw: object) -> list[MissionItemInt]:
                 seq=len(items),
                 frame=MAV_FRAME_GLOBAL,
                 command=command,
+                current=int(not items),
                 param1=param1,
                 x=_e7(lat_lon[0]),
                 y=_e7(lat_lon[1]),
@@ -539,16 +544,7 @@ def qgc_plan_from_dict(data: object, source: str = "<plan>") -> QgcPlan:
     if mission_version != 2:
         raise r.fail("mission.version", "2", mission_version)
     home = r.lat_lon(r.key(mission, "plannedHomePosition", "mission"), "mission.plannedHomePosition", n=3)
-    items: list[MissionItemInt] = [
-        MissionItemInt(
-            seq=0,
-            frame=MAV_FRAME_GLOBAL,
-            command=MAV_CMD_NAV_WAYPOINT,
-            x=_e7(home[0]),
-            y=_e7(home[1]),
-            z=home[2],
-        )
-    ]
+    items: list[MissionItemInt] = [home_item(_e7(home[0]), _e7(home[1]), home[2])]
     raw_items = r.seq(r.key(mission, "items", "mission"), "mission.items")
     for i, raw in enumerate(raw_items):
         items.append(_read_item(r, raw, i + 1, f"mission.items[{i}]"))

@@ -124,6 +124,7 @@ def test_plan_round_trips_nan_params_as_null_and_circles_return_point_and_rally(
             seq=0,
             frame=MAV_FRAME_GLOBAL,
             command=MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
+            current=1,  # the first fence item is the current one when read back
             param1=150.0,
             x=-353610000,
             y=1491610000,
@@ -301,7 +302,7 @@ def test_waypoints_round_trip_gives_identical_items(tmp_path: Path, mission: lis
     assert len(lines) == len(mission) + 1
     home_fields = lines[1].split("\t")
     assert len(home_fields) == 12
-    assert home_fields[:4] == ["0", "0", "0", "16"]  # line 0 = home, frame GLOBAL
+    assert home_fields[:4] == ["0", "1", "0", "16"]  # line 0 = home (the current item), frame GLOBAL
     assert lines[2].split("\t")[2] == "3"  # takeoff in GLOBAL_RELATIVE_ALT
 
 
