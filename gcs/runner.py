@@ -241,7 +241,7 @@ def _worker_plan(
     step = None
     for attempt in range(3):  # a stochastic optimiser may miss a narrow feasible set: retry with other draws
         step = plan_segment(ctx, state, belief, optimizer, np.random.default_rng([seed, index, attempt]), index,
-                            None, time_cap_s)
+                            None, time_cap_s, require_continuation=True)
         if step is not None:
             break
     return step, time.perf_counter() - t0

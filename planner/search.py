@@ -424,6 +424,7 @@ def plan_segment(
     index: int,
     target: tuple[float, float] | None = None,
     time_cap_s: float = math.inf,
+    require_continuation: bool = False,
 ) -> SegmentStep | None:
     """Lines 2-24 of Algorithm 1 for one segment; ``None`` when no feasible segment exists.
 
@@ -432,11 +433,26 @@ def plan_segment(
     best feasible member of a deterministic fan.  The winner is simulated over
     its whole length, cut at ``time_cap_s`` or at the first detection of
     ``target``, and its coverage applied to ``belief``.
+
+    With ``require_continuation`` (the closed-loop runner, which cannot
+    backtrack over segments already uploaded) a winner whose end state has no
+    feasible continuation (:func:`has_continuation`) is replaced by the best of
+    the optimiser's other feasible candidates that has one (at most
+    ``MAX_ALTERNATIVES`` are tried, by increasing J); if none has, the winner
+    is kept.
     """
     opt = _optimise(ctx, state, belief, optimizer, rng)
     if opt is None:
         return None
-    return _make_step(ctx, state, belief, opt, opt.best, index, target, time_cap_s)
+    step = _make_step(ctx, state, belief, opt, opt.best, index, target, time_cap_s)
+    if not require_continuation or step.detection is not None or len(step.segment.trajectories["leader"]) <= 1 \
+            or has_continuation(ctx, step.next_state, step.belief):
+        return step
+    for alt in opt.recorder.alternatives(opt.best, MAX_ALTERNATIVES):
+        other = _make_step(ctx, state, belief, opt, alt, index, target, time_cap_s)
+        if other.detection is not None or has_continuation(ctx, other.next_state, other.belief):
+            return other
+    return step
 
 
 def _make_step(

@@ -151,6 +151,29 @@ def test_a_dead_end_is_left_by_rechoosing_the_previous_segment(plans2) -> None:
     assert not np.array_equal(steps[-1].segment.trajectories["leader"], full.segments[n - 1].trajectories["leader"])
 
 
+def test_plan_segment_requiring_a_continuation_flies_through_seed_6s_dead_end(plans2) -> None:
+    """What the closed-loop runner does (it cannot backtrack over uploaded segments)."""
+    sc = plans2[6].scenario
+    ctx = MissionContext.from_scenario(sc)
+    rng = np.random.default_rng(6)
+    state, belief = initial_fleet_state(ctx, sc), BeliefGrid.from_scenario(sc)
+    assert sc.target is not None
+    target = (sc.target.x_m, sc.target.y_m)
+    steps = []
+    while len(steps) < 10:
+        step = plan_segment(ctx, state, belief, "acor", rng, len(steps), target, require_continuation=True)
+        assert step is not None, f"dead end after {len(steps)} segments"
+        steps.append(step)
+        state, belief = step.next_state, step.belief
+        if step.detection is not None:
+            break
+    assert steps[-1].detection is not None and state.leader[0] > 12000  # through the corridor
+    grown = ctx.obstacles
+    for st in steps:
+        for name in VEHICLES:
+            assert not grown.in_grown_exact(st.segment.trajectories[name][:, 1:3]).any()
+
+
 def test_on_segment_reports_each_final_segment_once_in_order() -> None:
     from planner.scenario import Scenario, minimal_scenario_dict
 
