@@ -343,12 +343,12 @@ def test_silent_vehicle_is_reported_without_link() -> None:
 class ScriptedVehicle:
     """A FakeVehicle running the real MissionServer, with hooks to misbehave."""
 
-    def __init__(self, proto: FakeVehicle, *, answer_count: bool = True, drop_first_accept: bool = False,
+    def __init__(self, proto: FakeVehicle, *, answer_count: bool = True, drop_accepts: int = 0,
                  corrupt_download_z: bool = False) -> None:  # fmt: skip
         self.proto = proto
         self.server = MissionServer(system_id=1, component_id=1)
         self.answer_count = answer_count
-        self.drop_first_accept = drop_first_accept
+        self.drop_accepts = drop_accepts  # how many MISSION_ACK(ACCEPTED) to lose
         self.corrupt_download_z = corrupt_download_z
         self.dropped_accepts = 0
         proto.on_message = self.on_message
@@ -365,7 +365,7 @@ class ScriptedVehicle:
             return
         for reply in self.server.on_message(msg, asyncio.get_running_loop().time()):
             kind = reply.get_type()
-            if kind == "MISSION_ACK" and reply.type == 0 and self.drop_first_accept and not self.dropped_accepts:
+            if kind == "MISSION_ACK" and reply.type == 0 and self.dropped_accepts < self.drop_accepts:
                 self.dropped_accepts += 1
                 continue
             if kind == "MISSION_ITEM_INT" and self.corrupt_download_z and reply.seq == 3:
@@ -384,13 +384,30 @@ async def scripted(**kw: Any) -> tuple[ScriptedVehicle, MavLink]:
     return ScriptedVehicle(proto, **kw), link
 
 
-def test_lost_final_ack_is_settled_by_a_download_that_matches() -> None:
+def test_lost_final_ack_is_recovered_by_re_sending_the_last_item_without_a_download() -> None:
     async def scenario() -> None:
-        vehicle, link = await scripted(drop_first_accept=True)
+        vehicle, link = await scripted(drop_accepts=1)
         items = mission(25)
         v = await upload_vehicle(link, items, upload_config=TransferConfig(timeout_s=0.1, retries=2))
         assert v.ok, v.summary()
         assert vehicle.dropped_accepts == 1
+        assert [(a.phase, a.result) for a in v.attempts] == [("upload", Result.SUCCESS), ("download", Result.SUCCESS)]
+        assert "final MISSION_ACK" not in v.summary()  # no settling download needed
+        assert len(vehicle.proto.of_type("MISSION_ITEM_INT")) == len(items) + 1  # the last item once more
+        assert_identical(items, vehicle.server.mission(0))
+        vehicle.stop()
+        await link.close()
+
+    run(scenario)
+
+
+def test_lost_final_ack_is_settled_by_a_download_that_matches() -> None:
+    async def scenario() -> None:
+        vehicle, link = await scripted(drop_accepts=3)  # the ACK and both answers to the re-sent last item
+        items = mission(25)
+        v = await upload_vehicle(link, items, upload_config=TransferConfig(timeout_s=0.1, retries=2))
+        assert v.ok, v.summary()
+        assert vehicle.dropped_accepts == 3
         first = v.attempts[0]
         assert (first.phase, first.result) == ("upload", Result.TIMEOUT)
         assert "final MISSION_ACK never came" in first.detail
