@@ -81,6 +81,77 @@ class _BodyTooLarge(Exception):
     pass
 
 
+SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+
+
+class SameOrigin:
+    """Refuse what a web page of another site makes a browser send here (CSRF and WebSocket hijacking).
+
+    A browser adds ``Origin`` to every cross-site POST and to every WebSocket
+    handshake.  A bodiless ``POST /run/abort`` is a "simple" request (no CORS
+    preflight), so without this any page open in the operator's browser could
+    abort or pause a run on a token-less loopback server, or read ``/live``.
+    Commands (not GET/HEAD/OPTIONS) and ``/live`` with an ``Origin`` that is
+    neither this server's (``Origin`` host:port equal to ``Host``) nor in
+    ``allowed`` are refused: HTTP with 403, the WebSocket handshake with 403 (a
+    close before accept).  Requests without ``Origin`` (curl, scripts, the
+    tests) are not affected; the token still applies to them.
+
+    Examples
+    --------
+    >>> here = "127.0.0.1:8000"
+    >>> SameOrigin.same("http://127.0.0.1:8000", here), SameOrigin.same("http://evil.example", here)
+    (True, False)
+    >>> SameOrigin.same("http://LOCALHOST", "localhost:80"), SameOrigin.same("null", "127.0.0.1:8000")
+    (True, False)
+    >>> SameOrigin.same("http://[::1]:8000", "[::1]:8000"), SameOrigin.same("https://a.example", "a.example")
+    (True, False)
+    """
+
+    def __init__(self, app: ASGIApp, allowed: tuple[str, ...] = ()) -> None:
+        self.app = app
+        self.allowed = frozenset(allowed)
+
+    @staticmethod
+    def same(origin: str, host: str, scheme: str = "http") -> bool:
+        """``origin`` names this server: same scheme (``ws`` as ``http``) and host:port as the ``Host`` header."""
+        o_scheme, sep, netloc = origin.strip().lower().rstrip("/").partition("://")
+        here = {"ws": "http", "wss": "https"}.get(scheme.lower(), scheme.lower())
+        if not sep or o_scheme != here or not host:
+            return False
+        default = "443" if here == "https" else "80"
+
+        def norm(hp: str) -> str:
+            hp = hp.strip().lower()
+            return hp if ":" in hp.rsplit("]", 1)[-1] else f"{hp}:{default}"
+
+        return norm(netloc) == norm(host)
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        kind = scope["type"]
+        if kind not in ("http", "websocket") or (kind == "http" and scope.get("method", "GET") in SAFE_METHODS):
+            await self.app(scope, receive, send)
+            return
+        headers = {k: v for k, v in scope.get("headers", [])}
+        origin = headers.get(b"origin")
+        if origin is None:
+            await self.app(scope, receive, send)
+            return
+        o = origin.decode("latin-1")
+        host = headers.get(b"host", b"").decode("latin-1")
+        if o.strip().lower().rstrip("/") in self.allowed or self.same(o, host, str(scope.get("scheme", "http"))):
+            await self.app(scope, receive, send)
+            return
+        _LOG.warning("refused a %s from Origin %r", "WebSocket" if kind == "websocket" else scope.get("method"), o)
+        if kind == "websocket":
+            await send({"type": "websocket.close", "code": 1008, "reason": "cross-origin WebSocket refused"})
+            return
+        resp = JSONResponse({"detail": f"cross-origin request refused: Origin {o!r} is not this server; "
+                                       "send commands from the panel it serves (or without an Origin header)"},
+                            status_code=status.HTTP_403_FORBIDDEN)
+        await resp(scope, receive, send)
+
+
 def _too_large(limit: int, n: int) -> JSONResponse:
     what = f"{n} bytes" if n >= 0 else "an invalid Content-Length"
     return JSONResponse({"detail": f"request body: {what}, expected at most {limit} bytes"},
@@ -113,6 +184,7 @@ def create_app(settings: Settings, fleet: FleetProvider, service: RunService | N
     app.state.settings = settings
     app.state.service = svc
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(SameOrigin, allowed=settings.allowed_origins)
 
     @app.exception_handler(ServiceError)
     async def service_error(request: Request, exc: ServiceError) -> JSONResponse:

@@ -65,6 +65,10 @@ class Settings(BaseModel):
         Bounds of the in-memory registries (409 beyond).
     run_figures
         Write the PNG figures of a finished run (slow: a few seconds).
+    allowed_origins
+        Browser origins (``scheme://host[:port]``) besides the server's own that may send commands
+        and open ``/live`` (e.g. a panel behind a proxy that rewrites ``Host``); see
+        :class:`web.app.SameOrigin`.
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -81,6 +85,7 @@ class Settings(BaseModel):
     max_uploaded_scenarios: Annotated[int, Field(ge=1)] = 50
     max_plan_jobs: Annotated[int, Field(ge=1)] = 100
     run_figures: bool = True
+    allowed_origins: tuple[str, ...] = ()
 
     @field_validator("token")
     @classmethod
@@ -88,6 +93,17 @@ class Settings(BaseModel):
         if v is not None and (not v.strip() or len(v) < 4):
             raise ValueError("token: expected at least 4 non-blank characters")
         return v
+
+    @field_validator("allowed_origins")
+    @classmethod
+    def _origins(cls, v: tuple[str, ...]) -> tuple[str, ...]:
+        out = []
+        for i, o in enumerate(v):
+            scheme, sep, rest = o.strip().rstrip("/").partition("://")
+            if scheme.lower() not in ("http", "https") or not sep or not rest or "/" in rest:
+                raise ValueError(f"allowed_origins[{i}]: expected scheme://host[:port] (http or https), got {o!r}")
+            out.append(f"{scheme.lower()}://{rest.lower()}")
+        return tuple(out)
 
     @model_validator(mode="after")
     def _host_needs_token(self) -> Settings:

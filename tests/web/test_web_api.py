@@ -6,6 +6,7 @@ import json
 import re
 from pathlib import Path
 
+import pytest
 from fastapi.testclient import TestClient
 from webtest_helpers import make_client, plan_small, small_scenario, wait_for
 
@@ -322,6 +323,35 @@ def test_bearer_token_is_required_on_commands_but_not_on_reads(tmp_path: Path) -
                 assert r.headers["www-authenticate"] == "Bearer"
             r = c.request(method, path, headers={"Authorization": "Bearer s3cret-token"}, **kw)
             assert r.status_code in (200, 201, 404, 409), (path, r.status_code, r.text)
+
+
+def test_commands_sent_by_another_sites_page_are_refused_403_reads_and_same_origin_pass(tmp_path: Path) -> None:
+    with make_client(tmp_path, allowed_origins=("https://Panel.example:8443/",)) as c:
+        evil = {"Origin": "http://evil.example"}
+        for method, path in (("post", "/run/abort"), ("post", "/run/pause"), ("post", "/plans"),
+                             ("delete", "/plans/nope"), ("post", "/scenarios")):
+            for origin in ("http://evil.example", "null", "http://testserver:8080", "https://testserver"):
+                r = c.request(method, path, headers={"Origin": origin})
+                assert r.status_code == 403, (method, path, origin, r.status_code)
+                assert "cross-origin request refused" in r.json()["detail"]
+        assert c.get("/config", headers=evil).status_code == 200  # reads are not commands
+        # the panel's own page (Origin = this server), an allowed origin and no Origin reach the handler
+        for headers in ({"Origin": "http://testserver"}, {"Origin": "http://TESTSERVER:80"},
+                        {"Origin": "https://panel.example:8443"}, {}):
+            r = c.post("/run/abort", headers=headers)
+            assert r.status_code == 409 and "no active run" in r.json()["detail"], (headers, r.text)
+
+
+def test_allowed_origins_must_be_scheme_host_port(tmp_path: Path) -> None:
+    from pydantic import ValidationError
+
+    from web.settings import Settings
+
+    with pytest.raises(ValidationError, match=r"allowed_origins\[1\]: expected scheme://host\[:port\]"):
+        Settings(allowed_origins=("http://ok.example", "ftp://x"))
+    with pytest.raises(ValidationError, match=r"allowed_origins\[0\]"):
+        Settings(allowed_origins=("http://x.example/path",))
+    assert Settings(allowed_origins=("HTTP://A.example:81/",)).allowed_origins == ("http://a.example:81",)
 
 
 # ---------------------------------------------------------------- live

@@ -3,7 +3,9 @@
 Without the right token the server accepts the handshake and closes at once with
 1008 (policy violation) before any frame; the token is taken from
 ``Authorization: Bearer``, the ``mts-gcs.bearer.<base64url>`` subprotocol (the
-panel's way) or ``?token=``.  Without a server token (loopback) anyone is served.
+panel's way) or ``?token=``.  Without a server token (loopback) any client is
+served, but not a page of another site (its browser sends that site's
+``Origin``): that handshake is refused with 403, token or not.
 """
 
 from __future__ import annotations
@@ -15,7 +17,8 @@ from typing import Any
 
 import pytest
 from websockets.asyncio.client import connect
-from websockets.exceptions import ConnectionClosed
+from websockets.exceptions import ConnectionClosed, InvalidStatus
+from websockets.typing import Origin
 from webtest_helpers import LiveServer
 
 from web.deps import LIVE_SUBPROTOCOL, bearer_subprotocol
@@ -109,3 +112,26 @@ def test_config_tells_the_panel_a_token_is_needed(servers: dict[str, LiveServer]
 
     assert httpx.get(servers["token"].url + "config", timeout=5).json()["auth_required"] is True
     assert httpx.get(servers["open"].url + "config", timeout=5).json()["auth_required"] is False
+
+
+async def _handshake(url: str, origin: str, **kw: Any) -> int:
+    """101 and a frame when the server takes the connection, else the HTTP status it refused it with."""
+    try:
+        async with connect(url, origin=Origin(origin), open_timeout=10, **kw) as ws:
+            json.loads(await asyncio.wait_for(ws.recv(), 10))
+            return 101
+    except InvalidStatus as exc:
+        return exc.response.status_code
+
+
+def test_live_from_another_sites_page_is_refused_at_the_handshake_even_without_a_server_token(
+        servers: dict[str, LiveServer]) -> None:
+    srv, tok = servers["open"], servers["token"]
+    assert asyncio.run(_handshake(srv.ws_url, "http://evil.example")) == 403
+    assert asyncio.run(_handshake(srv.ws_url, "null")) == 403
+    assert asyncio.run(_handshake(srv.ws_url, f"http://127.0.0.1:{srv.port + 1}")) == 403
+    assert asyncio.run(_handshake(srv.ws_url, f"http://127.0.0.1:{srv.port}")) == 101  # the panel's own page
+    # a foreign page is refused even when it knows the token
+    auth = {"subprotocols": [LIVE_SUBPROTOCOL, bearer_subprotocol(TOKEN)]}
+    assert asyncio.run(_handshake(tok.ws_url, "http://evil.example", **auth)) == 403
+    assert asyncio.run(_handshake(tok.ws_url, f"http://127.0.0.1:{tok.port}", **auth)) == 101

@@ -12,7 +12,9 @@ WebSocket), or ``?token=<token>`` (simple tools; the token then shows in URLs).
 Without the right token the handshake completes and the server closes at once
 with code 1008 (policy violation) and a reason, before any frame: a browser gets
 the code, a refused handshake would only show 1006.  Without a server token
-(loopback only) every client is served.
+(loopback only) every client is served.  A handshake from a page of another site
+(an ``Origin`` that is not this server nor in ``Settings.allowed_origins``) is
+refused with 403 before this handler (:class:`web.app.SameOrigin`).
 """
 
 from __future__ import annotations
