@@ -218,6 +218,23 @@ def _mean_distance_kernel(points: Any, cell_xy: Any, cell_b: Any) -> Any:
     return out
 
 
+@numba.njit(cache=True)  # type: ignore[untyped-decorator,unused-ignore]
+def _repair_kernel(x: Any, lower: Any, upper: Any) -> None:
+    """In place: columns 1, 2 wrapped to ``[-pi, pi)``, columns 0, 3 reflected into ``[lower, upper]``."""
+    two_pi = 2.0 * math.pi
+    for i in range(x.shape[0]):
+        for j in (1, 2):
+            x[i, j] = (x[i, j] + math.pi) % two_pi - math.pi
+        for j in (0, 3):
+            lo = lower[j]
+            span = upper[j] - lo
+            if span <= 0:
+                x[i, j] = lo
+                continue
+            u = (x[i, j] - lo) % (2.0 * span)
+            x[i, j] = lo + (2.0 * span - u if u > span else u)
+
+
 def _mean_distance(points_m: FloatArray, cell_xy_m: FloatArray, cell_b: FloatArray) -> FloatArray:
     """Belief-weighted mean straight distance from each point ``(n, 2)`` to the cells ``(m, 2)``."""
     return np.asarray(_mean_distance_kernel(points_m, cell_xy_m, cell_b), dtype=np.float64)
@@ -369,17 +386,12 @@ class SegmentProblem:
         return self._paths[j]
 
     def repair(self, x: FloatArray) -> FloatArray:
-        """Wrap the angles, reflect the bounded variables into their bounds."""
-        out = np.array(x, dtype=np.float64, copy=True)
-        out[:, 1:3] = (out[:, 1:3] + math.pi) % (2 * math.pi) - math.pi
-        for j in (0, 3):
-            lo, hi = self.lower[j], self.upper[j]
-            span = hi - lo
-            if span <= 0:
-                out[:, j] = lo
-                continue
-            u = np.mod(out[:, j] - lo, 2 * span)
-            out[:, j] = lo + np.where(u > span, 2 * span - u, u)
+        """Wrap the angles, reflect the bounded variables into their bounds (a new array)."""
+        out = np.array(x, dtype=np.float64, copy=True, order="C")
+        if out.ndim != 2 or out.shape[1] != N_VAR:
+            raise ValueError(f"x: expected shape (n, {N_VAR}) [distance_m, bearing_rad, turn_rad, azimuth_deg], "
+                             f"got {out.shape}")
+        _repair_kernel(out, self.lower, self.upper)
         return out
 
     # -- simulation ------------------------------------------------------------
