@@ -16,21 +16,12 @@ from typing import Any
 
 import httpx
 from websockets.asyncio.client import connect
-from webtest_helpers import LiveServer, wait_for
+from webtest_helpers import LiveServer, targetless_scenario2, wait_for
 
 from web.fleet import LinkCut, SitlFleetProvider
 from web.settings import Settings
 
-ROOT = Path(__file__).resolve().parents[2]
 CUT = LinkCut(vehicle=1, at_wall_s=0.5, duration_s=4.0)
-
-
-def _targetless_scenario2() -> dict[str, Any]:
-    d = json.loads((ROOT / "scenarios" / "scenario-2.json").read_text())
-    d.pop("target")
-    d["name"] = "scenario-2 no target"
-    d["stop"] = {"mode": "segments", "segments": 50, "time_cap_s": 3600}
-    return d
 
 
 async def _watch(url: str, until_s: float) -> tuple[list[dict[str, Any]], list[str]]:
@@ -56,7 +47,7 @@ def test_demo_link_cut_shows_in_the_live_stream_vehicle_table_and_event_log(tmp_
     with LiveServer(settings, fleet) as srv, httpx.Client(base_url=srv.url, timeout=20) as http:
         assert http.get("/config").json()["fleet"]["link_cut"] == {
             "vehicle": "follower_1", "at_wall_s": 0.5, "duration_s": 4.0, "done": False}
-        r = http.post("/scenarios", json=_targetless_scenario2())
+        r = http.post("/scenarios", json=targetless_scenario2())
         assert r.status_code == 201, r.text
         r = http.post("/run", json={"scenario_id": r.json()["id"], "optimizer": "acor", "seed": 1})
         assert r.status_code == 202, r.text

@@ -182,3 +182,44 @@ def test_panel_with_a_server_token_gets_live_frames_only_once_the_token_is_enter
             browser.close()
     finally:
         _stop(proc)
+
+
+LOST_ROW = """() => { const tr = document.querySelector('#vehicle-table tr[data-name="follower_1"]');
+                      return tr && tr.classList.contains('lost') && tr.querySelector('td.link').textContent === 'lost'
+                        && document.querySelector('#markers .vehicle[data-name="follower_1"]').classList.contains('lost'); }"""
+BACK_ROW = """() => { const tr = document.querySelector('#vehicle-table tr[data-name="follower_1"]');
+                      return !tr.classList.contains('lost') && tr.querySelector('td.link').textContent === 'up'
+                        && !!document.querySelector('#event-log li.link_regained'); }"""
+
+
+def test_panel_shows_a_cut_link_in_the_table_map_and_log_and_the_altitude(tmp_path: Path) -> None:
+    """``demo --cut-vehicle 1`` as the panel shows it: row and marker marked lost, then up again."""
+    assert Path(CHROMIUM).is_file(), f"{CHROMIUM} missing: install Debian's chromium (apt-get install -y chromium)"
+    from playwright.sync_api import sync_playwright
+    from webtest_helpers import LiveServer, targetless_scenario2
+
+    from web.fleet import LinkCut, SitlFleetProvider
+    from web.settings import Settings
+
+    fleet = SitlFleetProvider(speedup=20.0, seed=1, cut=LinkCut(vehicle=1, at_wall_s=1.0, duration_s=5.0))
+    with LiveServer(Settings(runs_dir=tmp_path / "runs", run_figures=False), fleet) as srv, \
+            httpx.Client(base_url=srv.url, timeout=20) as http, sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        page = browser.new_page(viewport={"width": 1600, "height": 900})
+        errors: list[str] = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(srv.url)
+        page.wait_for_function("() => window.mtsPanel.frames > 0")
+        sid = http.post("/scenarios", json=targetless_scenario2()).json()["id"]
+        assert http.post("/run", json={"scenario_id": sid, "seed": 1}).status_code == 202
+        page.wait_for_function(MODES_AUTO, timeout=60_000)
+        alts = page.eval_on_selector_all("#vehicle-table td.alt", "els => els.map(e => e.textContent)")
+        assert all(a.endswith(" m") and 60 <= float(a[:-2]) <= 200 for a in alts), alts
+        page.wait_for_function(LOST_ROW, timeout=20_000)
+        assert "follower_1: link cut for 5 s" in page.inner_text("#event-log li.link_cut")
+        assert len(page.query_selector_all("#vehicle-table tr.lost")) == 1  # only the cut vehicle
+        page.wait_for_function(BACK_ROW, timeout=20_000)
+        assert "follower_1: link regained" in page.inner_text("#event-log li.link_regained")
+        assert http.post("/run/abort").status_code == 200
+        assert errors == [], errors
+        browser.close()

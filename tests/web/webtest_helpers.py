@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import json
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -27,6 +28,15 @@ def small_scenario(name: str = "tiny") -> dict[str, Any]:
     d["name"] = name
     d["stop"] = {"mode": "segments", "segments": 1}
     d["acor"] = {"archive_size": 10, "new_solutions": 5, "iterations": 2}
+    return d
+
+
+def targetless_scenario2() -> dict[str, Any]:
+    """Scenario 2 without its hidden target (50 segments): a run that cannot end before the test aborts it."""
+    d = json.loads((Path(__file__).resolve().parents[2] / "scenarios" / "scenario-2.json").read_text())
+    d.pop("target")
+    d["name"] = "scenario-2 no target"
+    d["stop"] = {"mode": "segments", "segments": 50, "time_cap_s": 3600}
     return d
 
 

@@ -201,6 +201,7 @@
       const g = document.querySelector(`#markers .vehicle[data-name="${v.name}"]`);
       if (!g) continue;
       if (v.x_m === null || v.y_m === null) { g.setAttribute("visibility", "hidden"); continue; }
+      g.classList.toggle("lost", v.link === "lost"); // last known position, greyed while the link is down
       const deg = v.heading_deg === null ? 0 : v.heading_deg;
       g.setAttribute("transform", `translate(${v.x_m.toFixed(1)},${v.y_m.toFixed(1)}) rotate(${deg.toFixed(1)})`);
       g.setAttribute("visibility", "visible");
@@ -221,7 +222,7 @@
       for (const name of VEH) {
         const tr = document.createElement("tr");
         tr.dataset.name = name;
-        tr.innerHTML = `<td class="name"><b style="background:${COLORS[name]}"></b>${name}</td><td class="link"></td><td class="mode"></td><td class="armed"></td><td class="mission"></td><td class="speed"></td><td class="hb"></td><td class="upload"></td>`;
+        tr.innerHTML = `<td class="name"><b style="background:${COLORS[name]}"></b>${name}</td><td class="link"></td><td class="mode"></td><td class="armed"></td><td class="mission"></td><td class="alt"></td><td class="speed"></td><td class="hb"></td><td class="upload"></td>`;
         tb.appendChild(tr);
       }
     }
@@ -234,6 +235,8 @@
       c("armed").textContent = v.armed === null ? "–" : v.armed ? "armed" : "disarmed";
       const seq = v.mission_seq, total = v.mission_total;
       c("mission").innerHTML = total ? `${bar(seq / Math.max(total - 1, 1))}<span class="mtext">${seq}/${total}</span>` : `<span class="mtext">${seq === null ? "–" : seq}</span>`;
+      tr.classList.toggle("lost", v.link === "lost");
+      c("alt").textContent = v.alt_m === null || v.alt_m === undefined ? "–" : `${fmt(v.alt_m, 0)} m`;
       c("speed").textContent = v.speed_m_s === null ? "–" : `${fmt(v.speed_m_s)} m/s`;
       c("hb").textContent = v.heartbeat_age_s === null ? "–" : `${fmt(v.heartbeat_age_s)} s`;
       c("upload").innerHTML = v.upload_progress === null ? "–" : `${bar(v.upload_progress, "up")}${Math.round(100 * v.upload_progress)}%`;
@@ -439,7 +442,7 @@
 
   async function init() {
     bindControls();
-    updateTable(VEH.map((name) => ({ name, link: "none", mode: null, armed: null, mission_seq: null, mission_total: null, speed_m_s: null, heartbeat_age_s: null, upload_progress: null, x_m: null, y_m: null })));
+    updateTable(VEH.map((name) => ({ name, link: "none", mode: null, armed: null, mission_seq: null, mission_total: null, alt_m: null, speed_m_s: null, heartbeat_age_s: null, upload_progress: null, x_m: null, y_m: null })));
     await guarded(async () => {
       state.config = await api("GET", "/config");
       if (state.config.auth_required) {
