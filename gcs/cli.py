@@ -148,7 +148,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if not args.headless:
         from web.cli import serve_demo
 
-        return serve_demo(scenario, run_dir, args.speedup, args.optimizer, args.seed, loss=args.loss)
+        return serve_demo(scenario, run_dir, args.speedup, args.optimizer, args.seed, loss=args.loss,
+                          cut_vehicle=args.cut_vehicle, cut_at_s=args.cut_at_s, cut_duration_s=args.cut_duration_s)
     printer = ProgressPrinter()
     opts = RunOptions(optimizer=args.optimizer, seed=args.seed)
     dopts = DemoOptions(speedup=args.speedup, loss=args.loss, seed=args.seed, cut_vehicle=args.cut_vehicle,

@@ -61,3 +61,17 @@ def test_demo_without_headless_serves_the_panel_prints_its_url_and_exits_0_when_
     assert "FOUND by" in out.out, out.out + out.err
     assert rc == 0
     assert (run_dir / "summary.json").is_file() and (run_dir / "tlogs" / "leader.tlog").is_file()
+
+
+def test_demo_with_the_panel_cuts_the_link_given_by_cut_vehicle(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    run_dir = tmp_path / "run"
+    rc = main(["demo", "--speedup", "20", "--seed", "3", "--run-dir", str(run_dir), "--cut-vehicle", "2",
+               "--cut-at-s", "0.5", "--cut-duration-s", "4"])
+    out = capsys.readouterr()
+    assert "mts-gcs demo: panel at http://127.0.0.1:" in out.err
+    summary = json.loads((run_dir / "summary.json").read_text())
+    kinds = [(e["kind"], e["vehicle"]) for e in summary["link_events"]]
+    assert ("link_lost", "follower_2") in kinds, (rc, out.out, kinds)
+    assert not any(v in ("leader", "follower_1") for _, v in kinds)
