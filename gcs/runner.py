@@ -30,6 +30,7 @@ Everything a run leaves is written by :mod:`gcs.run_outputs`.
 from __future__ import annotations
 
 import asyncio
+import collections
 import concurrent.futures
 import contextlib
 import math
@@ -47,6 +48,7 @@ from gcs.fleet_upload import RetryPolicy, UploadProgress, upload_vehicle
 from gcs.geodesy import LocalFrame
 from gcs.link import LinkError, LinkState, MavLink
 from gcs.mission_build import (
+    MAV_CMD_NAV_WAYPOINT,
     MissionOptions,
     build_fence,
     build_segment_items,
@@ -85,7 +87,8 @@ class RunOptions:
     poll_s: float = 0.05
     densify_m: float = 40.0
     lookahead_segments: int = 2  # at least this many segments planned and uploaded ahead ...
-    lookahead_s: float = 300.0  # ... and at least this much plan time ahead (survives a lost link)
+    lookahead_s: float = 300.0  # ... and at least this much plan time ahead (survives a lost link) ...
+    lookahead_cycles: float = 3.0  # ... and this many times the recent plan+upload wall time, in vehicle time
     formation_gain_1_s: float = 0.05
     formation_period_s: float = 0.1
 
@@ -121,16 +124,28 @@ class PlanProgress:
         self.rows = np.empty((0, 5))
         self.index = 0
         self.tau_s = 0.0
+        self.last_report_s: float | None = None
 
     def extend(self, rows: FloatArray) -> None:
         if self.rows.shape[0] and rows.shape[0] and abs(rows[0, 0] - self.rows[-1, 0]) < 1e-9:
             rows = rows[1:]
         self.rows = np.concatenate([self.rows, rows])
 
-    def update(self, x_m: float, y_m: float, back: int = 3, ahead: int = 40) -> None:
+    def update(self, x_m: float, y_m: float, back: int = 3, ahead: int = 40, t_s: float | None = None) -> None:
+        """Move to the report at ``(x_m, y_m)``; ``t_s`` (vehicle time) widens the window after a gap.
+
+        The window looks ``ahead`` planned rows forward, or twice the rows the
+        vehicle can have flown since the previous report (after a telemetry gap
+        or a lost link), whichever is more.
+        """
         n = self.rows.shape[0]
         if n == 0:
             return
+        if t_s is not None:
+            if self.last_report_s is not None and n > 1:
+                row_dt = max(float(self.rows[-1, 0] - self.rows[0, 0]) / (n - 1), 1e-6)
+                ahead = max(ahead, int(math.ceil(2.0 * max(t_s - self.last_report_s, 0.0) / row_dt)) + 5)
+            self.last_report_s = t_s
         lo, hi = max(self.index - back, 0), min(self.index + ahead, n)
         seg = self.rows[lo:hi]
         d = np.hypot(seg[:, 1] - x_m, seg[:, 2] - y_m)
@@ -279,6 +294,12 @@ def densify(track: FloatArray, spacing_m: float) -> FloatArray:
     return np.asarray(np.vstack([pts, xy[-1:]]), dtype=np.float64)
 
 
+def _waypoint_from(loiter: MissionItemInt, acceptance_radius_m: float) -> MissionItemInt:
+    """A ``NAV_WAYPOINT`` at ``loiter``'s place and seq (as ``build_segment_items`` writes them)."""
+    return replace(loiter, command=MAV_CMD_NAV_WAYPOINT, param1=0.0, param2=float(acceptance_radius_m),
+                   param3=0.0, param4=0.0)
+
+
 def _loiter_at(template: MissionItemInt, seq: int, frame: LocalFrame, x_m: float, y_m: float) -> MissionItemInt:
     lat, lon = frame.to_wgs84(x_m, y_m)
     return replace(template, seq=seq, x=int(round(float(lat) * 1e7)), y=int(round(float(lon) * 1e7)))
@@ -299,7 +320,13 @@ class SearchRun:
             raise ValueError(f"links: expected 3 (leader, follower_1, follower_2), got {len(links)}")
         self.scenario = scenario
         self.frame = frame
-        self.opts = options or RunOptions()
+        opts = options or RunOptions()
+        if opts.mission.loiter_radius_m is None:
+            # hold on the tightest circle the aircraft flies (the autopilot's default may be wider)
+            opts = replace(opts, mission=replace(opts.mission, loiter_radius_m=scenario.uav.min_turn_radius_m))
+        self.opts = opts
+        self._clock: collections.deque[tuple[float, float]] = collections.deque(maxlen=64)  # (wall, leader time)
+        self._cycle_wall_s: collections.deque[float] = collections.deque(maxlen=5)  # plan + upload per segment
         self.on_event = on_event
         self.ctx = MissionContext.from_scenario(scenario)
         self.belief0 = BeliefGrid.from_scenario(scenario)
@@ -337,17 +364,21 @@ class SearchRun:
                 if tr.t_s and ts <= tr.t_s[-1]:
                     return  # duplicate or reordered report
                 tr.t_s.append(ts)
+                if v is self.vehicles[0]:
+                    self._clock.append((time.perf_counter(), ts))
                 tr.x_m.append(float(x))
                 tr.y_m.append(float(y))
                 # GLOBAL_POSITION_INT: vx is north, vy east (cm/s); local heading is from east, CCW
                 tr.heading_rad.append(math.atan2(msg.vx, msg.vy) if (msg.vx or msg.vy) else
                                       math.radians(90.0 - msg.hdg / 100.0))
-                v.progress.update(float(x), float(y))
+                v.progress.update(float(x), float(y), t_s=ts)
                 tr.speed_m_s.append(math.hypot(msg.vx, msg.vy) / 100.0)
             elif t == "MISSION_CURRENT":
                 seq = int(msg.seq)
                 if v.current_history and seq < v.current_seq and v.uploaded_len > 0:
                     v.current_regressions += 1
+                    self._emit("error", f"{v.name}: MISSION_CURRENT went back from {v.current_seq} to {seq}",
+                               v.name, previous=v.current_seq, seq=seq)
                 if seq != v.current_seq or not v.current_history:
                     v.current_history.append((time.perf_counter() - self._t0, seq))
                 v.current_seq = seq
@@ -425,6 +456,24 @@ class SearchRun:
                     v.link.target_system, v.link.target_component, mavlink2.MAV_CMD_DO_CHANGE_SPEED, 0,
                     0.0, cmd, -1.0, 0.0, 0.0, 0.0, 0.0))
 
+    def vehicle_time_rate(self) -> float:
+        """Vehicle seconds per wall second, from the leader's recent reports (1 until known)."""
+        if len(self._clock) < 2:
+            return 1.0
+        (w0, t0), (w1, t1) = self._clock[0], self._clock[-1]
+        return (t1 - t0) / (w1 - w0) if w1 - w0 > 0.5 and t1 > t0 else 1.0
+
+    def lookahead_s(self) -> float:
+        """Plan time to keep uploaded ahead of the leader.
+
+        At least ``lookahead_s``, and at least ``lookahead_cycles`` times the
+        longest recent plan + upload wall time in vehicle time: with uploads of
+        a growing mission and a loaded CPU (or a high speed-up) a fixed margin
+        can run dry, and a vehicle then holds at its final loiter.
+        """
+        cycle = max(self._cycle_wall_s, default=0.0)
+        return max(self.opts.lookahead_s, self.opts.lookahead_cycles * cycle * self.vehicle_time_rate())
+
     def sim_time_s(self) -> float:
         """The leader's last reported boot time (the vehicles' clock)."""
         tr = self.vehicles[0].track
@@ -453,13 +502,17 @@ class SearchRun:
                                                   final_loiter=True)
                 v.segment_first_seq[seg.index] = 2
             else:
+                # the old final loiter becomes a waypoint at the same place: a vehicle holding
+                # there (the next segment came late) keeps its index on the new mission, as
+                # ArduPilot does, and its item is a NAV item, so it flies on from where it is
                 body, loiter = v.mission[:-1], v.mission[-1]
-                new = build_segment_items(samples[1:], self.frame, opts, start_seq=len(body),
+                junction = _waypoint_from(loiter, opts.acceptance_radius_m)
+                new = build_segment_items(samples[1:], self.frame, opts, start_seq=len(body) + 1,
                                           last_commanded_speed_m_s=last_commanded_speed(body))
                 end = samples[-1]
                 v.segment_first_seq[seg.index] = len(body)
-                v.mission = [*body, *new, _loiter_at(loiter, len(body) + len(new), self.frame,
-                                                     float(end[1]), float(end[2]))]
+                v.mission = [*body, junction, *new, _loiter_at(loiter, len(body) + 1 + len(new), self.frame,
+                                                               float(end[1]), float(end[2]))]
             self.record.missions[v.name].append(list(v.mission))
 
     async def _upload(self, v: VehicleRuntime, label: str, fence: list[MissionItemInt] | None = None) -> bool:
@@ -781,13 +834,14 @@ class SearchRun:
             await self._resumed.wait()  # paused: vehicles loiter, nothing new is planned or uploaded
             while not no_more and not self._stop.is_set() and (
                 len(planned) < k + 1 + self.opts.lookahead_segments
-                or planned[-1].segment.t_end_s - self.plan_time_s() < self.opts.lookahead_s
+                or planned[-1].segment.t_end_s - self.plan_time_s() < self.lookahead_s()
             ):
                 last = planned[-1]
                 if last.segment.t_end_s >= cap or len(planned) >= max_segments:
                     no_more = True
                     break
                 # plan the next segment on the reported belief + the predicted rest of what is uploaded
+                cycle_t0 = time.perf_counter()
                 nxt = await self._until_stop(self._plan(
                     loop, pool, last.next_state, self._predicted_belief([p.segment for p in planned[k:]]),
                     len(planned)))
@@ -801,6 +855,7 @@ class SearchRun:
                 self._append_segment(nxt.segment)
                 planned.append(nxt)
                 await self._until_stop(self._upload_all(nxt.segment.index))
+                self._cycle_wall_s.append(time.perf_counter() - cycle_t0)
             if self._stop.is_set():
                 return
             seg = planned[k].segment

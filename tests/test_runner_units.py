@@ -1,0 +1,82 @@
+"""Runner pieces without links: mission appending, progress after gaps, look-ahead sizing."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, cast
+
+import numpy as np
+
+from gcs.geodesy import GeoOrigin, LocalFrame
+from gcs.link import MavLink
+from gcs.mission_build import MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_WAYPOINT
+from gcs.runner import PlanProgress, RunOptions, SearchRun
+from gcs.scenario_io import load_scenario
+from planner.search import plan_mission
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(options: RunOptions | None = None) -> SearchRun:
+    sc = load_scenario(ROOT / "scenarios" / "scenario-2.json")
+    links = cast(list[MavLink], [object(), object(), object()])  # appending never touches a link
+    return SearchRun(sc, links, LocalFrame(GeoOrigin(47.0, 8.0, 400.0)), options)
+
+
+def test_appended_segment_turns_the_old_final_loiter_into_a_waypoint_for_every_vehicle() -> None:
+    run = _run()
+    plan = plan_mission(run.scenario, "acor", np.random.default_rng(1), seed=1)
+    run._append_segment(plan.segments[0])
+    first = {v.name: list(v.mission) for v in run.vehicles}
+    run._append_segment(plan.segments[1])
+    for v in run.vehicles:
+        old = first[v.name]
+        loiter_seq = len(old) - 1
+        assert old[-1].command == MAV_CMD_NAV_LOITER_UNLIM
+        item = v.mission[loiter_seq]
+        # a vehicle holding at the old loiter keeps its index and finds a NAV item there, at the same place
+        assert item.command == MAV_CMD_NAV_WAYPOINT and (item.x, item.y) == (old[-1].x, old[-1].y)
+        assert v.mission[:loiter_seq] == old[:loiter_seq]
+        assert [it.seq for it in v.mission] == list(range(len(v.mission)))
+        assert v.mission[-1].command == MAV_CMD_NAV_LOITER_UNLIM
+        assert v.segment_first_seq[1] == loiter_seq
+
+
+def test_final_loiter_circles_at_the_aircrafts_minimum_turn_radius_unless_set() -> None:
+    run = _run()
+    plan = plan_mission(run.scenario, "acor", np.random.default_rng(1), seed=1)
+    run._append_segment(plan.segments[0])
+    rmin = run.scenario.uav.min_turn_radius_m
+    assert all(v.mission[-1].param3 == rmin for v in run.vehicles)
+    opts = RunOptions()
+    custom = _run(RunOptions(mission=type(opts.mission)(speed_tolerance_m_s=2.0, loiter_radius_m=-700.0)))
+    custom._append_segment(plan.segments[0])
+    assert all(v.mission[-1].param3 == -700.0 for v in custom.vehicles)
+
+
+def test_plan_progress_finds_its_place_again_after_a_long_report_gap() -> None:
+    t = np.arange(0.0, 1001.0)
+    rows = np.column_stack([t, 57.0 * t, np.zeros_like(t), np.zeros_like(t), np.full_like(t, 57.0)])
+    p = PlanProgress()
+    p.extend(rows)
+    p.update(0.0, 5.0, t_s=0.0)
+    p.update(57.0 * 10, 5.0, t_s=10.0)
+    assert abs(p.tau_s - 10.0) < 0.1
+    p.update(57.0 * 210, 5.0, t_s=210.0)  # 200 s without a report (a lost link)
+    assert abs(p.tau_s - 210.0) < 0.1
+    q = PlanProgress()
+    q.extend(rows)
+    q.update(0.0, 5.0)
+    q.update(57.0 * 210, 5.0)  # without times the window stays 40 rows: it cannot catch up at once
+    assert q.tau_s < 45.0
+
+
+def test_lookahead_grows_with_the_plan_and_upload_time_in_vehicle_seconds() -> None:
+    run = _run(RunOptions(lookahead_s=300.0, lookahead_cycles=3.0))
+    assert run.lookahead_s() == 300.0
+    clock = cast(Any, run._clock)
+    for k in range(20):  # vehicles report 60 vehicle-seconds per wall second
+        clock.append((100.0 + 0.1 * k, 6.0 * k))
+    assert abs(run.vehicle_time_rate() - 60.0) < 1e-9
+    run._cycle_wall_s.extend([0.4, 2.5, 1.0])
+    assert abs(run.lookahead_s() - 3.0 * 2.5 * 60.0) < 1e-6
