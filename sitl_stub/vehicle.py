@@ -58,14 +58,29 @@ Replacing the mission in flight
 :meth:`FixedWingSim.set_mission` swaps the whole mission atomically.  When
 the active NAV item is unchanged at the same ``seq`` in the new mission (a GCS
 appending the next segment), the aircraft simply keeps flying its current
-leg and ``MISSION_CURRENT`` does not move.  If that ``seq`` still exists and is
-a NAV item but changed, the aircraft restarts it from where it is (ArduPilot
-keeps its current index across an upload).  Otherwise, airborne in ``AUTO`` it
-neither stops nor turns back: it
-keeps flying and immediately starts the first NAV item of the new mission
-that is neither home (``seq 0``) nor ``NAV_TAKEOFF``, tracking from its
-present position; the DO items before that item (``DO_CHANGE_SPEED``...) are
-applied.  If the GCS then sends ``MISSION_SET_CURRENT``
+leg and ``MISSION_CURRENT`` does not move.  Otherwise, while a mission is
+running (airborne, started and not complete) and that ``seq`` is still in the
+new mission (and not before its first NAV item past home and takeoff),
+ArduPilot keeps its current index: whatever the new item at that ``seq`` is,
+the DO items from there run (``DO_CHANGE_SPEED``...) and the next NAV item
+starts, tracking from where the aircraft is (``AP_Mission::set_current_cmd``
+on the same index, as ``restart_current_nav_cmd`` does when ArduCopter/Rover
+see a changed mission; ArduPlane itself finishes its cached item first and
+then continues from the next index of the new mission).  A GCS appending a segment whose first item, at the old
+final loiter's ``seq``, is a ``DO_CHANGE_SPEED`` thus gets the speed changed
+and the aircraft flies on to the segment's first waypoint; it never goes back
+to the first waypoint.  In ``AUTO`` this happens at once; paused in another
+mode (``LOITER``, ``GUIDED``...) that ``seq`` is where the next ``AUTO``
+resumes.
+
+When there was no running mission, or the index is not in the new mission
+(shorter than the current ``seq``), airborne in ``AUTO`` the aircraft neither
+stops nor turns back: it keeps flying and immediately starts the first NAV
+item of the new mission that is neither home (``seq 0``) nor ``NAV_TAKEOFF``,
+tracking from its present position; the DO items before that item are
+applied.  (Real ArduPlane, given a mission shorter than its current index,
+finishes the cached item and then ends the mission; the stub restarts at the
+first NAV item instead.)  If the GCS then sends ``MISSION_SET_CURRENT``
 (:meth:`FixedWingSim.set_current`), the aircraft continues with that item
 instead, again from where it is.  Airborne in another mode, the same item
 becomes the resume point for the next ``AUTO``; on the ground the mission
@@ -803,21 +818,30 @@ class FixedWingSim:
         self._mission_started = False
         if self._airborne:
             first = _first_flight_nav(new)
+            # ArduPilot keeps its current index across an upload while that index is
+            # still in the mission (AP_Mission::restart_current_nav_cmd ->
+            # set_current_cmd(index)): whatever the new item there is, the DO items
+            # from that index run and the next NAV item starts.  Never back to the start.
+            keep_index = was_running and first is not None and first <= cur < len(new)
             if self._mode == FlightMode.AUTO:
                 self._mission_started = True
                 if first is None:
                     self._complete_mission()
                     return
-                if was_running and first <= cur < len(new) and _is_nav(new[cur]):
-                    # ArduPilot keeps its current index across an upload: restart that
-                    # item from where the aircraft is (e.g. the old final loiter became
-                    # the first waypoint of the appended segment)
-                    self._start_nav(cur, prev=(self._x, self._y))
+                if keep_index:
+                    # e.g. the old final loiter became the first waypoint of the appended
+                    # segment, or a DO_CHANGE_SPEED followed by that waypoint
+                    self._start_from(cur)
                     return
                 for item in new[1:first]:
                     if not _is_nav(item):
                         self._run_do(item)
                 self._start_from(first)
+            elif keep_index:
+                # paused mission (LOITER, GUIDED...): the next AUTO resumes at the same index
+                self._mission_started = True
+                self._resume_seq = cur
+                self._set_current(cur)
             else:
                 self._resume_seq = first if first is not None else len(new)
                 self._run_prefix_dos = True
