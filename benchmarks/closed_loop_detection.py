@@ -4,10 +4,20 @@ For each scenario and seed a hidden target is drawn from the scenario's prior
 (cell by its probability, uniform inside the cell), the scenario is switched to
 "search until detection" with a time cap, and both methods fly it through the
 same runner (``gcs.demo.demo``) at a high speed-up.  Prints median and p90 of
-the detection time (the time cap when not found) and writes
-``benchmarks/results/closed_loop_detection.json``.
+the detection time (the time cap when not found) and how many runs broke a
+safety figure, and writes ``benchmarks/results/closed_loop_detection.json``
+(``--out`` to write elsewhere).
 
-Usage: ``python benchmarks/closed_loop_detection.py [--seeds 10] [--speedup 100] [--cap-s 3600]``
+The JSON records the code it measured (``git`` commit and whether tracked files
+had uncommitted changes, with their paths) and, per run, the safety figures of
+the run's ``summary.json`` (see :mod:`gcs.run_outputs`): end reason, obstacle
+or geofence incursions per vehicle, ``MISSION_CURRENT`` regressions, vehicles
+that loitered before the end, upload failures, link events per vehicle and
+kind, formation error p95/max (% of ``d_LF``) and the minimum follower
+separation, so a bad run is explained by the file.
+
+Usage: ``python benchmarks/closed_loop_detection.py [--seeds 10] [--speedup 100] [--cap-s 3600]
+[--scenarios scenario-1,scenario-2] [--out PATH]``
 """
 
 from __future__ import annotations
@@ -15,9 +25,11 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import subprocess
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
@@ -43,13 +55,63 @@ def with_target(sc: Scenario, rng: np.random.Generator, cap_s: float) -> Scenari
     return Scenario.model_validate(data)
 
 
+def git_state(root: Path) -> dict[str, Any]:
+    """Commit of ``root`` and whether tracked files differ from it (``None`` values outside git)."""
+
+    def git(*argv: str) -> str | None:
+        try:
+            done = subprocess.run(["git", *argv], cwd=root, capture_output=True, text=True, check=True, timeout=30)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return done.stdout
+
+    commit = git("rev-parse", "HEAD")
+    status = git("status", "--porcelain", "--untracked-files=no")
+    changed = [line[3:] for line in status.splitlines()] if status is not None else None
+    return {"commit": commit.strip() if commit else None,
+            "dirty": bool(changed) if changed is not None else None,
+            "changed_files": changed}
+
+
+def safety_figures(summary: dict[str, Any]) -> dict[str, Any]:
+    """The figures of a run's ``summary.json`` that tell whether (and where) it went wrong."""
+    form = summary.get("formation_from_telemetry") or {}
+    pct = form.get("distance_error_pct_of_dLF") or {}
+    incursions = summary.get("obstacle_or_geofence_incursions") or {}
+    links: dict[str, dict[str, int]] = {}
+    for e in summary.get("link_events") or []:
+        per = links.setdefault(str(e.get("vehicle")), {})
+        per[e["kind"]] = per.get(e["kind"], 0) + 1
+    return {
+        "end_reason": summary.get("end_reason"),
+        "incursions": sum(incursions.values()),
+        "incursions_per_vehicle": incursions,
+        "mission_current_regressions": summary.get("mission_current_regressions"),
+        "loitered_before_end": summary.get("loitered_before_end"),
+        "upload_failures": summary.get("upload_failures"),
+        "link_events": links,
+        "formation_p95_pct": pct.get("p95"),
+        "formation_max_pct": pct.get("max"),
+        "min_follower_separation_m": form.get("min_follower_separation_m"),
+        "segments": summary.get("segments"),
+    }
+
+
+def is_unsafe(row: dict[str, Any]) -> bool:
+    """Whether a run entered an obstacle/geofence, regressed MISSION_CURRENT or loitered before the end."""
+    return bool(row["incursions"] or any((row["mission_current_regressions"] or {}).values())
+                or any((row["loitered_before_end"] or {}).values()))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--speedup", type=float, default=100.0)
     ap.add_argument("--cap-s", type=float, default=3600.0)
     ap.add_argument("--scenarios", default="scenario-1,scenario-2")
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "closed_loop_detection.json")
     args = ap.parse_args()
+    code = git_state(ROOT)  # before the runs: the code that is measured
     rows = []
     jobs = [(s, m, k) for s in args.scenarios.split(",") for k in range(args.seeds) for m in ("acor", "lawnmower")]
     for name, method, seed in tqdm(jobs, desc="closed-loop runs"):
@@ -60,14 +122,13 @@ def main() -> None:
             record, summary = asyncio.run(demo(sc, Path(tmp), RunOptions(optimizer=method, seed=seed),
                                                DemoOptions(speedup=args.speedup, seed=seed)))
             wall = time.perf_counter() - t0
+        assert sc.target is not None  # set by with_target
         det = summary["detection"]
         t_det = (det["t_s"] - record.search_start_s) if (summary["found"] and det) else args.cap_s
         rows.append({"scenario": name, "method": method, "seed": seed, "found": summary["found"],
                      "detection_time_s": t_det, "wall_s": wall, "target": [sc.target.x_m, sc.target.y_m],
-                     "formation_p95_pct": (summary["formation_from_telemetry"].get("distance_error_pct_of_dLF")
-                                           or {}).get("p95"),
-                     "incursions": sum(summary["obstacle_or_geofence_incursions"].values())})
-    print(f"\n{'scenario':<12}{'method':<11}{'found':>7}{'median s':>10}{'p90 s':>9}{'wall s':>8}")
+                     **safety_figures(summary)})
+    print(f"\n{'scenario':<12}{'method':<11}{'found':>7}{'median s':>10}{'p90 s':>9}{'wall s':>8}{'unsafe':>8}")
     summary_rows = []
     for name in args.scenarios.split(","):
         for method in ("acor", "lawnmower"):
@@ -76,11 +137,17 @@ def main() -> None:
             found = sum(r["found"] for r in sel)
             med, p90 = float(np.median(t)), float(np.percentile(t, 90))
             wall = float(np.mean([r["wall_s"] for r in sel]))
-            print(f"{name:<12}{method:<11}{found:>4}/{len(sel):<2}{med:>10.0f}{p90:>9.0f}{wall:>8.1f}")
+            unsafe = sum(is_unsafe(r) for r in sel)
+            print(f"{name:<12}{method:<11}{found:>4}/{len(sel):<2}{med:>10.0f}{p90:>9.0f}{wall:>8.1f}"
+                  f"{unsafe:>5}/{len(sel):<2}")
             summary_rows.append({"scenario": name, "method": method, "found": found, "runs": len(sel),
-                                 "median_detection_s": med, "p90_detection_s": p90, "mean_wall_s": wall})
-    out = ROOT / "benchmarks" / "results" / "closed_loop_detection.json"
-    out.write_text(json.dumps({"args": vars(args), "summary": summary_rows, "runs": rows}, indent=1) + "\n")
+                                 "median_detection_s": med, "p90_detection_s": p90, "mean_wall_s": wall,
+                                 "runs_with_incursions": sum(bool(r["incursions"]) for r in sel),
+                                 "runs_unsafe": unsafe})
+    out: Path = args.out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    doc = {"git": code, "args": {**vars(args), "out": str(out)}, "summary": summary_rows, "runs": rows}
+    out.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"wrote {out}")
 
 
