@@ -47,6 +47,7 @@ class DemoOptions:
     cut_at_wall_s: float = 3.0  # wall seconds after the vehicles were switched to AUTO
     cut_duration_s: float = 5.0
     rate_hz: float | None = None
+    lookahead_wall_s: float = 8.0  # at least this many wall seconds of flight uploaded ahead (sim_run_options)
 
 
 class ProgressPrinter:
@@ -133,13 +134,14 @@ SIM_AUTOPILOT_TRANSFER = TransferConfig(timeout_s=0.3, item_timeout_s=0.05, retr
 at speed-up 50 the spec's 250 ms would cost 12 s of simulated flight per lost packet."""
 
 
-def sim_run_options(options: RunOptions, speedup: float) -> RunOptions:
+def sim_run_options(options: RunOptions, speedup: float, lookahead_wall_s: float = 8.0) -> RunOptions:
     """``options`` for flying simulated autopilots on loopback at ``speedup`` (``demo`` and the panel's sim fleet).
 
     The GCS gives up on a lost packet much sooner than the spec's 1.5 s (a lost final ACK would
     otherwise cost 7.5 s = 6 min of flight at 50x) unless ``options`` has its own transfer timings,
-    and at least ~8 wall seconds of flight are kept uploaded ahead: a lossy upload can take seconds
-    and a link can be cut for several (the runner's default is 300 s of flight).
+    and at least ``lookahead_wall_s`` (8) wall seconds of flight are kept uploaded ahead: a lossy
+    upload can take seconds and a link can be cut for several (the runner's default is 300 s of
+    flight, plus three times the recent plan + upload time).
 
     Examples
     --------
@@ -149,7 +151,7 @@ def sim_run_options(options: RunOptions, speedup: float) -> RunOptions:
     """
     if options.transfer == TransferConfig():
         options = replace(options, transfer=TransferConfig(timeout_s=0.4, item_timeout_s=0.1, retries=5))
-    return replace(options, lookahead_s=max(options.lookahead_s, 8.0 * speedup))
+    return replace(options, lookahead_s=max(options.lookahead_s, lookahead_wall_s * speedup))
 
 
 async def cut_link_after_auto(run: SearchRun, fleet: SitlFleet, vehicle: int, at_wall_s: float,
@@ -193,7 +195,7 @@ async def demo(
         slow_until_auto=True,
         transfer=SIM_AUTOPILOT_TRANSFER,
     )
-    options = sim_run_options(options, demo_options.speedup)
+    options = sim_run_options(options, demo_options.speedup, demo_options.lookahead_wall_s)
     async with SitlFleet(3, base_port=0, options=sopt) as fleet:
         urls = [f"udp:127.0.0.1:{p}" for p in fleet.ports]
 
