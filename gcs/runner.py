@@ -57,7 +57,9 @@ from gcs.mission_build import (
 )
 from gcs.protocol import TransferConfig
 from gcs.protocol.items import MissionItemInt
+from gcs.transfer import set_current
 from planner.belief import BeliefGrid
+from planner.holding import hold_centre_m
 from planner.problem import FleetState, MissionContext
 from planner.scenario import Scenario
 from planner.search import VEHICLES, SegmentPlan, SegmentStep, initial_fleet_state, plan_segment
@@ -501,19 +503,64 @@ class SearchRun:
                 v.mission = build_vehicle_mission(samples, self.frame, opts, include_takeoff=True,
                                                   final_loiter=True)
                 v.segment_first_seq[seg.index] = 2
+                hx, hy = self._hold_point(v, samples[-1], seg.index)
+                v.mission[-1] = _loiter_at(v.mission[-1], len(v.mission) - 1, self.frame, hx, hy)
             else:
                 # the old final loiter becomes a waypoint at the same place: a vehicle holding
                 # there (the next segment came late) keeps its index on the new mission, as
                 # ArduPilot does, and its item is a NAV item, so it flies on from where it is
                 body, loiter = v.mission[:-1], v.mission[-1]
-                junction = _waypoint_from(loiter, opts.acceptance_radius_m)
+                junction = _waypoint_from(_loiter_at(loiter, loiter.seq, self.frame, float(samples[0, 1]),
+                                                     float(samples[0, 2])), opts.acceptance_radius_m)
                 new = build_segment_items(samples[1:], self.frame, opts, start_seq=len(body) + 1,
                                           last_commanded_speed_m_s=last_commanded_speed(body))
-                end = samples[-1]
+                hx, hy = self._hold_point(v, samples[-1], seg.index)
                 v.segment_first_seq[seg.index] = len(body)
-                v.mission = [*body, junction, *new, _loiter_at(loiter, len(body) + 1 + len(new), self.frame,
-                                                               float(end[1]), float(end[2]))]
+                v.mission = [*body, junction, *new, _loiter_at(loiter, len(body) + 1 + len(new), self.frame, hx, hy)]
             self.record.missions[v.name].append(list(v.mission))
+
+    def rejoin_seq(self, v: VehicleRuntime, from_seq: int) -> int | None:
+        """The mission item a vehicle holding ahead of its plan should fly to next (``None``: keep going).
+
+        A vehicle that held at its final loiter (moved ahead out of a corridor, see
+        :meth:`_hold_point`) is past the start of the segment appended since; flying back to its
+        first waypoint would need a U-turn on the way.  It rejoins at the waypoint after the
+        nearest one of the remaining mission instead.
+        """
+        if not v.track.t_s:
+            return None
+        here = np.array([v.track.x_m[-1], v.track.y_m[-1]])
+        nav = [(i, it) for i, it in enumerate(v.mission) if i >= from_seq and it.command == MAV_CMD_NAV_WAYPOINT]
+        if len(nav) < 2:
+            return None
+        xy = np.array([self.frame.to_local(it.x / 1e7, it.y / 1e7) for _, it in nav], dtype=np.float64)
+        j = int(np.argmin(np.hypot(xy[:, 0] - here[0], xy[:, 1] - here[1])))
+        j = min(j + 1, len(nav) - 1)
+        return nav[j][0] if nav[j][0] > from_seq else None
+
+    async def _rejoin(self, v: VehicleRuntime, from_seq: int) -> None:
+        seq = self.rejoin_seq(v, from_seq)
+        if seq is None:
+            return
+        out = await set_current(v.link, seq, config=self.opts.transfer)
+        self._emit("state", f"{v.name}: held at its final loiter; rejoins its plan at item {seq} "
+                   f"({out.result.name.lower()})", v.name, seq=seq)
+
+    def _hold_point(self, v: VehicleRuntime, end: FloatArray, index: int) -> tuple[float, float]:
+        """Where ``v`` holds after the end ``end`` (a sample row) of segment ``index``.
+
+        Straight ahead on its final heading to the first place where the loiter circle is clear of
+        the grown obstacles and the area's border (:func:`planner.holding.hold_centre_m`); at the end
+        itself, with a warning event, when there is none within 8 Rmin.
+        """
+        radius = abs(float(self.opts.mission.loiter_radius_m or self.scenario.uav.min_turn_radius_m))
+        centre = hold_centre_m(self.ctx.obstacles, (float(end[1]), float(end[2])), float(end[3]), radius,
+                               8.0 * self.ctx.rmin_m)
+        if centre is None:
+            self._emit("state", f"{v.name}: no clear holding circle ahead of the end of segment {index}; "
+                       "it would hold at the end", v.name)
+            return float(end[1]), float(end[2])
+        return centre
 
     async def _upload(self, v: VehicleRuntime, label: str, fence: list[MissionItemInt] | None = None) -> bool:
         """Upload ``v.mission`` (and ``fence``) with :func:`gcs.fleet_upload.upload_vehicle`: retries with
@@ -550,9 +597,12 @@ class SearchRun:
 
         async def one(v: VehicleRuntime) -> None:
             fence = self.record.fences.get(v.name) if v.uploaded_len == 0 else None
+            holding = v.uploaded_len > 0 and v.current_seq >= v.uploaded_len - 1  # at its old final loiter
             ok = await self._upload(v, f"mission to segment {k}" + (" and fence" if fence else ""), fence)
             if not ok:
                 return
+            if holding and self.phase == "flying":
+                await self._rejoin(v, v.uploaded_len - 1)
             if v.needs_resync:
                 self._emit("state", f"{v.name}: mission re-sent after the link came back (item {v.current_seq})",
                            v.name)

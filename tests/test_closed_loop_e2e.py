@@ -159,3 +159,22 @@ def test_fly_refuses_a_vehicle_that_is_not_a_fixed_wing_ardupilot(tmp_path) -> N
 
     msg = asyncio.run(main())
     assert "fixed-wing ArduPilot" in msg and "type 2" in msg and "leader" in msg
+
+
+def test_vehicles_that_run_out_of_uploaded_segments_hold_then_fly_on_without_going_back(tmp_path) -> None:
+    """No look-ahead at a high speed-up: vehicles reach their final loiter before the next segment.
+
+    The appended mission must take them on from where they hold (the old loiter's item becomes a
+    waypoint, the autopilot keeps its index, the GCS sets the rejoin item), never back along the
+    mission (before the fix the followers flew back to the search start, ~10 km from the leader).
+    The holds themselves still break the formation and, for followers, can touch the confidence
+    areas (README, known gaps), so only the absence of a return is asserted here.
+    """
+    sc = _scenario2()
+    dry = RunOptions(seed=4, lookahead_segments=1, lookahead_s=0.0, lookahead_cycles=0.0)
+    record, summary = asyncio.run(demo(sc, tmp_path, dry, DemoOptions(speedup=200.0, seed=4, lookahead_wall_s=0.0)))
+    assert any(summary["loitered_before_end"].values()), "the look-ahead did not run dry: nothing was tested"
+    assert summary["found"], summary["end_reason"]
+    assert all(v == 0 for v in summary["mission_current_regressions"].values())
+    assert summary["formation_from_telemetry"]["distance_error_m"]["max"] < 10 * sc.formation_distance_m
+    assert any("rejoins its plan" in e.message for e in record.events)

@@ -34,8 +34,12 @@ def test_appended_segment_turns_the_old_final_loiter_into_a_waypoint_for_every_v
         loiter_seq = len(old) - 1
         assert old[-1].command == MAV_CMD_NAV_LOITER_UNLIM
         item = v.mission[loiter_seq]
-        # a vehicle holding at the old loiter keeps its index and finds a NAV item there, at the same place
-        assert item.command == MAV_CMD_NAV_WAYPOINT and (item.x, item.y) == (old[-1].x, old[-1].y)
+        # a vehicle holding at the old loiter keeps its index and finds a NAV item there: the planned end
+        # of the previous segment (where the new one starts)
+        assert item.command == MAV_CMD_NAV_WAYPOINT
+        end = plan.segments[0].trajectories[v.name][-1]
+        lat, lon = run.frame.to_wgs84(float(end[1]), float(end[2]))
+        assert (item.x, item.y) == (int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7)))
         assert v.mission[:loiter_seq] == old[:loiter_seq]
         assert [it.seq for it in v.mission] == list(range(len(v.mission)))
         assert v.mission[-1].command == MAV_CMD_NAV_LOITER_UNLIM
@@ -52,6 +56,19 @@ def test_final_loiter_circles_at_the_aircrafts_minimum_turn_radius_unless_set() 
     custom = _run(RunOptions(mission=type(opts.mission)(speed_tolerance_m_s=2.0, loiter_radius_m=-700.0)))
     custom._append_segment(plan.segments[0])
     assert all(v.mission[-1].param3 == -700.0 for v in custom.vehicles)
+
+
+def test_final_loiter_moves_ahead_out_of_the_corridor_to_a_clear_circle() -> None:
+    run = _run()
+    ctx = run.ctx
+    end = np.array([0.0, 10000.0, 10000.0, 0.0, 57.0])  # in the corridor, heading east
+    hx, hy = run._hold_point(run.vehicles[0], end, 3)
+    assert hx > 11000 and hy == 10000.0
+    r = run.scenario.uav.min_turn_radius_m
+    circle = np.array([[hx + r * np.cos(a), hy + r * np.sin(a)] for a in np.linspace(0, 2 * np.pi, 72)])
+    assert not ctx.obstacles.in_grown_exact(circle).any()
+    open_ground = np.array([0.0, 5000.0, 10000.0, 0.0, 57.0])
+    assert run._hold_point(run.vehicles[0], open_ground, 0) == (5000.0, 10000.0)
 
 
 def test_plan_progress_finds_its_place_again_after_a_long_report_gap() -> None:
