@@ -61,7 +61,9 @@ SCENARIOS = ROOT / "scenarios"
 RESULTS = ROOT / "benchmarks" / "results" / "plan_speed.json"
 TARGETS = {
     "scenario-2 plan wall time [s]": ("<", 1.0),
+    "evaluations/s (batch 80, uniform random)": (">=", 20_000.0),
     "evaluations/s (batch 80, all feasible)": (">=", 20_000.0),
+    "scenario-2 plan: evaluations per plan second": (">=", 20_000.0),
     "Dubins paths/s (n=1e6)": (">=", 1e6),
     "peak memory, scenario-2 plan [MB]": ("<", 300.0),
 }
@@ -323,6 +325,9 @@ def check_targets(res: dict[str, Any]) -> dict[str, dict[str, Any]]:
     s2 = next(p for p in res["plans"] if p["scenario"] == "scenario-2")
     measured = {
         "scenario-2 plan wall time [s]": s2["median_s"],
+        "evaluations/s (batch 80, uniform random)": next(
+            e for e in res["evaluations"] if e["batch"] == 80 and e["candidates"] == "random")["evaluations_per_s"],
+        "scenario-2 plan: evaluations per plan second": s2["evaluations"] / s2["median_s"],
         "evaluations/s (batch 80, all feasible)": next(
             e for e in res["evaluations"] if e["batch"] == 80 and e["candidates"] == "feasible")["evaluations_per_s"],
         "Dubins paths/s (n=1e6)": next(d for d in res["dubins"] if d["n"] == 1_000_000
