@@ -346,6 +346,7 @@ class SearchRun:
         self._belief_cache: tuple[int, BeliefGrid] | None = None
         self._final_segment = False
         self._no_more_reason = ""
+        self._segment_end_heading: dict[int, float] = {}  # the leader's final heading per segment
         self.phase = "idle"
 
     # -------------------------------------------------------------- events
@@ -496,6 +497,7 @@ class SearchRun:
         # every vehicle, followers included, keeps its planned speed changes as DO_CHANGE_SPEED items
         # (feed-forward that survives a lost link); the formation keeper corrects on top of them
         opts = self.opts.mission
+        self._segment_end_heading[seg.index] = float(seg.trajectories["leader"][-1, 3])
         for v in self.vehicles:
             samples = seg.trajectories[v.name]
             v.progress.extend(samples)
@@ -549,13 +551,15 @@ class SearchRun:
     def _hold_point(self, v: VehicleRuntime, end: FloatArray, index: int) -> tuple[float, float]:
         """Where ``v`` holds after the end ``end`` (a sample row) of segment ``index``.
 
-        Straight ahead on its final heading to the first place where the loiter circle is clear of
-        the grown obstacles and the area's border (:func:`planner.holding.hold_centre_m`); at the end
-        itself, with a warning event, when there is none within 8 Rmin.
+        Straight ahead on its final heading (then on the leader's, which a follower's may deviate
+        from) to the first place where the loiter circle is clear of the grown obstacles and the
+        area's border (:func:`planner.holding.hold_centre_m`); at the end itself, with a warning
+        event, when there is none within 8 Rmin.
         """
         radius = abs(float(self.opts.mission.loiter_radius_m or self.scenario.uav.min_turn_radius_m))
-        centre = hold_centre_m(self.ctx.obstacles, (float(end[1]), float(end[2])), float(end[3]), radius,
-                               8.0 * self.ctx.rmin_m)
+        lead_heading = float(self._segment_end_heading.get(index, end[3]))
+        centre = hold_centre_m(self.ctx.obstacles, (float(end[1]), float(end[2])), [float(end[3]), lead_heading],
+                               radius, 8.0 * self.ctx.rmin_m)
         if centre is None:
             self._emit("state", f"{v.name}: no clear holding circle ahead of the end of segment {index}; "
                        "it would hold at the end", v.name)

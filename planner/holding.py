@@ -36,7 +36,7 @@ from planner.obstacles import ObstacleField
 def hold_centre_m(
     obstacles: ObstacleField,
     end_xy_m: Sequence[float],
-    heading_rad: float,
+    heading_rad: float | Sequence[float],
     radius_m: float,
     max_run_m: float,
     margin_m: float = 100.0,
@@ -47,25 +47,40 @@ def hold_centre_m(
     Parameters
     ----------
     obstacles : the mission's grown obstacles and area.
-    end_xy_m, heading_rad : where the planned path ends and the heading there.
+    end_xy_m : where the planned path ends.
+    heading_rad : the heading there, or several directions to try in order (e.g. a follower's
+        own heading, then the leader's).
     radius_m : the holding circle's radius (> 0).
     max_run_m : how far past the end the centre may lie.
     margin_m : extra clearance of the circle from the grown obstacles and the area's border.
-    step_m : spacing of the positions tried along the heading.
+    step_m : spacing of the positions tried along each direction.
 
     Returns
     -------
     The first centre at ``end + s u(heading)``, ``s = 0, step, ..., max_run``,
     whose circle of ``radius_m + margin_m`` stays inside the area and off the
-    grown obstacles and whose straight way from the end does not cross them.
+    grown obstacles and whose straight way from the end does not cross them
+    (the first direction that has one wins).
     """
     if not radius_m > 0 or not math.isfinite(radius_m):
         raise ValueError(f"radius_m: expected a finite number > 0, got {radius_m}")
     if not max_run_m >= 0:
         raise ValueError(f"max_run_m: expected >= 0, got {max_run_m}")
-    x0, y0 = float(end_xy_m[0]), float(end_xy_m[1])
+    headings = [float(heading_rad)] if isinstance(heading_rad, (int, float)) else [float(h) for h in heading_rad]
+    for h in headings:
+        centre = _along(obstacles, (float(end_xy_m[0]), float(end_xy_m[1])), h, radius_m + margin_m, max_run_m,
+                        step_m)
+        if centre is not None:
+            return centre
+    return None
+
+
+def _along(
+    obstacles: ObstacleField, end: tuple[float, float], heading_rad: float, clear: float, max_run_m: float,
+    step_m: float,
+) -> tuple[float, float] | None:
+    x0, y0 = end
     ux, uy = math.cos(heading_rad), math.sin(heading_rad)
-    clear = radius_m + margin_m
     union = obstacles.union
     n = int(math.floor(max_run_m / step_m)) + 1
     for k in range(n):
