@@ -69,14 +69,28 @@ def follower_output_step(
             vcmd = vmin
         elif vcmd > vmax:
             vcmd = vmax
-        chicmd = math.atan2(vdy, vdx)
-        err = chicmd - chi
-        while err > math.pi:
-            err -= 2.0 * math.pi
-        while err < -math.pi:
-            err += 2.0 * math.pi
-        rate = kchi * err
+        ch = math.cos(chi)
+        sh = math.sin(chi)
+        # heading error to the commanded course: atan2(cross, dot) of (cos chi, sin chi) and v_des.
+        # The rate saturates at +-V/Rmin beyond |error| = thr = V / (Rmin k_chi) (~0.07 rad), where
+        # only its sign matters; below thr a 13th-order arctan series of cross/dot is exact to double
+        # precision; libm's atan2 is only needed in a thin band around thr (or for thr >= 0.2).
+        cr = ch * vdy - sh * vdx
+        dot = ch * vdx + sh * vdy
         rlim = v / rmin  # Eq. 3 with the follower's own speed
+        thr = rlim / kchi
+        t2 = thr * thr
+        if thr < 0.2 and dot > 0.0 and abs(cr) < dot * (thr * 0.999):
+            z = cr / dot
+            z2 = z * z
+            err = z * (1.0 - z2 * (1.0 / 3.0 - z2 * (1.0 / 5.0 - z2 * (1.0 / 7.0 - z2 * (
+                1.0 / 9.0 - z2 * (1.0 / 11.0 - z2 * (1.0 / 13.0)))))))
+            rate = kchi * err
+        elif thr < 0.2 and (dot <= 0.0 or abs(cr) > dot * (1.001 * thr * (1.0 + t2 * (1.0 / 3.0 + t2 * (
+                2.0 / 15.0 + t2 * (17.0 / 315.0)))))):
+            rate = rlim if cr > 0.0 or (cr == 0.0 and dot < 0.0) else -rlim  # |error| > thr: saturated
+        else:
+            rate = kchi * math.atan2(cr, dot)
         if rate > rlim:
             rate = rlim
         elif rate < -rlim:
@@ -86,8 +100,8 @@ def follower_output_step(
             acc = amax
         elif acc < -amax:
             acc = -amax
-        x += v * math.cos(chi) * h
-        y += v * math.sin(chi) * h
+        x += v * ch * h
+        y += v * sh * h
         chi += rate * h
         v += acc * h
         if v < vmin:
