@@ -508,12 +508,15 @@ class SearchRun:
                 hx, hy = self._hold_point(v, samples[-1], seg.index)
                 v.mission[-1] = _loiter_at(v.mission[-1], len(v.mission) - 1, self.frame, hx, hy)
             else:
-                # the old final loiter becomes a waypoint at the same place: a vehicle holding
-                # there (the next segment came late) keeps its index on the new mission, as
-                # ArduPilot does, and its item is a NAV item, so it flies on from where it is
+                # the old final loiter's item becomes a waypoint one planned step into the new
+                # segment: a vehicle holding there (the next segment came late) keeps its index on
+                # the new mission, as ArduPilot does, and finds a NAV item; one step in, not at the
+                # previous end, which is usually the last waypoint already (a zero-length leg there
+                # cannot be passed, only reached, and a follower off its plan turned back for it)
                 body, loiter = v.mission[:-1], v.mission[-1]
-                junction = _waypoint_from(_loiter_at(loiter, loiter.seq, self.frame, float(samples[0, 1]),
-                                                     float(samples[0, 2])), opts.acceptance_radius_m)
+                first = samples[min(1, samples.shape[0] - 1)]
+                junction = _waypoint_from(_loiter_at(loiter, loiter.seq, self.frame, float(first[1]),
+                                                     float(first[2])), opts.acceptance_radius_m)
                 new = build_segment_items(samples[1:], self.frame, opts, start_seq=len(body) + 1,
                                           last_commanded_speed_m_s=last_commanded_speed(body))
                 hx, hy = self._hold_point(v, samples[-1], seg.index)

@@ -34,10 +34,12 @@ def test_appended_segment_turns_the_old_final_loiter_into_a_waypoint_for_every_v
         loiter_seq = len(old) - 1
         assert old[-1].command == MAV_CMD_NAV_LOITER_UNLIM
         item = v.mission[loiter_seq]
-        # a vehicle holding at the old loiter keeps its index and finds a NAV item there: the planned end
-        # of the previous segment (where the new one starts)
+        # a vehicle holding at the old loiter keeps its index and finds a NAV item there: one planned
+        # step into the new segment (never a duplicate of the previous segment's last waypoint)
         assert item.command == MAV_CMD_NAV_WAYPOINT
-        end = plan.segments[0].trajectories[v.name][-1]
+        end = plan.segments[1].trajectories[v.name][1]
+        prev_nav = [it for it in old[:loiter_seq] if it.command == MAV_CMD_NAV_WAYPOINT][-1]
+        assert (prev_nav.x, prev_nav.y) != (item.x, item.y)
         lat, lon = run.frame.to_wgs84(float(end[1]), float(end[2]))
         assert (item.x, item.y) == (int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7)))
         assert v.mission[:loiter_seq] == old[:loiter_seq]
