@@ -23,7 +23,6 @@ call, and ``tests/test_rollout.py`` checks the fused result against them.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,7 +35,6 @@ from planner.kernels import rollout_kernel
 from planner.obstacles import ObstacleField
 
 FloatArray = NDArray[np.float64]
-_DEG = math.pi / 180.0
 
 
 @dataclass(frozen=True)
