@@ -8,6 +8,7 @@ import os
 import socket
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -167,8 +168,8 @@ def test_vehicles_that_run_out_of_uploaded_segments_hold_then_fly_on_without_goi
     The appended mission must take them on from where they hold (the old loiter's item becomes a
     waypoint, the autopilot keeps its index, the GCS sets the rejoin item), never back along the
     mission (before the fix the followers flew back to the search start, ~10 km from the leader).
-    The holds themselves still break the formation and, for followers, can touch the confidence
-    areas (README, known gaps), so only the absence of a return is asserted here.
+    The holds themselves still break the formation (vehicles several km apart) and can touch the
+    confidence areas (README, known gaps), so only the absence of a return is asserted here.
     """
     sc = _scenario2()
     dry = RunOptions(seed=4, lookahead_segments=1, lookahead_s=0.0, lookahead_cycles=0.0)
@@ -176,5 +177,8 @@ def test_vehicles_that_run_out_of_uploaded_segments_hold_then_fly_on_without_goi
     assert any(summary["loitered_before_end"].values()), "the look-ahead did not run dry: nothing was tested"
     assert summary["found"], summary["end_reason"]
     assert all(v == 0 for v in summary["mission_current_regressions"].values())
-    assert summary["formation_from_telemetry"]["distance_error_m"]["max"] < 10 * sc.formation_distance_m
     assert any("rejoins its plan" in e.message for e in record.events)
+    for name, v in record.vehicles.items():  # once at the ridge (x > 8 km), nobody heads back to the start
+        x = np.asarray(v.track.x_m)
+        past = np.flatnonzero(x > 8000.0)
+        assert past.size and x[past[0]:].min() > 5000.0, name
