@@ -17,6 +17,8 @@ from web.settings import Settings
     (["--vehicles", "udp:127.0.0.1:14550,udp:127.0.0.1:14551"], "--vehicles"),
     (["--vehicles", "udp:127.0.0.1:1,serial:/dev/x,udp:127.0.0.1:3"], "--vehicles"),
     (["--vehicles", "udp:127.0.0.1:1,udp:127.0.0.1:2,udp:127.0.0.1:3", "--origin", "95,0,0"], "--origin"),
+    (["--allowed-origin", "example.com"], "--allowed-origin"),
+    (["--allowed-origin", "https://ops.example.com", "--allowed-origin", "ftp://x"], "--allowed-origin"),
 ])
 def test_serve_refuses_bad_flags_with_exit_2_naming_the_flag(argv: list[str], flag: str,
                                                              capsys: pytest.CaptureFixture[str]) -> None:
