@@ -10,7 +10,8 @@ Measures
    infeasible, stopped at their first violated step), the same rolled out completely, and
    feasible candidates only.  The target is checked on the feasible ones (the slowest case).
 3. Whole ACO_R plans of scenario-1 and scenario-2 (seed 0): wall time, warm (after one JIT
-   warm-up plan), median of 3; and, in a fresh child process each, the tracemalloc peak of one
+   warm-up plan), median and best of 5 (this virtual machine's speed varies by up to ~1.7x
+   from one minute to the next); and, in a fresh child process each, the tracemalloc peak of one
    plan and the process's peak RSS: Linux ``VmHWM`` (also its value before planning, i.e.
    interpreter, numpy, numba, shapely, ...) and ``ru_maxrss`` (which a ``subprocess`` child
    inherits from its parent, so it is an upper bound here).
@@ -81,6 +82,27 @@ def start_state(ctx: MissionContext, scenario: Scenario) -> FleetState:
     psi0 = scenario.formation.initial_azimuth_deg
     fol = initial_follower_state(lead0, ctx.follower, math.radians(psi0), ctx.speed_m_s)
     return FleetState(0.0, lead0, fol, psi0)
+
+
+def calibration_s() -> float:
+    """Best of 5 of a fixed scalar workload (numba, sin/sqrt/division chain): how fast this VM is right now.
+
+    The same code ran 1.7x slower or faster minutes apart during development; the figure lets a
+    reader compare runs.
+    """
+    import numba
+
+    @numba.njit(cache=False)  # type: ignore[misc]
+    def work(n: int) -> float:
+        acc = 0.0
+        x = 0.1
+        for _ in range(n):
+            x = math.sin(x) + math.sqrt(x * x + 1.0) / (1.0 + x * x)
+            acc += x
+        return acc
+
+    work(10)
+    return min(timed(partial(work, 2_000_000)) for _ in range(5))
 
 
 def timed(fn: Callable[[], object]) -> float:
@@ -184,6 +206,7 @@ def bench_plans(repeats: int) -> list[dict[str, Any]]:
         mem = memory_in_child(name)
         out.append({
             "scenario": name, "first_run_s": cold, "warm_runs_s": times, "median_s": statistics.median(times),
+            "best_s": min(times),
             "segments": len(plan.segments), "evaluations": int(sum(s.n_evaluations for s in plan.segments)),
             "stop_reason": plan.stop_reason, "mission_et_s": plan.mission_et_s, **mem,
         })
@@ -346,6 +369,8 @@ def print_report(res: dict[str, Any]) -> None:
     m = res["machine"]
     print(f"machine: {m['processor'] or m['machine']}, {m['cpus']} CPUs, python {m['python']}, "
           f"numpy {m['numpy']}, load average before/after {m['loadavg_before']} / {m['loadavg_after']}")
+    print(f"calibration (fixed numba loop, best of 5) before/after: {m['calibration_s_before'] * 1e3:.1f} / "
+          f"{m['calibration_s_after'] * 1e3:.1f} ms (lower = faster VM at that moment)")
     print("\n1. Dubins shortest paths, batched (best of repeats)")
     print(f"   {'solver':>22} {'n':>10} {'time [ms]':>10} {'paths/s':>14}")
     for d in res["dubins"]:
@@ -358,10 +383,10 @@ def print_report(res: dict[str, Any]) -> None:
               f"{e['evaluations_per_s']:>14,.0f} {e['evaluations_per_s_best']:>12,.0f} "
               f"{e['feasible_fraction']:>9.2f} {e['horizon_steps']:>8}")
     print("\n3. whole ACO_R plans, seed 0 (warm median; memory in a fresh process; evals = planned segments)")
-    print(f"   {'scenario':>10} {'first [s]':>9} {'median [s]':>10} {'segs':>5} {'evals':>7} "
+    print(f"   {'scenario':>10} {'first [s]':>9} {'median [s]':>10} {'best [s]':>8} {'segs':>5} {'evals':>7} "
           f"{'tracemalloc [MB]':>16} {'VmHWM [MB]':>10} {'@import':>8} {'ru_maxrss':>9}  stop")
     for p in res["plans"]:
-        print(f"   {p['scenario']:>10} {p['first_run_s']:>9.2f} {p['median_s']:>10.2f} {p['segments']:>5} "
+        print(f"   {p['scenario']:>10} {p['first_run_s']:>9.2f} {p['median_s']:>10.2f} {p['best_s']:>8.2f} {p['segments']:>5} "
               f"{p['evaluations']:>7} {p['tracemalloc_peak_MB']:>16.1f} {p['vm_hwm_MB'] or math.nan:>10.1f} "
               f"{p['vm_hwm_after_imports_MB'] or math.nan:>8.1f} {p['ru_maxrss_MB']:>9.1f}  {p['stop_reason']}")
     print("\n4. plan time vs grid size (scenario-1, nx = ny = N, 1 segment, 10 ACO_R iterations)")
@@ -402,14 +427,16 @@ def main(argv: list[str] | None = None) -> int:
         "machine": {"python": platform.python_version(), "numpy": np.__version__, "cpus": os.cpu_count(),
                     "processor": platform.processor(), "machine": platform.machine(),
                     "platform": platform.platform(),
-                    "loadavg_before": [round(v, 2) for v in os.getloadavg()]},
-        "plans": bench_plans(repeats),
+                    "loadavg_before": [round(v, 2) for v in os.getloadavg()],
+                    "calibration_s_before": calibration_s()},
+        "plans": bench_plans(2 * repeats - 1),
         "evaluations": bench_evaluations(0.5 if args.quick else 2.0),
         "dubins": bench_dubins(repeats),
         "grid": bench_grid(repeats),
         "breakdown": [plan_breakdown(n) for n in ("scenario-2", "scenario-1")],
     }
     res["machine"]["loadavg_after"] = [round(v, 2) for v in os.getloadavg()]
+    res["machine"]["calibration_s_after"] = calibration_s()
     res["targets"] = check_targets(res)
     print_report(res)
     args.out.parent.mkdir(parents=True, exist_ok=True)
