@@ -11,9 +11,15 @@
    predicted end pose on the belief **updated from the reported positions**
    (``GLOBAL_POSITION_INT``; positions between two reports are interpolated,
    the not yet flown rest of segment ``k`` is taken from its plan), and
-   *appends* it to each vehicle's mission (the old final loiter is replaced
-   by the new items, nothing before it changes), so ``MISSION_CURRENT`` never
-   goes back and the vehicles never stop between segments;
+   *appends* it to each vehicle's mission (the old final loiter's item
+   becomes a waypoint one planned step into the new segment, nothing before
+   it changes), so ``MISSION_CURRENT`` never goes back and the vehicles never
+   stop between segments.  Enough is kept uploaded ahead (segments, plan
+   time, and three times the recent plan + upload time in vehicle seconds,
+   :meth:`SearchRun.lookahead_s`) that a vehicle normally never reaches its
+   final loiter; if it does, it holds on a clear circle ahead
+   (:func:`planner.holding.hold_centre_m`) and rejoins its plan with
+   ``MISSION_SET_CURRENT`` after the next upload;
 4. ends on the first detection report (every vehicle told to ``LOITER``), on
    the scenario's time cap, on Ctrl-C / cancellation (vehicles told to loiter,
    ``found = false``) or when no feasible segment exists.
