@@ -302,10 +302,14 @@ def densify(track: FloatArray, spacing_m: float) -> FloatArray:
     return np.asarray(np.vstack([pts, xy[-1:]]), dtype=np.float64)
 
 
-def _waypoint_from(loiter: MissionItemInt, acceptance_radius_m: float) -> MissionItemInt:
-    """A ``NAV_WAYPOINT`` at ``loiter``'s place and seq (as ``build_segment_items`` writes them)."""
-    return replace(loiter, command=MAV_CMD_NAV_WAYPOINT, param1=0.0, param2=float(acceptance_radius_m),
-                   param3=0.0, param4=0.0)
+def _nav_first(items: list[MissionItemInt]) -> list[MissionItemInt]:
+    """``items`` with the first ``NAV_WAYPOINT`` moved in front of the DO items before it (seq renumbered)."""
+    i = next((k for k, it in enumerate(items) if it.command == MAV_CMD_NAV_WAYPOINT), 0)
+    if i == 0:
+        return items
+    first = items[0].seq
+    order = [items[i], *items[:i], *items[i + 1:]]
+    return [replace(it, seq=first + k) for k, it in enumerate(order)]
 
 
 def _loiter_at(template: MissionItemInt, seq: int, frame: LocalFrame, x_m: float, y_m: float) -> MissionItemInt:
@@ -514,20 +518,19 @@ class SearchRun:
                 hx, hy = self._hold_point(v, samples[-1], seg.index)
                 v.mission[-1] = _loiter_at(v.mission[-1], len(v.mission) - 1, self.frame, hx, hy)
             else:
-                # the old final loiter's item becomes a waypoint one planned step into the new
-                # segment: a vehicle holding there (the next segment came late) keeps its index on
-                # the new mission, as ArduPilot does, and finds a NAV item; one step in, not at the
-                # previous end, which is usually the last waypoint already (a zero-length leg there
-                # cannot be passed, only reached, and a follower off its plan turned back for it)
-                body, loiter = v.mission[:-1], v.mission[-1]
-                first = samples[min(1, samples.shape[0] - 1)]
-                junction = _waypoint_from(_loiter_at(loiter, loiter.seq, self.frame, float(first[1]),
-                                                     float(first[2])), opts.acceptance_radius_m)
-                new = build_segment_items(samples[1:], self.frame, opts, start_seq=len(body) + 1,
-                                          last_commanded_speed_m_s=last_commanded_speed(body))
+                # the old final loiter's seq gets the new segment's first waypoint (its speed item, if
+                # any, right after it): a vehicle holding there (the next segment came late) keeps its
+                # index on the new mission, as ArduPilot does, and finds a NAV item.  No extra junction
+                # waypoint: one on top of the first new waypoint makes a zero-length leg that can only
+                # be reached, not passed, and a vehicle orbiting just outside its acceptance radius
+                # never gets there.
+                body = v.mission[:-1]
+                loiter = v.mission[-1]
+                new = _nav_first(build_segment_items(samples[1:], self.frame, opts, start_seq=len(body),
+                                                     last_commanded_speed_m_s=last_commanded_speed(body)))
                 hx, hy = self._hold_point(v, samples[-1], seg.index)
                 v.segment_first_seq[seg.index] = len(body)
-                v.mission = [*body, junction, *new, _loiter_at(loiter, len(body) + 1 + len(new), self.frame, hx, hy)]
+                v.mission = [*body, *new, _loiter_at(loiter, len(body) + len(new), self.frame, hx, hy)]
             self.record.missions[v.name].append(list(v.mission))
 
     def rejoin_seq(self, v: VehicleRuntime, from_seq: int) -> int | None:
@@ -927,10 +930,17 @@ class SearchRun:
                 await self._wait_leader(seg.t_end_s, len(self.vehicles[0].mission) - 1)
                 if self._no_more_reason:
                     self.record.end_reason = self._no_more_reason
+                elif self.time_cap_passed() and self.plan_time_s() < seg.t_end_s - 1.0:
+                    self.record.end_reason = "time cap reached (vehicle time; the leader was behind its plan)"
                 else:
                     self.record.end_reason = "time cap reached" if seg.t_end_s >= cap else f"{k + 1} segments flown"
                 return
             await self._wait_leader(seg.t_end_s, self.vehicles[0].segment_first_seq[k + 1])
+            if self.time_cap_passed() and not self._stop.is_set():
+                self.record.end_reason = "time cap reached (vehicle time; the leader was behind its plan)"
+                self._emit("error", f"time cap of {self.scenario.stop.time_cap_s:.0f} s of flight reached while the "
+                           f"leader was still on segment {k}")
+                return
             k += 1
 
     async def _until_stop(self, coro: Any) -> Any:
@@ -949,12 +959,21 @@ class SearchRun:
             return None
         return task.result()
 
+    def time_cap_passed(self) -> bool:
+        """Whether the leader has flown the scenario's time cap (vehicle time since AUTO), whatever the plan says."""
+        return self.sim_time_s() - self.record.search_start_s >= self.scenario.stop.time_cap_s
+
     async def _wait_leader(self, t_end_s: float, seq: int | None = None) -> None:
-        """Until the leader is within 1 s of plan time ``t_end_s`` or at mission item ``seq``."""
+        """Until the leader is within 1 s of plan time ``t_end_s``, at mission item ``seq``, or past the time cap.
+
+        The cap is a safety net: a vehicle that stops progressing along its mission (e.g. an
+        autopilot orbiting a waypoint it cannot reach) must not keep the run waiting forever.
+        """
         lead = self.vehicles[0]
 
         def done() -> bool:
-            return self.plan_time_s() >= t_end_s - 1.0 or (seq is not None and lead.current_seq >= seq)
+            return (self.plan_time_s() >= t_end_s - 1.0 or (seq is not None and lead.current_seq >= seq)
+                    or self.time_cap_passed())
 
         await self._wait_until(done)
 

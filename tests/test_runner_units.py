@@ -23,7 +23,7 @@ def _run(options: RunOptions | None = None) -> SearchRun:
     return SearchRun(sc, links, LocalFrame(GeoOrigin(47.0, 8.0, 400.0)), options)
 
 
-def test_appended_segment_turns_the_old_final_loiter_into_a_waypoint_for_every_vehicle() -> None:
+def test_appended_segment_puts_its_first_waypoint_at_the_old_final_loiters_seq_for_every_vehicle() -> None:
     run = _run()
     plan = plan_mission(run.scenario, "acor", np.random.default_rng(1), seed=1)
     run._append_segment(plan.segments[0])
@@ -34,14 +34,13 @@ def test_appended_segment_turns_the_old_final_loiter_into_a_waypoint_for_every_v
         loiter_seq = len(old) - 1
         assert old[-1].command == MAV_CMD_NAV_LOITER_UNLIM
         item = v.mission[loiter_seq]
-        # a vehicle holding at the old loiter keeps its index and finds a NAV item there: one planned
-        # step into the new segment (never a duplicate of the previous segment's last waypoint)
+        # a vehicle holding at the old loiter keeps its index and finds a NAV item there: the new segment's
+        # first waypoint (never a duplicate of the previous one: a zero-length leg cannot be passed)
         assert item.command == MAV_CMD_NAV_WAYPOINT
-        end = plan.segments[1].trajectories[v.name][1]
         prev_nav = [it for it in old[:loiter_seq] if it.command == MAV_CMD_NAV_WAYPOINT][-1]
         assert (prev_nav.x, prev_nav.y) != (item.x, item.y)
-        lat, lon = run.frame.to_wgs84(float(end[1]), float(end[2]))
-        assert (item.x, item.y) == (int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7)))
+        navs = [it for it in v.mission[1:] if it.command == MAV_CMD_NAV_WAYPOINT]  # home (seq 0) is not flown
+        assert all((a.x, a.y) != (b.x, b.y) for a, b in zip(navs, navs[1:], strict=False))
         assert v.mission[:loiter_seq] == old[:loiter_seq]
         assert [it.seq for it in v.mission] == list(range(len(v.mission)))
         assert v.mission[-1].command == MAV_CMD_NAV_LOITER_UNLIM
