@@ -173,7 +173,10 @@ def test_vehicles_that_run_out_of_uploaded_segments_hold_then_fly_on_without_goi
     """
     sc = _scenario2()
     dry = RunOptions(seed=4, lookahead_segments=1, lookahead_s=0.0, lookahead_cycles=0.0)
-    record, summary = asyncio.run(demo(sc, tmp_path, dry, DemoOptions(speedup=200.0, seed=4, lookahead_wall_s=0.0)))
+    # 10 ms of radio latency makes every upload of the growing mission take seconds: the vehicles
+    # reach their final loiter before the next segment is on board, however fast the CPU is
+    record, summary = asyncio.run(demo(sc, tmp_path, dry, DemoOptions(speedup=200.0, seed=4, latency_ms=10.0,
+                                                                      lookahead_wall_s=0.0)))
     assert any(summary["loitered_before_end"].values()), "the look-ahead did not run dry: nothing was tested"
     assert summary["found"], summary["end_reason"]
     assert all(v == 0 for v in summary["mission_current_regressions"].values())
