@@ -537,8 +537,7 @@ class SegmentProblem:
         ro = self._rollout(x, h, paths, count, cost=True, early_exit=not complete, store=False)
         cost_count = np.minimum(count, h)
         et = ctx.dt_s * (h * self._mass - ro.gain)
-        with np.errstate(divide="ignore"):
-            cb = np.where(ro.bw_m > 0, 4.0 * cost_count * ctx.sensor_radius_m / np.maximum(ro.bw_m, 1e-12), np.inf)
+        cb = self._coverage_bandwidth(cost_count, ro.bw_m)
         rows = np.flatnonzero(~ro.infeasible) if not complete else np.arange(x.shape[0])
         tail = np.full(x.shape[0], np.nan)
         tail[rows] = self.cost_to_go_from(ro.end_pose[rows], ro.observed[rows])
@@ -550,6 +549,12 @@ class SegmentProblem:
         else:
             observed = ro.observed
         return EvalResult(J=j, ET=et, CB=cb, tail=tail, feasible=feasible, observed_mass=observed)
+
+    def _coverage_bandwidth(self, cost_count: NDArray[np.int64], bw_m: FloatArray) -> FloatArray:
+        """Eq. 8 from the swath sum ``bw_m`` over ``cost_count`` steps (``inf`` without any swath)."""
+        with np.errstate(divide="ignore"):
+            cb = np.where(bw_m > 0, 4.0 * cost_count * self.ctx.sensor_radius_m / np.maximum(bw_m, 1e-12), np.inf)
+        return np.asarray(cb, dtype=np.float64)
 
     def evaluate_reference(self, x: FloatArray) -> EvalResult:
         """:meth:`evaluate` from the separate kernels (simulate, check, ET), for tests."""
@@ -565,8 +570,7 @@ class SegmentProblem:
             self.belief.values, self.belief.spacing_m, tr.positions_m(), tr.count,
             h, ctx.sensor_radius_m, ctx.dt_s,
         )
-        with np.errstate(divide="ignore"):
-            cb = np.where(bw > 0, 4.0 * cost_count * ctx.sensor_radius_m / np.maximum(bw, 1e-12), np.inf)
+        cb = self._coverage_bandwidth(cost_count, bw)
         tail = self.cost_to_go(tr, observed)
         j = et + cb + ctx.cost_to_go_weight * tail
         return EvalResult(J=j, ET=et, CB=cb, tail=tail, feasible=~infeasible & np.isfinite(j),
