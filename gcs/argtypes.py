@@ -30,13 +30,15 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 from collections.abc import Callable
-from typing import TypeVar
+from typing import Any, TypeVar
 
 from gcs.geodesy import GeoOrigin
 from gcs.link import LinkUrl
 
 __all__ = [
+    "ArgumentParser",
     "argument_type",
     "host_port",
     "integer",
@@ -56,6 +58,32 @@ __all__ = [
 ]
 
 T = TypeVar("T")
+
+#: What ``argparse`` takes for a negative number rather than a flag: its own
+#: ``-5`` / ``-.5`` / ``-3.25`` plus comma-separated lists that start with a
+#: negative number (``-35.36,149.16,584``, ``-500,200``, ``-1e3,2``).
+_NEGATIVE_VALUE = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?(,[-+]?[\d.eE+-]*)*$")
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """``argparse.ArgumentParser`` that reads ``--origin -35.3,149.1,584`` as a value.
+
+    Plain ``argparse`` only recognises a lone negative number as a value, so a
+    southern-hemisphere origin or a western longitude after a flag was refused
+    with ``expected one argument``.  Sub-parsers made by
+    :meth:`add_subparsers` are of this class too.
+
+    Examples
+    --------
+    >>> p = ArgumentParser(prog="x")
+    >>> _ = p.add_argument("--origin")
+    >>> p.parse_args(["--origin", "-35.363261,149.165230,584"]).origin
+    '-35.363261,149.165230,584'
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = _NEGATIVE_VALUE
 
 
 def _bound(value: float) -> str:

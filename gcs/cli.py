@@ -191,7 +191,7 @@ def cmd_schema(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="mts-gcs", description=__doc__.splitlines()[0] if __doc__ else None)
+    p = argtypes.ArgumentParser(prog="mts-gcs", description=__doc__.splitlines()[0] if __doc__ else None)
     sub = p.add_subparsers(dest="command", required=True)
 
     pl = sub.add_parser("plan", help="plan a minimum-time search mission")

@@ -12,11 +12,13 @@
    ``TIMEOUT`` after every item was sent (only the final ``MISSION_ACK`` went
    missing: pymavlink 2.4.50 has no ``opaque_id`` to check) is settled by a
    download first;
-3. download every list again and compare it item by item with what was sent,
-   after rounding the float fields to float32 (:func:`~gcs.protocol.quantize_item`).
-   NaN equals NaN.  ``current`` is not compared by default (ArduPilot reports
-   its own current item), item 0 (home, which ArduPilot overwrites with the
-   real home) can be left out with ``compare_home=False``.
+3. download every list again and compare it item by item with what was sent
+   (:func:`gcs.mission_compare.compare_items`: the float32-rounded value sent
+   or the form an autopilot stores it in - ArduPilot's frame, centimetre and
+   integer-parameter normalisations, table in that module).  ``current`` is
+   not compared by default (ArduPilot reports its own current item); item 0
+   is the vehicle's own home on ArduPilot, so by default (``compare_home=None``)
+   its position is compared only when the heartbeat is not ArduPilot's.
 
 Each vehicle gets an explicit :class:`VehicleUploadResult` (status, why,
 attempts with their results and backoffs, mismatches, timings); the fleet a
@@ -25,7 +27,7 @@ attempts with their results and backoffs, mismatches, timings); the fleet a
 
 Examples
 --------
->>> from gcs.protocol import MissionItemInt
+>>> from gcs.protocol import MissionItemInt, quantize_item
 >>> sent = [MissionItemInt(seq=0, frame=6, command=16, param2=0.1, x=-353632620, y=1491652370, z=100.0)]
 >>> compare_items(sent, [quantize_item(sent[0])])
 ()
@@ -38,10 +40,11 @@ from __future__ import annotations
 import asyncio
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from enum import Enum
 
 from gcs.link import LinkError, LinkState, MavLink
+from gcs.mission_compare import ItemMismatch, compare_items
 from gcs.protocol import (
     MissionItemInt,
     MissionType,
@@ -49,7 +52,6 @@ from gcs.protocol import (
     Result,
     TransferConfig,
     TransferOutcome,
-    quantize_item,
 )
 from gcs.transfer import client_for, run_operation
 
@@ -84,6 +86,7 @@ _RETRYABLE = frozenset(
     }
 )
 _MAX_MISMATCHES = 20
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 _TYPE_NAMES = {
     int(MissionType.MISSION): "mission",
     int(MissionType.FENCE): "fence",
@@ -177,34 +180,6 @@ class TransferAttempt:
     detail: str
     duration_s: float
     backoff_s: float = 0.0
-
-
-@dataclass(frozen=True)
-class ItemMismatch:
-    """A difference between what was uploaded and what was downloaded.
-
-    Attributes
-    ----------
-    mission_type : int
-        List concerned.
-    seq : int or None
-        Item, or ``None`` for the item count.
-    field : str
-        ``MISSION_ITEM_INT`` field name (``"count"`` for the count).
-    expected, got : str
-        ``repr`` of both values.
-    """
-
-    mission_type: int
-    seq: int | None
-    field: str
-    expected: str
-    got: str
-
-    def __str__(self) -> str:
-        where = _TYPE_NAMES.get(self.mission_type, str(self.mission_type))
-        item = "" if self.seq is None else f" item {self.seq}"
-        return f"{where}{item} {self.field}: expected {self.expected}, got {self.got}"
 
 
 @dataclass(frozen=True)
@@ -338,63 +313,6 @@ class FleetUploadResult:
         return tuple(v for v in self.vehicles if not v.ok)
 
 
-# --------------------------------------------------------------------------- comparison
-
-
-def _same(a: object, b: object) -> bool:
-    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
-        return True
-    return a == b
-
-
-def compare_items(
-    expected: Sequence[MissionItemInt],
-    got: Sequence[MissionItemInt],
-    *,
-    compare_current: bool = False,
-    compare_home: bool = True,
-    limit: int = _MAX_MISMATCHES,
-) -> tuple[ItemMismatch, ...]:
-    """Differences between the items sent and the items read back.
-
-    ``expected`` is rounded to float32 first (as the wire does).  NaN equals
-    NaN.  With ``compare_home=False`` the position of MISSION item 0 (x, y, z)
-    is not compared.
-
-    Examples
-    --------
-    >>> a = MissionItemInt(seq=0, frame=6, command=16, param1=0.1)
-    >>> compare_items([a], [quantize_item(a)])
-    ()
-    >>> [str(m) for m in compare_items([a], [])]
-    ['mission count: expected 1, got 0']
-    """
-    mission_type = int(expected[0].mission_type) if expected else int(got[0].mission_type) if got else 0
-    if len(expected) != len(got):
-        return (ItemMismatch(mission_type, None, "count", repr(len(expected)), repr(len(got))),)
-    skip = set() if compare_current else {"current"}
-    out: list[ItemMismatch] = []
-    for want_raw, have in zip(expected, got, strict=True):
-        want = quantize_item(want_raw)
-        for f in fields(MissionItemInt):
-            name = f.name
-            if name in skip:
-                continue
-            if (
-                not compare_home
-                and want.seq == 0
-                and want.mission_type == MissionType.MISSION
-                and name in ("x", "y", "z")
-            ):
-                continue
-            a, b = getattr(want, name), getattr(have, name)
-            if not _same(a, b):
-                out.append(ItemMismatch(int(want.mission_type), int(want.seq), name, repr(a), repr(b)))
-                if len(out) >= limit:
-                    return tuple(out)
-    return tuple(out)
-
-
 # --------------------------------------------------------------------------- one vehicle
 
 
@@ -411,7 +329,7 @@ class _VehicleRun:
         download_config: TransferConfig,
         retry: RetryPolicy,
         compare_current: bool,
-        compare_home: bool,
+        compare_home: bool | None,
         heartbeat_timeout_s: float,
         on_progress: ProgressHandler | None,
     ) -> None:
@@ -571,7 +489,11 @@ class _VehicleRun:
     ) -> tuple[ItemMismatch, ...]:
         if not sent and not got:
             return ()
-        found = compare_items(sent, got, compare_current=self.compare_current, compare_home=self.compare_home)
+        compare_home = self.compare_home
+        if compare_home is None:  # ArduPilot reports its own home as item 0
+            hb = self.link.heartbeat
+            compare_home = hb is None or hb.autopilot != MAV_AUTOPILOT_ARDUPILOTMEGA
+        found = compare_items(sent, got, compare_current=self.compare_current, compare_home=compare_home)
         if found and found[0].field == "count":
             return (ItemMismatch(mission_type, None, "count", found[0].expected, found[0].got),)
         return found
@@ -607,7 +529,7 @@ async def upload_vehicle(
     retry: RetryPolicy | None = None,
     verify: bool = True,
     compare_current: bool = False,
-    compare_home: bool = True,
+    compare_home: bool | None = None,
     heartbeat_timeout_s: float = 10.0,
     on_progress: ProgressHandler | None = None,
 ) -> VehicleUploadResult:
@@ -630,8 +552,11 @@ async def upload_vehicle(
         Attempts and backoff per transfer.
     verify : bool
         Download and compare after the upload.
-    compare_current, compare_home : bool
+    compare_current : bool
         See :func:`compare_items`.
+    compare_home : bool or None
+        Compare MISSION item 0 (home) in full; ``None``: unless the vehicle's
+        heartbeat says ArduPilot, which reports its own home there.
     heartbeat_timeout_s : float
         How long to wait for the vehicle's heartbeat before each attempt.
     on_progress : callable, optional
@@ -707,7 +632,7 @@ async def upload_and_verify(
     retry: RetryPolicy | None = None,
     verify: bool = True,
     compare_current: bool = False,
-    compare_home: bool = True,
+    compare_home: bool | None = None,
     heartbeat_timeout_s: float = 10.0,
     on_progress: ProgressHandler | None = None,
 ) -> FleetUploadResult:

@@ -21,7 +21,7 @@ only), chosen by the extension, atomically.
 Examples
 --------
 >>> import argparse
->>> parser = argparse.ArgumentParser(prog="mts-gcs")
+>>> parser = argtypes.ArgumentParser(prog="mts-gcs")
 >>> sub = parser.add_subparsers(dest="command")
 >>> _ = add_upload_parser(sub)
 >>> args = parser.parse_args(["upload", "plan.json", "--vehicles", "udp:127.0.0.1:14550,tcp:10.0.0.5:5760"])
@@ -102,7 +102,8 @@ def add_upload_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--retries", type=_retries, default=5,
                    help="retries per transfer on NO_SPACE, TIMEOUT, ... with backoff (default 5)")  # fmt: skip
     p.add_argument("--ignore-home", action="store_true",
-                   help="do not compare item 0's position (ArduPilot reports its real home there)")  # fmt: skip
+                   help="never compare item 0 (home) in full (automatic when the heartbeat says ArduPilot, "
+                        "which reports its own home there)")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_upload)
     return p
@@ -233,7 +234,7 @@ async def _upload(
             fences,
             names=names,
             retry=RetryPolicy(max_attempts=args.retries + 1),
-            compare_home=not args.ignore_home,
+            compare_home=False if args.ignore_home else None,
             heartbeat_timeout_s=args.heartbeat_timeout_s,
             on_progress=bars.update,
         )
@@ -347,7 +348,7 @@ def cmd_download(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``upload``/``download`` without the rest of ``mts-gcs`` (tests, debugging)."""
-    parser = argparse.ArgumentParser(prog="mts-gcs")
+    parser = argtypes.ArgumentParser(prog="mts-gcs")
     sub = parser.add_subparsers(dest="command", required=True)
     add_upload_parser(sub)
     add_download_parser(sub)

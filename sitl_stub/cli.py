@@ -159,7 +159,7 @@ def run_sitl(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Stand-alone entry point (``python -m sitl_stub.cli``)."""
-    parser = argparse.ArgumentParser(prog="mts-gcs")
+    parser = argtypes.ArgumentParser(prog="mts-gcs")
     add_sitl_parser(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(argv)
     return int(args.func(args))

@@ -88,3 +88,28 @@ def test_every_sub_command_exits_2_on_a_bad_value_naming_the_flag_and_the_expect
     assert info.value.code == 2
     last = capsys.readouterr().err.strip().splitlines()[-1]
     assert f"argument {flag}: " in last and expected in last, last
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["upload", "plan.json", "--vehicles", "udp:h:1,udp:h:2,udp:h:3", "--origin", "-35.363261,149.165230,584"],
+        ["fly", "s.json", "--vehicles", "udp:h:1,udp:h:2,udp:h:3", "--origin", "-35.363261,-149.165230,584"],
+        ["sitl", "--origin", "-35.363261,149.165230,584", "--target", "-500,200"],
+        ["serve", "--vehicles", "udp:h:1,udp:h:2,udp:h:3", "--origin", "-0.5,-0.5,0"],
+    ],
+)
+def test_negative_coordinates_after_a_flag_are_values_not_flags(argv: list[str]) -> None:
+    from gcs.cli import build_parser
+
+    args = build_parser().parse_args(argv)
+    origin = args.origin
+    lat = origin.lat_deg if isinstance(origin, GeoOrigin) else float(str(origin).split(",")[0])
+    assert lat < 0.0
+
+
+def test_a_real_unknown_flag_is_still_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(["fly", "s.json", "--vehicles", "udp:h:1,udp:h:2,udp:h:3", "--origin", "-x"])
+    assert info.value.code == 2
+    assert "--origin" in capsys.readouterr().err
