@@ -6,7 +6,11 @@ default)::
 
     mts-gcs sitl --vehicles 3 --base-port 14550 [--speedup X] [--loss P]
         [--latency-ms L] [--duplicate P] [--target X_M,Y_M ...]
-        [--origin LAT,LON,ALT] [--seed S] [--rate-hz R] ...
+        [--origin LAT,LON,ALT] [--seed S] [--rate-hz R] [--arduplane] ...
+
+``--arduplane`` turns on :class:`sitl_stub.arduplane.ArduPlaneBehaviour`
+(ArduPlane's numbers; it then sets the legacy request, arming delay and
+boot NO_SPACE itself, and ``--rate-hz`` is unused).
 
 Bad values exit with status 2 and a message naming the flag.
 """
@@ -21,6 +25,7 @@ import sys
 from typing import Any
 
 from gcs import argtypes
+from sitl_stub.arduplane import ArduPlaneBehaviour
 from sitl_stub.server import SitlFleet, SitlOptions
 from sitl_stub.vehicle import DEFAULT_ORIGIN, AirframeParams, MissionEndAction, StartState
 
@@ -77,6 +82,9 @@ def add_sitl_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="answer MISSION_COUNT with NO_SPACE during the first seconds after boot")  # fmt: skip
     p.add_argument("--arm-ready-s", type=argtypes.non_negative_float, default=0.0,
                    help="refuse arming (PreArm) during the first seconds after boot")  # fmt: skip
+    p.add_argument("--arduplane", action="store_true",
+                   help="behave like ArduPlane SITL: 1 Hz streams until asked, no fix for 9 s, own boot clocks, "
+                        "prearm refusals for 20 s, 655-item capacity, normalised downloads")  # fmt: skip
     p.add_argument("--duration-s", type=argtypes.positive_float, default=None, help="stop after this many wall seconds")
     p.set_defaults(func=run_sitl)
     return p
@@ -124,6 +132,7 @@ def options_from_args(args: argparse.Namespace) -> SitlOptions:
         start=start,
         spacing_m=args.spacing_m,
         params=params,
+        arduplane=ArduPlaneBehaviour() if args.arduplane else None,
     )
 
 

@@ -69,6 +69,8 @@ from gcs.geodesy import GeoOrigin
 from gcs.protocol import MissionServer, MissionType, TransferConfig
 from gcs.protocol.messages import mission_ack
 from sitl_stub import telemetry
+from sitl_stub.arduplane import ArduPlaneBehaviour, boot_offsets_s
+from sitl_stub.arduplane_link import ArduPlaneLink
 from sitl_stub.faults import FaultyLink
 from sitl_stub.guidance import XY
 from sitl_stub.vehicle import (
@@ -84,7 +86,7 @@ from sitl_stub.vehicle import (
     TargetDetected,
 )
 
-__all__ = ["Address", "SitlFleet", "SitlOptions", "VehicleEndpoint", "start_states"]
+__all__ = ["Address", "SitlFleet", "SitlOptions", "VehicleEndpoint", "effective_options", "start_states"]
 
 _LOG = logging.getLogger(__name__)
 
@@ -168,6 +170,12 @@ class SitlOptions:
         ``AUTO``, then at ``speedup`` for all of them: the formation
         waits at its start while the GCS connects and plans, instead of
         circling there for ``speedup`` times as long.
+    arduplane : ArduPlaneBehaviour or None
+        ArduPlane's behaviours (:mod:`sitl_stub.arduplane`); ``None`` keeps
+        the kind default.  When set, its ``legacy_mission_request``,
+        ``arm_ready_s`` and ``boot_no_space_s`` replace the fields of the same
+        name (see :func:`effective_options`) and ``rate_hz`` is unused: the
+        streams run at ArduPlane's rates in simulated time.
     """
 
     host: str = "127.0.0.1"
@@ -191,6 +199,7 @@ class SitlOptions:
     physics_dt_s: float = 0.05
     starts: tuple[StartState, ...] | None = None
     slow_until_auto: bool = False
+    arduplane: ArduPlaneBehaviour | None = None
 
     def __post_init__(self) -> None:
         _finite("speedup", self.speedup, positive=True)
@@ -214,6 +223,29 @@ class SitlOptions:
                 raise ValueError(f"gcs_address: expected (host, port) with port in [1, 65535], got {port!r}")
             if not host:
                 raise ValueError("gcs_address: expected a non-empty host")
+        if self.arduplane is not None and not isinstance(self.arduplane, ArduPlaneBehaviour):
+            raise ValueError(f"arduplane: expected an ArduPlaneBehaviour or None, got {self.arduplane!r}")
+
+
+def effective_options(options: SitlOptions) -> SitlOptions:
+    """``options`` with the ArduPlane profile's boot and protocol numbers applied (idempotent).
+
+    Examples
+    --------
+    >>> effective_options(SitlOptions(arduplane=ArduPlaneBehaviour())).legacy_mission_request
+    True
+    >>> effective_options(SitlOptions()) == SitlOptions()
+    True
+    """
+    ap = options.arduplane
+    if ap is None:
+        return options
+    return replace(
+        options,
+        legacy_mission_request=ap.legacy_mission_request,
+        arm_ready_s=ap.arm_ready_s,
+        boot_no_space_s=ap.boot_no_space_s,
+    )
 
 
 def start_states(start: StartState, n: int, spacing_m: float) -> list[StartState]:
@@ -258,6 +290,8 @@ class VehicleEndpoint:
         Rates, faults and protocol options.
     rng_in, rng_out : numpy.random.Generator
         Randomness of the inbound and outbound fault queues.
+    boot_offset_s : float
+        The vehicle's boot clock at simulated time 0 (ArduPlane profile only).
     """
 
     def __init__(
@@ -267,12 +301,17 @@ class VehicleEndpoint:
         options: SitlOptions,
         rng_in: np.random.Generator,
         rng_out: np.random.Generator,
+        boot_offset_s: float = 0.0,
     ) -> None:
         if isinstance(system_id, bool) or not isinstance(system_id, int) or not 1 <= system_id <= 255:
             raise ValueError(f"system_id: expected an int in [1, 255], got {system_id!r}")
         self.sim = sim
         self.system_id = system_id
+        options = effective_options(options)
         self._opt = options
+        self.arduplane: ArduPlaneLink | None = (
+            ArduPlaneLink(options.arduplane, sim, boot_offset_s) if options.arduplane is not None else None
+        )
         self._buffer = _PacketBuffer()
         self._mav = mavlink2.MAVLink(self._buffer, srcSystem=system_id, srcComponent=_COMPONENT_ID)
         self._rx = self._new_parser()
@@ -413,7 +452,16 @@ class VehicleEndpoint:
                 times.append(queue_due)
         if self._repeats:
             times.append(min(r[0] for r in self._repeats))
+        if self.arduplane is not None:
+            times.append(self._wall_of_sim(self.arduplane.next_due_s()))
         return min(times)
+
+    def _sim_now(self, now_s: float) -> float:
+        """Continuous simulated time at wall time ``now_s`` (physics runs in whole steps)."""
+        return self._base_steps * self._opt.physics_dt_s + (now_s - self._base_wall_s) * self._rate
+
+    def _wall_of_sim(self, sim_s: float) -> float:
+        return self._base_wall_s + (sim_s - self._base_steps * self._opt.physics_dt_s) / self._rate
 
     def advance(self, now_s: float) -> None:
         """Run physics up to ``now_s``, handle due input, timers and telemetry."""
@@ -452,6 +500,8 @@ class VehicleEndpoint:
                 self._server.set_current_seq(event.seq)
                 if skip_current:
                     continue
+            if isinstance(event, TargetDetected) and self.arduplane is not None:
+                event = replace(event, time_s=self.arduplane.time_boot_s(event.time_s))
             msgs = telemetry.messages_for_event(event, state)
             if isinstance(event, TargetDetected) and self._opt.detection_repeats > 1:
                 self._repeats.append((now_s + 1.0, self._opt.detection_repeats - 1, msgs))
@@ -461,6 +511,10 @@ class VehicleEndpoint:
     def _periodic(self, now_s: float) -> None:
         msgs: list[Any] = []
         state = None
+        if self.arduplane is not None:
+            prearm = self.sim.time_s + 1e-6 >= self._opt.arm_ready_s
+            msgs = self.arduplane.periodic(self._sim_now(now_s), self._rate, prearm, self._opt.loss)
+            self._next_heartbeat = self._next_status = self._next_position = math.inf
         if now_s >= self._next_heartbeat:
             state = self.sim.state()
             msgs.append(telemetry.heartbeat(state))
@@ -501,7 +555,10 @@ class VehicleEndpoint:
 
     def _handle(self, msg: Any, now_s: float) -> None:
         kind = msg.get_type()
-        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+        if kind == "REQUEST_DATA_STREAM":
+            if self.arduplane is not None and self._for_me(msg):
+                self.arduplane.handle_request_data_stream(msg)
+        elif kind in ("COMMAND_LONG", "COMMAND_INT"):
             if self._for_me(msg):
                 self._handle_command(msg, now_s)
         elif kind == "SET_MODE":
@@ -538,6 +595,11 @@ class VehicleEndpoint:
             params = [float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4),
                       msg.x / 1e7, msg.y / 1e7, z]  # fmt: skip
         extra: list[Any] = []
+        if self.arduplane is not None:
+            answer = self.arduplane.handle_command(command, params, (msg.get_srcSystem(), msg.get_srcComponent()))
+            if answer is not None:
+                self._send(answer, now_s)
+                return
         if command == mavlink2.MAV_CMD_REQUEST_MESSAGE:
             name = _REQUESTABLE.get(int(params[0])) if math.isfinite(params[0]) else None
             if name is None:
@@ -557,11 +619,19 @@ class VehicleEndpoint:
         if name == "autopilot_version":
             return telemetry.autopilot_version(self.system_id)
         builder = getattr(telemetry, name)
-        return builder(self.sim.state())
+        state = self.sim.state()
+        return builder(self.arduplane.boot_state(state) if self.arduplane is not None else state)
 
     def _handle_mission(self, msg: Any, now_s: float) -> None:
+        ap = self.arduplane
+        if ap is not None and msg.get_type() == "MISSION_COUNT" and self._for_me(msg):
+            refusal = ap.refuse_count(msg)
+            if refusal is not None:
+                self._send(refusal, now_s)
+                return
         before = dict(self._server.missions)
         replies = self._server.on_message(msg, now_s)
+        rejected = False
         for change in self._server.pop_events():
             if change.mission_type != MissionType.MISSION:
                 continue
@@ -574,8 +644,13 @@ class VehicleEndpoint:
                 self._server = self._new_server(before)
                 self._server.set_current_seq(self.sim.current_seq)
                 replies = [self._reject_ack(r, exc) for r in replies]
+                rejected = True
                 self.sim.drain_events()
                 self._send([telemetry.statustext(mavlink2.MAV_SEVERITY_WARNING, str(exc))], now_s)
+        if ap is not None:
+            replies = ap.rewrite_replies(msg, replies, self._server.mission(MissionType.MISSION))
+            if not rejected:
+                replies = replies + ap.upload_texts(msg, replies)
         self._send(replies, now_s)
         self._announce(self.sim.drain_events(), now_s)
 
@@ -630,7 +705,7 @@ class SitlFleet:
                 f"base_port: expected 0 or a port in [1, {65536 - n}] for {n} vehicles, got {base_port}"
             )
         opt = options if options is not None else SitlOptions()
-        self.options = replace(opt, **overrides) if overrides else opt
+        self.options = effective_options(replace(opt, **overrides) if overrides else opt)
         self.n = n
         self.base_port = base_port
         opt = self.options
@@ -638,6 +713,12 @@ class SitlFleet:
         if opt.starts is not None and len(opt.starts) != n:
             raise ValueError(f"starts: expected {n} start states (one per vehicle), got {len(opt.starts)}")
         starts = list(opt.starts) if opt.starts is not None else start_states(opt.start, n, opt.spacing_m)
+        offsets = boot_offsets_s(opt.arduplane, n, opt.seed) if opt.arduplane is not None else [0.0] * n
+        refusal = (
+            (opt.arduplane.arm_refused_result, opt.arduplane.arm_refused_text)
+            if opt.arduplane is not None
+            else (CommandResult.TEMPORARILY_REJECTED, "PreArm: AHRS: waiting for home")
+        )
         self.endpoints: list[VehicleEndpoint] = []
         for i in range(n):
             sim = FixedWingSim(
@@ -646,6 +727,7 @@ class SitlFleet:
                 start=starts[i],
                 targets=opt.targets,
                 arm_ready_after_s=opt.arm_ready_s,
+                arm_refusal=refusal,
             )
             self.endpoints.append(
                 VehicleEndpoint(
@@ -654,6 +736,7 @@ class SitlFleet:
                     opt,
                     np.random.default_rng(seeds[2 * i]),
                     np.random.default_rng(seeds[2 * i + 1]),
+                    boot_offset_s=offsets[i],
                 )
             )
         self._transports: list[asyncio.DatagramTransport] = []

@@ -563,6 +563,10 @@ class FixedWingSim:
     arm_ready_after_s : float
         Arming is refused (pre-arm check) until this much simulated time
         after boot, unless forced.
+    arm_refusal : (CommandResult, str)
+        Result and CRITICAL text of a refused arm (default: the stub's kind
+        ``TEMPORARILY_REJECTED``; the ArduPlane profile uses ArduPlane's
+        ``FAILED`` "Arm: Gyros inconsistent").
 
     Attributes are read-only views of the state (``x_m``, ``y_m``,
     ``heading_rad``, ``speed_m_s``, ``altitude_m``, ``armed``, ``mode``, ...);
@@ -586,6 +590,7 @@ class FixedWingSim:
         start: StartState | None = None,
         targets: Sequence[XY] = (),
         arm_ready_after_s: float = 0.0,
+        arm_refusal: tuple[CommandResult, str] = (CommandResult.TEMPORARILY_REJECTED, "PreArm: AHRS: waiting for home"),
     ) -> None:
         self._p = params if params is not None else AirframeParams()
         start = start if start is not None else StartState()
@@ -598,6 +603,7 @@ class FixedWingSim:
             if not (math.isfinite(tx) and math.isfinite(ty)):
                 raise ValueError(f"targets[{i}]: expected finite (x_m, y_m), got {(tx, ty)!r}")
         self._arm_ready_after_s = float(arm_ready_after_s)
+        self._arm_refusal = (CommandResult(arm_refusal[0]), str(arm_refusal[1]))
         self._detected: set[int] = set()
         self._events: list[SimEvent] = []
 
@@ -1083,8 +1089,8 @@ class FixedWingSim:
         if self._armed:
             return CommandOutcome(CommandResult.ACCEPTED)
         if not force and self.time_s + _TIME_EPS_S < self._arm_ready_after_s:
-            text = self._text(Severity.CRITICAL, "PreArm: AHRS: waiting for home")
-            return CommandOutcome(CommandResult.TEMPORARILY_REJECTED, (text,))
+            result, refusal = self._arm_refusal
+            return CommandOutcome(result, (self._text(Severity.CRITICAL, refusal),))
         self._armed = True
         if not self._airborne:
             self._home = (self._x, self._y)
