@@ -38,7 +38,7 @@ Only what a command stores survives an upload/download round trip:
 * ``DO_CHANGE_SPEED``: speed type as an 8-bit integer, speed and throttle
   as float32, ``param4`` dropped (``17.3`` -> ``17.299999237060547``,
   measured);
-* ``DO_JUMP``: target and repeat count as integers;
+* ``DO_JUMP``: target and repeat count (16-bit signed, -1 = forever) as integers;
 * ``current`` is 0 and ``autocontinue`` 1 on download.
 
 Item 0 on download is the vehicle's home (``NAV_WAYPOINT``, frame 0, ``z``
@@ -295,7 +295,8 @@ def _stored_params(item: MissionItemInt) -> tuple[float, float, float, float]:
     if cmd == mavlink2.MAV_CMD_DO_CHANGE_SPEED:
         return float(_u(p1, 255)), float32(p2), float32(p3), 0.0
     if cmd == mavlink2.MAV_CMD_DO_JUMP:
-        return float(_u(p1, 65535)), float(_u(p2, 65535)), 0.0, 0.0
+        times = min(max(math.trunc(p2), -32768), 32767) if math.isfinite(p2) else 0  # int16, -1 = forever
+        return float(_u(p1, 65535)), float(times), 0.0, 0.0
     if cmd == mavlink2.MAV_CMD_CONDITION_DELAY:
         return float32(p1), 0.0, 0.0, 0.0
     return float32(p1), float32(p2), float32(p3), float32(p4)
