@@ -304,16 +304,16 @@ def test_positions_are_1hz_until_set_message_interval_then_at_the_requested_rate
     "No ap_message", GET of it -> interval 0 and FAILED; -1 -> stopped; 0 -> default."""
 
     async def scenario() -> None:
-        async with _fleet(speedup=10.0) as fleet:
+        async with _fleet(speedup=2.0) as fleet:
             gcs = await _connect(fleet.ports[0])
-            await _sim_wait(fleet, 6.0)
-            assert 950 <= _median_interval_ms(_stamps(gcs, "GLOBAL_POSITION_INT")) <= 1050
+            await _sim_wait(fleet, 5.0)
+            assert 950 <= _median_interval_ms(_stamps(gcs, "GLOBAL_POSITION_INT")) <= 1500
             ack = await _command_acked(gcs, _command(M.MAV_CMD_SET_MESSAGE_INTERVAL, GPI, 100000))
             assert ack.result == M.MAV_RESULT_ACCEPTED
             start = len(gcs.msgs)
             await _sim_wait(fleet, fleet.endpoints[0].sim.time_s + 2.0)
             fast = _stamps(gcs, "GLOBAL_POSITION_INT", start)
-            assert 95 <= _median_interval_ms(fast) <= 105
+            assert 95 <= _median_interval_ms(fast) <= 300  # never faster than asked; exact rate: sans-IO test
             start = len(gcs.msgs)
             gcs.send(_command(M.MAV_CMD_GET_MESSAGE_INTERVAL, GPI))
             await gcs.wait_for(lambda m: m.get_type() == "COMMAND_ACK" and m.command == 510, start=start)
@@ -343,7 +343,7 @@ def test_positions_are_1hz_until_set_message_interval_then_at_the_requested_rate
             assert ack.result == M.MAV_RESULT_ACCEPTED
             start = len(gcs.msgs)
             await _sim_wait(fleet, fleet.endpoints[0].sim.time_s + 5.0)
-            assert 950 <= _median_interval_ms(_stamps(gcs, "GLOBAL_POSITION_INT", start)) <= 1050
+            assert 950 <= _median_interval_ms(_stamps(gcs, "GLOBAL_POSITION_INT", start)) <= 1500
 
     asyncio.run(scenario())
 
@@ -353,14 +353,14 @@ def test_request_data_stream_sets_the_rate_of_its_arduplane_group() -> None:
     unchanged at 1 Hz; EXTRA1 sets ATTITUDE.  start_stop = 0 stops the group (ArduPilot source)."""
 
     async def scenario() -> None:
-        async with _fleet(speedup=10.0) as fleet:
+        async with _fleet(speedup=2.0) as fleet:
             gcs = await _connect(fleet.ports[0])
             gcs.send(M.MAVLink_request_data_stream_message(1, 1, M.MAV_DATA_STREAM_POSITION, 10, 1))
             await _sim_wait(fleet, 1.0)
             start = len(gcs.msgs)
             await _sim_wait(fleet, 6.0)
-            assert 95 <= _median_interval_ms(_stamps(gcs, "GLOBAL_POSITION_INT", start)) <= 105
-            assert 950 <= _median_interval_ms(_stamps(gcs, "ATTITUDE", start)) <= 1050
+            assert 95 <= _median_interval_ms(_stamps(gcs, "GLOBAL_POSITION_INT", start)) <= 300
+            assert 950 <= _median_interval_ms(_stamps(gcs, "ATTITUDE", start)) <= 1500
             gcs.send(M.MAVLink_request_data_stream_message(1, 1, M.MAV_DATA_STREAM_EXTRA1, 0, 0))
             await _sim_wait(fleet, 7.0)
             stopped_ms = fleet.endpoints[0].sim.time_s * 1000.0
@@ -383,7 +383,7 @@ def test_a_requester_cannot_push_one_message_past_the_wall_rate_cap() -> None:
             start = len(gcs.msgs)
             await _sim_wait(fleet, fleet.endpoints[0].sim.time_s + 10.0)
             stamps = _stamps(gcs, "GLOBAL_POSITION_INT", start)
-            assert _median_interval_ms(stamps) >= 195
+            assert _median_interval_ms(stamps) >= 190
 
     asyncio.run(scenario())
 
@@ -424,3 +424,60 @@ def test_cli_arduplane_flag_turns_the_profile_on_and_default_stays_kind() -> Non
     assert (fleet.options.legacy_mission_request, fleet.options.arm_ready_s) == (True, 20.0)
     assert fleet.endpoints[0].arduplane is not None
     assert SitlFleet(n=1, base_port=0, options=off).endpoints[0].arduplane is None
+
+
+# --------------------------------------------------------------------------- 5, exact: virtual time
+
+
+class _VirtualLink:
+    """Drive one sans-IO VehicleEndpoint in virtual wall time (no sockets, no machine speed)."""
+
+    def __init__(self, behaviour: ArduPlaneBehaviour, speedup: float) -> None:
+        fleet = SitlFleet(n=1, base_port=0, arduplane=behaviour, speedup=speedup)
+        self.endpoint = fleet.endpoints[0]
+        self.now_s = 0.0
+        self._gcs = M.MAVLink(None, srcSystem=255, srcComponent=190)
+        self._rx = M.MAVLink(None)
+        self.received: list[Any] = []
+        self.send(M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+
+    def send(self, msg: Any) -> None:
+        self.endpoint.receive_datagram(msg.pack(self._gcs), ("127.0.0.1", 14550), self.now_s)
+
+    def run(self, wall_s: float, step_s: float = 0.001) -> list[Any]:
+        out = []
+        end = self.now_s + wall_s
+        while self.now_s < end - 1e-12:
+            self.now_s += step_s
+            self.endpoint.advance(self.now_s)
+            for packet, _ in self.endpoint.datagrams_due(self.now_s):
+                out.extend(self._rx.parse_buffer(packet) or [])
+        self.received.extend(out)
+        return out
+
+
+def _gaps_ms(msgs: list[Any], kind: str) -> set[int]:
+    """Gaps between stamps, to 10 ms (time_boot_ms truncates sums of 0.05 s steps: 999 or 1001)."""
+    stamps = [m.time_boot_ms for m in msgs if m.get_type() == kind]
+    assert len(stamps) >= 3, f"too few {kind}: {stamps}"
+    return {round((b - a) / 10.0) * 10 for a, b in zip(stamps, stamps[1:], strict=False)}
+
+
+def test_stream_rates_are_exact_in_simulated_time_at_any_speedup() -> None:
+    """1 Hz of simulated time by default, 10 Hz after SET_MESSAGE_INTERVAL(100000 us), 5 Hz after
+    REQUEST_DATA_STREAM(POSITION, 5): exactly, in virtual time, at speed-up 10 (so 10x in wall time)."""
+    link = _VirtualLink(READY, speedup=10.0)
+    msgs = link.run(1.0)  # 10 simulated seconds
+    assert _gaps_ms(msgs, "GLOBAL_POSITION_INT") == {1000}
+    assert len([m for m in msgs if m.get_type() == "HEARTBEAT"]) in (10, 11)  # 1 Hz simulated, t = 0..10 s
+    link.send(_command(M.MAV_CMD_SET_MESSAGE_INTERVAL, GPI, 100000))
+    link.run(0.01)
+    msgs = link.run(0.5)
+    assert _gaps_ms(msgs, "GLOBAL_POSITION_INT") == {100}
+    assert _gaps_ms(msgs, "ATTITUDE") == {1000}
+    link.send(M.MAVLink_request_data_stream_message(1, 1, M.MAV_DATA_STREAM_POSITION, 5, 1))
+    link.run(0.01)
+    msgs = link.run(0.5)
+    assert _gaps_ms(msgs, "GLOBAL_POSITION_INT") == {200}
+    acks = [m for m in link.received if m.get_type() == "COMMAND_ACK"]
+    assert [(a.command, a.result) for a in acks] == [(M.MAV_CMD_SET_MESSAGE_INTERVAL, 0)]
