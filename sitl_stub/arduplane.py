@@ -152,13 +152,18 @@ class ArduPlaneBehaviour:
     arm_ready_s : float
         Arming refused this many simulated seconds after boot (measured
         ~20 s: "Arm: Gyros inconsistent" until 20 s, accepted at 22 s).
-    arm_refused_text : str
-        ``STATUSTEXT`` (severity CRITICAL) of a refused arm command.
+    arm_refused_texts : tuple of (until_s, text)
+        ``STATUSTEXT`` (severity CRITICAL) of a refused arm command by boot
+        stage, measured: "Arm: System not initialised" before "ArduPilot
+        Ready" (~2 s), then "Arm: Accels inconsistent" (seen at 2-6 s, with
+        "Arm: AHRS: waiting for home"), then "Arm: Gyros inconsistent" (seen
+        at 16-20 s); the stage limits between are approximate.
     arm_refused_result : CommandResult
         ``COMMAND_ACK`` result of a refused arm (ArduPlane: ``FAILED``, measured).
     boot_no_space_s : float
-        ``MISSION_COUNT`` answered ``NO_SPACE`` during the first simulated
-        seconds (storage not ready; not seen in the probe, which started later).
+        ``MISSION_COUNT`` answered ``NO_SPACE`` with "Only 0 items are
+        supported" during the first simulated seconds (measured: before
+        "ArduPilot Ready", ~2 s; the very first answer was UNSUPPORTED).
     boot_offsets_s : tuple of float, optional
         Each vehicle's boot clock at the fleet's simulated time 0
         (``time_boot_ms = offset + simulated time``); one per vehicle.
@@ -189,7 +194,11 @@ class ArduPlaneBehaviour:
     eph_cm: int = 121
     epv_cm: int = 200
     arm_ready_s: float = 20.0
-    arm_refused_text: str = "Arm: Gyros inconsistent"
+    arm_refused_texts: tuple[tuple[float, str], ...] = (
+        (2.0, "Arm: System not initialised"),
+        (10.0, "Arm: Accels inconsistent"),
+        (math.inf, "Arm: Gyros inconsistent"),
+    )
     arm_refused_result: CommandResult = CommandResult.FAILED
     boot_no_space_s: float = 2.0
     boot_offsets_s: tuple[float, ...] | None = None
@@ -216,8 +225,10 @@ class ArduPlaneBehaviour:
                 _check_s(f"boot_offsets_s[{i}]", value)
         if not isinstance(self.arm_refused_result, CommandResult):
             raise ValueError(f"arm_refused_result: expected a CommandResult, got {self.arm_refused_result!r}")
-        if not self.arm_refused_text:
-            raise ValueError("arm_refused_text: expected a non-empty text")
+        if not self.arm_refused_texts or not all(
+            len(stage) == 2 and isinstance(stage[1], str) and stage[1] for stage in self.arm_refused_texts
+        ):
+            raise ValueError("arm_refused_texts: expected (until_s, non-empty text) stages, at least one")
 
     @property
     def arm_refused_severity(self) -> Severity:

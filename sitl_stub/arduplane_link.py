@@ -8,6 +8,8 @@ offset), the :class:`~sitl_stub.streams.StreamScheduler` and the rules of
 * ``MISSION_COUNT`` above the capacity of its mission type:
   ``MISSION_ACK(NO_SPACE)`` and a WARNING "Only N items are supported",
   before the upload starts (as ``MissionItemProtocol::handle_mission_count``);
+  during ``boot_no_space_s`` the capacity is 0 ("Only 0 items are supported",
+  measured);
 * mission items served on download rewritten to what ArduPlane stores
   (:func:`~sitl_stub.arduplane.stored_item`), item 0 = the vehicle's home
   (all zero before its GPS fix, when ArduPlane has no home yet); a legacy
@@ -119,6 +121,8 @@ class ArduPlaneLink:
     def refuse_count(self, msg: Any) -> list[Any] | None:
         """``MISSION_ACK(NO_SPACE)`` + text for a ``MISSION_COUNT`` over capacity, else ``None``."""
         capacity = self.behaviour.capacity(int(msg.mission_type))
+        if capacity is not None and self.sim.time_s < self.behaviour.boot_no_space_s:
+            capacity = 0  # storage not initialised yet
         if capacity is None or int(msg.count) <= capacity:
             return None
         ack = mission_ack(msg.get_srcSystem(), msg.get_srcComponent(), _M.MAV_MISSION_NO_SPACE, int(msg.mission_type))

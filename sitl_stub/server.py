@@ -28,6 +28,24 @@ sees normal rates and timeouts at any speed-up; ``time_boot_ms`` carries
 the simulated time.  ``arm_ready_s`` and ``boot_no_space_s`` are simulated
 seconds since boot.
 
+ArduPlane profile
+-----------------
+With ``SitlOptions.arduplane`` set (an
+:class:`~sitl_stub.arduplane.ArduPlaneBehaviour`, ``mts-gcs sitl --arduplane``)
+the endpoint behaves like ArduPlane SITL instead of kindly (rules in
+:mod:`sitl_stub.arduplane_link`): HEARTBEAT and every stream run in
+*simulated* time, 1 Hz until a rate is requested with
+``MAV_CMD_SET_MESSAGE_INTERVAL`` or ``REQUEST_DATA_STREAM`` (``rate_hz`` is
+unused); each vehicle stamps ``time_boot_ms`` with its own boot clock
+(offset + simulated time, detection reports included); positions are
+``lat = lon = 0`` and ``GPS_RAW_INT`` has no fix for ``fix_delay_s``;
+arming is ``FAILED`` with ArduPlane's texts for ``arm_ready_s``; uploads are
+requested with legacy ``MISSION_REQUEST``; ``MISSION_COUNT`` over the
+capacity (655 / fence 84 / rally 50) or during the boot seconds is
+``NO_SPACE``; downloads return what ArduPlane stores (normalised frames,
+integer-packed params, float32, item 0 = home).  The kind default is
+unchanged when ``arduplane`` is ``None``.
+
 Robustness: every datagram is parsed on its own in ``robust_parsing`` mode
 inside ``try``/``except`` (a truncated packet never spills into the next
 datagram); garbage, unknown or foreign-target messages are dropped; an
@@ -715,7 +733,7 @@ class SitlFleet:
         starts = list(opt.starts) if opt.starts is not None else start_states(opt.start, n, opt.spacing_m)
         offsets = boot_offsets_s(opt.arduplane, n, opt.seed) if opt.arduplane is not None else [0.0] * n
         refusal = (
-            (opt.arduplane.arm_refused_result, opt.arduplane.arm_refused_text)
+            (opt.arduplane.arm_refused_result, opt.arduplane.arm_refused_texts)
             if opt.arduplane is not None
             else (CommandResult.TEMPORARILY_REJECTED, "PreArm: AHRS: waiting for home")
         )

@@ -563,10 +563,11 @@ class FixedWingSim:
     arm_ready_after_s : float
         Arming is refused (pre-arm check) until this much simulated time
         after boot, unless forced.
-    arm_refusal : (CommandResult, str)
+    arm_refusal : (CommandResult, str or sequence of (until_s, str))
         Result and CRITICAL text of a refused arm (default: the stub's kind
         ``TEMPORARILY_REJECTED``; the ArduPlane profile uses ArduPlane's
-        ``FAILED`` "Arm: Gyros inconsistent").
+        ``FAILED`` and its texts by boot stage: the text of the first stage
+        whose ``until_s`` is after the present time, else the last one).
 
     Attributes are read-only views of the state (``x_m``, ``y_m``,
     ``heading_rad``, ``speed_m_s``, ``altitude_m``, ``armed``, ``mode``, ...);
@@ -590,7 +591,10 @@ class FixedWingSim:
         start: StartState | None = None,
         targets: Sequence[XY] = (),
         arm_ready_after_s: float = 0.0,
-        arm_refusal: tuple[CommandResult, str] = (CommandResult.TEMPORARILY_REJECTED, "PreArm: AHRS: waiting for home"),
+        arm_refusal: tuple[CommandResult, str | Sequence[tuple[float, str]]] = (
+            CommandResult.TEMPORARILY_REJECTED,
+            "PreArm: AHRS: waiting for home",
+        ),
     ) -> None:
         self._p = params if params is not None else AirframeParams()
         start = start if start is not None else StartState()
@@ -603,7 +607,11 @@ class FixedWingSim:
             if not (math.isfinite(tx) and math.isfinite(ty)):
                 raise ValueError(f"targets[{i}]: expected finite (x_m, y_m), got {(tx, ty)!r}")
         self._arm_ready_after_s = float(arm_ready_after_s)
-        self._arm_refusal = (CommandResult(arm_refusal[0]), str(arm_refusal[1]))
+        texts = arm_refusal[1]
+        stages = ((math.inf, texts),) if isinstance(texts, str) else tuple((float(t), str(x)) for t, x in texts)
+        if not stages:
+            raise ValueError("arm_refusal: expected a text or at least one (until_s, text) stage")
+        self._arm_refusal = (CommandResult(arm_refusal[0]), stages)
         self._detected: set[int] = set()
         self._events: list[SimEvent] = []
 
@@ -1089,7 +1097,8 @@ class FixedWingSim:
         if self._armed:
             return CommandOutcome(CommandResult.ACCEPTED)
         if not force and self.time_s + _TIME_EPS_S < self._arm_ready_after_s:
-            result, refusal = self._arm_refusal
+            result, stages = self._arm_refusal
+            refusal = next((text for until_s, text in stages if self.time_s < until_s), stages[-1][1])
             return CommandOutcome(result, (self._text(Severity.CRITICAL, refusal),))
         self._armed = True
         if not self._airborne:

@@ -212,6 +212,8 @@ def test_mission_count_above_capacity_is_answered_no_space_at_the_count() -> Non
 
 
 def test_mission_count_is_no_space_during_the_boot_seconds() -> None:
+    """Measured: before "ArduPilot Ready" MISSION_COUNT gets NO_SPACE and "Only 0 items are supported"."""
+
     async def scenario() -> None:
         behaviour = ArduPlaneBehaviour(boot_no_space_s=3.0, fix_delay_s=0.0, arm_ready_s=0.0)
         async with _fleet(behaviour, speedup=4.0) as fleet:
@@ -220,6 +222,7 @@ def test_mission_count_is_no_space_during_the_boot_seconds() -> None:
             first = client.upload(_mission())
             await _run_operation(gcs, client, first)
             assert first.result == Result.NO_SPACE
+            await gcs.wait_for(lambda m: m.get_type() == "STATUSTEXT" and m.text == "Only 0 items are supported")
             await _sim_wait(fleet, 3.0)
             second = client.upload(_mission())
             await _run_operation(gcs, client, second)
@@ -391,22 +394,32 @@ def test_a_requester_cannot_push_one_message_past_the_wall_rate_cap() -> None:
 # --------------------------------------------------------------------------- 6: arming
 
 
-def test_arming_is_refused_failed_with_arduplane_text_until_ready() -> None:
-    """Measured: COMMAND_ACK result FAILED (4) with CRITICAL "Arm: Gyros inconsistent" for ~20 s
-    after boot, then ACCEPTED."""
+def test_arming_is_refused_failed_with_arduplane_texts_until_ready() -> None:
+    """Measured: COMMAND_ACK result FAILED (4) with CRITICAL texts by boot stage ("Arm: System not
+    initialised", then "Arm: Accels inconsistent", "Arm: Gyros inconsistent") for ~20 s, then ACCEPTED;
+    SYS_STATUS reports the pre-arm check unhealthy meanwhile."""
 
     async def scenario() -> None:
-        behaviour = ArduPlaneBehaviour(arm_ready_s=2.0, fix_delay_s=0.0, boot_no_space_s=0.0)
-        async with _fleet(behaviour, speedup=4.0) as fleet:
+        behaviour = ArduPlaneBehaviour(fix_delay_s=0.0, boot_no_space_s=0.0)
+        async with _fleet(behaviour, speedup=10.0) as fleet:
             gcs = await _connect(fleet.ports[0])
             arm = _command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
-            ack = await _command_acked(gcs, arm)
-            assert ack.result == M.MAV_RESULT_FAILED
-            text = await gcs.wait_for(lambda m: m.get_type() == "STATUSTEXT" and m.text.startswith("Arm:"))
-            assert (text.severity, text.text) == (M.MAV_SEVERITY_CRITICAL, "Arm: Gyros inconsistent")
+            seen = []
+            for stage_s in (0.0, 2.5, 10.5):
+                await _sim_wait(fleet, stage_s)
+                start = len(gcs.msgs)
+                ack = await _command_acked(gcs, arm)
+                assert ack.result == M.MAV_RESULT_FAILED
+                text = await gcs.wait_for(lambda m: m.get_type() == "STATUSTEXT" and m.text.startswith("Arm:"),
+                                          start=start)  # fmt: skip
+                assert text.severity == M.MAV_SEVERITY_CRITICAL
+                seen.append(text.text)
+            assert seen[0] in ("Arm: System not initialised", "Arm: Accels inconsistent")  # a slow ack may cross 2 s
+            assert seen[1:] in (["Arm: Accels inconsistent", "Arm: Gyros inconsistent"],
+                                ["Arm: Gyros inconsistent", "Arm: Gyros inconsistent"])  # fmt: skip
             status = await gcs.wait_for(lambda m: m.get_type() == "SYS_STATUS")
             assert not status.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
-            await _sim_wait(fleet, 2.0)
+            await _sim_wait(fleet, 20.0)
             assert (await _command_acked(gcs, arm)).result == M.MAV_RESULT_ACCEPTED
 
     asyncio.run(scenario())
