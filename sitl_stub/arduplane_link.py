@@ -15,6 +15,8 @@ offset), the :class:`~sitl_stub.streams.StreamScheduler` and the rules of
   (all zero before its GPS fix, when ArduPlane has no home yet); a legacy
   ``MISSION_REQUEST`` on download draws the WARNING "got MISSION_REQUEST;
   use MISSION_REQUEST_INT!" once (measured);
+* a download request past the end is answered ``MISSION_COUNT`` (the real
+  size) then ``MISSION_ACK(INVALID_SEQUENCE)`` (measured);
 * "Flight plan received" (INFO) after the ``MISSION_ACK`` of an accepted
   mission upload (measured);
 * ``MAV_CMD_SET_MESSAGE_INTERVAL``, ``MAV_CMD_GET_MESSAGE_INTERVAL`` and
@@ -33,7 +35,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.protocol.items import MissionType
-from gcs.protocol.messages import item_to_legacy_message, item_to_message, mission_ack
+from gcs.protocol.messages import item_to_legacy_message, item_to_message, mission_ack, mission_count
 from sitl_stub import telemetry
 from sitl_stub.arduplane import (
     ArduPlaneBehaviour,
@@ -142,6 +144,14 @@ class ArduPlaneLink:
         out: list[Any] = []
         for reply in replies:
             kind = reply.get_type()
+            if (
+                kind == "MISSION_ACK"
+                and reply.type == _M.MAV_MISSION_INVALID_SEQUENCE
+                and reply.mission_type == MissionType.MISSION
+                and request.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST")
+            ):
+                # "educate the GCS on the actual size of the mission" (MissionItemProtocol_Waypoints::get_item)
+                out.append(mission_count(reply.target_system, reply.target_component, len(stored), 0))
             if kind in ("MISSION_ITEM_INT", "MISSION_ITEM") and reply.mission_type == MissionType.MISSION:
                 seq = int(reply.seq)
                 item = self.home() if seq == 0 else stored_item(stored[seq])

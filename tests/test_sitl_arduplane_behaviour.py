@@ -117,7 +117,8 @@ def test_download_normalises_frames_params_and_returns_the_real_home_as_item_0()
 
 def test_legacy_mission_request_download_gets_mission_item_and_one_warning() -> None:
     """Measured: MISSION_REQUEST (40) on download is answered with a float MISSION_ITEM and, once,
-    the WARNING "got MISSION_REQUEST; use MISSION_REQUEST_INT!"."""
+    the WARNING "got MISSION_REQUEST; use MISSION_REQUEST_INT!"; a request past the end draws
+    MISSION_COUNT (the real size) then MISSION_ACK INVALID_SEQUENCE."""
 
     async def scenario() -> None:
         async with _fleet() as fleet:
@@ -134,6 +135,12 @@ def test_legacy_mission_request_download_gets_mission_item_and_one_warning() -> 
             await asyncio.sleep(0.2)
             warnings = [m for m in gcs.of_type("STATUSTEXT") if "use MISSION_REQUEST_INT" in m.text]
             assert len(warnings) == 1 and warnings[0].severity == M.MAV_SEVERITY_WARNING
+            start = len(gcs.msgs)
+            gcs.send(M.MAVLink_mission_request_int_message(1, 1, 99, 0))  # past the end
+            await gcs.wait_for(lambda m: m.get_type() == "MISSION_ACK", start=start)
+            answer = [m for _, m in gcs.msgs[start:] if m.get_type() in ("MISSION_COUNT", "MISSION_ACK")]
+            assert [(m.get_type(), getattr(m, "count", None) or m.type) for m in answer][:2] == [
+                ("MISSION_COUNT", 7), ("MISSION_ACK", M.MAV_MISSION_INVALID_SEQUENCE)]  # fmt: skip
 
     asyncio.run(scenario())
 
