@@ -33,6 +33,20 @@ Small command helpers (:meth:`MavLink.send_command_long`, :meth:`MavLink.set_mod
 :meth:`MavLink.arm`, :meth:`MavLink.disarm`) return the vehicle's
 ``COMMAND_ACK`` as a :class:`CommandAck`, retrying on timeout.
 
+Telemetry rates: :meth:`MavLink.request_message_rates` asks for each message
+with ``MAV_CMD_SET_MESSAGE_INTERVAL`` (511) and checks its ``COMMAND_ACK``; a
+message refused, unsupported or unanswered falls back to the old
+``REQUEST_DATA_STREAM`` (66) for the stream that carries it (ArduPilot's
+``SRn_*`` groups).  Rates are in the vehicle's time: at a SITL speed-up ``S``
+they arrive ``S`` times faster in wall time.
+
+Receive stamps: every incoming message is stamped once, before the ``.tlog``
+write and the listeners, with the link's monotonic clock
+(:attr:`MavLink.last_rx_s`) and the wall clock the ``.tlog`` records
+(:attr:`MavLink.last_rx_unix_s`, the very number written in front of the
+packet), so a listener can pair vehicles on the GCS's own time and a
+recomputation from the ``.tlog`` uses the same time base.
+
 Examples
 --------
 >>> LinkUrl.parse("udp:127.0.0.1:14550")
@@ -53,6 +67,7 @@ import logging
 import math
 import os
 import socket
+import time
 from collections.abc import Callable, Collection, Coroutine, Mapping, Sequence
 from dataclasses import dataclass
 from enum import Enum
@@ -66,11 +81,13 @@ from gcs.tlog import TlogWriter
 __all__ = [
     "ARDUPLANE_MODES",
     "CommandAck",
+    "DATA_STREAM_OF",
     "LinkError",
     "LinkState",
     "LinkStats",
     "LinkUrl",
     "MavLink",
+    "RateRequest",
     "MessageSubscription",
     "VehicleHeartbeat",
 ]
@@ -253,6 +270,54 @@ class CommandAck:
             return "NO_ACK"
         entry = mavlink2.enums["MAV_RESULT"].get(self.result)
         return entry.name.removeprefix("MAV_RESULT_") if entry is not None else str(self.result)
+
+
+#: ``REQUEST_DATA_STREAM`` stream carrying each message on ArduPilot (fallback of SET_MESSAGE_INTERVAL).
+DATA_STREAM_OF: Mapping[str, int] = MappingProxyType(
+    {
+        "GLOBAL_POSITION_INT": int(mavlink2.MAV_DATA_STREAM_POSITION),
+        "GPS_RAW_INT": int(mavlink2.MAV_DATA_STREAM_EXTENDED_STATUS),
+        "MISSION_CURRENT": int(mavlink2.MAV_DATA_STREAM_EXTENDED_STATUS),
+        "SYS_STATUS": int(mavlink2.MAV_DATA_STREAM_EXTENDED_STATUS),
+        "ATTITUDE": int(mavlink2.MAV_DATA_STREAM_EXTRA1),
+        "VFR_HUD": int(mavlink2.MAV_DATA_STREAM_EXTRA2),
+        "SYSTEM_TIME": int(mavlink2.MAV_DATA_STREAM_EXTRA3),
+    }
+)
+
+
+@dataclass(frozen=True)
+class RateRequest:
+    """Outcome of :meth:`MavLink.request_message_rates`.
+
+    Attributes
+    ----------
+    requested_hz : mapping of str to float
+        Rate asked per message name (vehicle time).
+    results : mapping of str to str
+        ``MAV_RESULT`` name of the ``SET_MESSAGE_INTERVAL`` answer per message
+        (``"ACCEPTED"``, ``"UNSUPPORTED"``, ``"NO_ACK"``, ...).
+    fallback_streams : mapping of int to float
+        ``REQUEST_DATA_STREAM`` streams sent (stream id -> Hz) for the messages
+        not accepted; empty when every message was accepted.
+    """
+
+    requested_hz: Mapping[str, float]
+    results: Mapping[str, str]
+    fallback_streams: Mapping[int, float]
+
+    @property
+    def all_accepted(self) -> bool:
+        """Every message accepted by ``SET_MESSAGE_INTERVAL``."""
+        return all(r == "ACCEPTED" for r in self.results.values())
+
+    def summary(self) -> str:
+        """One line for events and logs."""
+        parts = [f"{name} {hz:g} Hz {self.results.get(name, '?')}" for name, hz in self.requested_hz.items()]
+        text = "SET_MESSAGE_INTERVAL: " + ", ".join(parts)
+        if self.fallback_streams:
+            text += "; REQUEST_DATA_STREAM " + ", ".join(f"{k}@{v:g} Hz" for k, v in self.fallback_streams.items())
+        return text
 
 
 @dataclass(frozen=True)
@@ -446,6 +511,8 @@ class MavLink:
         self._bad = 0
         self._unsent = 0
         self._listener_errors = 0
+        self._rx_s = math.nan
+        self._rx_unix_s = math.nan
 
     # ------------------------------------------------------------------ info
     @property
@@ -486,6 +553,16 @@ class MavLink:
     def now(self) -> float:
         """Time on the link's clock (seconds)."""
         return self._clock()
+
+    @property
+    def last_rx_s(self) -> float:
+        """Link-clock (monotonic) receive time of the message being delivered / last delivered (NaN before)."""
+        return self._rx_s
+
+    @property
+    def last_rx_unix_s(self) -> float:
+        """Wall receive time of that message: the stamp written to the ``.tlog`` (NaN before)."""
+        return self._rx_unix_s
 
     # ------------------------------------------------------------- lifecycle
     async def open(self) -> None:
@@ -712,9 +789,13 @@ class MavLink:
 
     def _deliver(self, msg: Any) -> None:
         self._received += 1
+        self._rx_s = self._clock()
+        # the tlog's own wall clock (injectable in tests), so the stamp listeners see is the one on disk
+        wall: Callable[[], float] = getattr(self._tlog, "_clock", time.time) if self._tlog is not None else time.time
+        self._rx_unix_s = wall()
         if self._tlog is not None and not self._tlog.closed:
             try:
-                self._tlog.write(msg.get_msgbuf())
+                self._tlog.write(msg.get_msgbuf(), timestamp_s=self._rx_unix_s)
             except (OSError, ValueError):
                 _LOG.exception("%s: cannot write the tlog", self.name)
         if msg.get_type() == "HEARTBEAT":
@@ -905,6 +986,62 @@ class MavLink:
         finally:
             remove()
 
+    async def set_message_interval(
+        self, message: str, rate_hz: float, *, timeout_s: float = 1.0, retries: int = 2
+    ) -> CommandAck:
+        """Ask for ``message`` (a pymavlink name, ``"GLOBAL_POSITION_INT"``) at ``rate_hz`` (vehicle time).
+
+        ``rate_hz`` 0 restores the autopilot's default, < 0 stops the message.
+
+        Raises
+        ------
+        ValueError
+            If ``message`` is not a MAVLink message name or ``rate_hz`` is not finite.
+        """
+        msg_id = _message_id(message)
+        if isinstance(rate_hz, bool) or not isinstance(rate_hz, int | float) or not math.isfinite(rate_hz):
+            raise ValueError(f"rate_hz: expected a finite number of Hz, got {rate_hz!r}")
+        interval_us = 0.0 if rate_hz == 0 else (-1.0 if rate_hz < 0 else 1e6 / float(rate_hz))
+        return await self.send_command_long(
+            mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), interval_us), timeout_s=timeout_s, retries=retries
+        )
+
+    def request_data_stream(self, stream_id: int, rate_hz: float) -> bool:
+        """Send ``REQUEST_DATA_STREAM`` (deprecated but what older autopilots understand); no answer exists.
+
+        Raises
+        ------
+        LinkError
+            If the vehicle's system id is not known yet.
+        """
+        target = self._require_target()
+        rate = int(min(max(round(rate_hz), 0), 65535))
+        return self.send(mavlink2.MAVLink_request_data_stream_message(
+            target, self.target_component, int(stream_id), rate, 1 if rate > 0 else 0))
+
+    async def request_message_rates(
+        self, rates_hz: Mapping[str, float], *, timeout_s: float = 1.0, retries: int = 2
+    ) -> RateRequest:
+        """Ask for every message of ``rates_hz`` (see the module docstring), one after the other.
+
+        One at a time: a ``COMMAND_ACK`` names the command (511), not the message, so two
+        requests in flight could not tell their answers apart.  Messages not accepted fall
+        back to ``REQUEST_DATA_STREAM`` of their :data:`DATA_STREAM_OF` stream at the
+        highest rate asked for in it.
+        """
+        names = list(rates_hz)
+        acks = [await self.set_message_interval(n, rates_hz[n], timeout_s=timeout_s, retries=retries)
+                for n in names]
+        results = {n: a.result_name for n, a in zip(names, acks, strict=True)}
+        streams: dict[int, float] = {}
+        for n, ack in zip(names, acks, strict=True):
+            stream = DATA_STREAM_OF.get(n)
+            if not ack.accepted and stream is not None:
+                streams[stream] = max(streams.get(stream, 0.0), float(rates_hz[n]))
+        for stream, hz in streams.items():
+            self.request_data_stream(stream, hz)
+        return RateRequest(MappingProxyType(dict(rates_hz)), MappingProxyType(results), MappingProxyType(streams))
+
     async def set_mode(self, name: str, *, timeout_s: float = 1.0, retries: int = 3) -> CommandAck:
         """Switch to the ArduPlane mode ``name`` (``"AUTO"``, ``"GUIDED"``, ...) with ``MAV_CMD_DO_SET_MODE``.
 
@@ -940,6 +1077,14 @@ class MavLink:
             timeout_s=timeout_s,
             retries=retries,
         )
+
+
+def _message_id(name: str) -> int:
+    key = name.strip().upper() if isinstance(name, str) else ""
+    msg_id = getattr(mavlink2, f"MAVLINK_MSG_ID_{key}", None) if key else None
+    if not isinstance(msg_id, int):
+        raise ValueError(f"message: expected a MAVLink message name such as GLOBAL_POSITION_INT, got {name!r}")
+    return msg_id
 
 
 def _no_clock() -> float:

@@ -9,11 +9,19 @@
     obstacles), ``formation_telemetry.png`` (formation error from telemetry) and
     ``mass.png`` (remaining probability mass over time: predicted vs flown).
 
-Telemetry metrics use the reported positions from the moment ``AUTO`` was
-engaged until the search ended (detection, time cap or abort), resampled on a
-1 s grid of the leader's clock (followers linearly interpolated, but not across
-gaps of more than 3 s without reports); the vehicles' heading is taken from
-their reported velocity.
+Telemetry metrics use the accepted position reports (:mod:`gcs.telemetry`: no
+position before a 3-D fix, never lat = lon = 0) from the moment ``AUTO`` was
+engaged until the search ended (detection, time cap or abort).  Vehicles are
+**paired by the GCS receive time** (the links' monotonic clock, the same instant
+as the ``.tlog`` record's wall stamp), never by their ``time_boot_ms``: every
+track is resampled on one grid of GCS time, one leader-second apart (the
+leader's own vehicle seconds per GCS second), linearly interpolated but not
+across more than 3 vehicle seconds without reports nor across a jump.  The
+``time_base`` block of ``summary.json`` gives the grid's window as UNIX seconds
+of the ``.tlog`` stamps, so a recomputation from the tlogs by wall time uses
+the same samples.  Flown distance and incursions count only steps that
+continue the previous report (no jump, no long gap); the vehicles' heading is
+taken from their reported velocity.
 """
 
 from __future__ import annotations
@@ -45,33 +53,69 @@ def _stats(x: FloatArray) -> dict[str, float | None]:
             "min": float(np.min(x))}
 
 
+def pairing_grid(record: RunRecord, dt_s: float = 1.0) -> tuple[FloatArray, FloatArray, float]:
+    """The GCS-time grid vehicles are paired on: ``(rx_s, t_s, rate)``.
+
+    ``rx_s`` are GCS receive-clock times ``dt_s`` leader-seconds apart over the
+    search window, ``t_s`` the leader's own time at each, ``rate`` the leader's
+    vehicle seconds per GCS second over the window (the SITL speed-up).
+    """
+    lead = record.vehicles["leader"].track
+    rx, ts = np.asarray(lead.rx_s, dtype=np.float64), np.asarray(lead.t_s, dtype=np.float64)
+    if rx.size < 2 or rx[-1] <= rx[0]:
+        return np.empty(0), np.empty(0), 1.0
+    start = rx[0] if record.search_start_rx_s is None else max(rx[0], record.search_start_rx_s)
+    end = rx[-1] if record.search_end_rx_s is None else min(rx[-1], record.search_end_rx_s)
+    if end <= start:
+        return np.empty(0), np.empty(0), 1.0
+    dv = float(np.interp(end, rx, ts) - np.interp(start, rx, ts))
+    rate = dv / (end - start) if dv > 0 else 1.0
+    grid = np.arange(start, end, dt_s / rate)
+    return grid, np.interp(grid, rx, ts), rate
+
+
 def resampled_tracks(
     record: RunRecord, dt_s: float = 1.0, max_gap_s: float = 3.0
 ) -> tuple[FloatArray, dict[str, FloatArray]]:
-    """Reported tracks on a common time grid: ``t`` and per vehicle ``(T, 3)`` x, y, heading.
+    """Reported tracks paired on GCS receive time: ``t`` (leader seconds) and per vehicle ``(T, 3)`` x, y, heading.
 
-    Samples farther than ``max_gap_s`` (vehicle time) from any report are NaN.
+    Samples farther than ``max_gap_s`` (vehicle seconds at the leader's rate) from any report,
+    or inside a step that does not continue the previous report (a jump), are NaN.
     """
-    lead = record.vehicles["leader"].track.array()
-    if lead.shape[0] < 2:
+    grid, t, rate = pairing_grid(record, dt_s)
+    if grid.size == 0:
         return np.empty(0), {n: np.empty((0, 3)) for n in VEHICLES}
-    end = lead[-1, 0] if record.search_end_s is None else min(lead[-1, 0], record.search_end_s)
-    t = np.arange(max(lead[0, 0], record.search_start_s), end, dt_s)
     out: dict[str, FloatArray] = {}
     for name in VEHICLES:
-        tr = record.vehicles[name].track.array()
+        track = record.vehicles[name].track
+        tr = track.array()
+        rx = np.asarray(track.rx_s, dtype=np.float64)
         if tr.shape[0] < 2:
             out[name] = np.full((t.size, 3), np.nan)
             continue
         h = np.unwrap(tr[:, 3])
-        res = np.stack([np.interp(t, tr[:, 0], tr[:, 1]), np.interp(t, tr[:, 0], tr[:, 2]),
-                        np.interp(t, tr[:, 0], h)], axis=1)
-        # no report within max_gap_s (link cut, lost packets): unknown, not interpolated
-        k = np.clip(np.searchsorted(tr[:, 0], t), 1, len(tr) - 1)
-        gap = np.minimum(np.abs(t - tr[k - 1, 0]), np.abs(tr[k, 0] - t))
-        res[gap > max_gap_s] = np.nan
+        res = np.stack([np.interp(grid, rx, tr[:, 1]), np.interp(grid, rx, tr[:, 2]),
+                        np.interp(grid, rx, h)], axis=1)
+        # no report within max_gap_s (link cut, lost packets) or across a jump: unknown, not interpolated
+        k = np.clip(np.searchsorted(rx, grid), 1, len(rx) - 1)
+        gap = np.minimum(np.abs(grid - rx[k - 1]), np.abs(rx[k] - grid)) * rate
+        broken = ~np.asarray(track.joined, dtype=bool)[k] & (grid > rx[k - 1]) & (grid < rx[k])
+        res[(gap > max_gap_s) | broken | (grid < rx[0]) | (grid > rx[-1])] = np.nan
         out[name] = res
     return t, out
+
+
+def _time_base(record: RunRecord) -> dict[str, Any]:
+    """Window of the pairing grid on the ``.tlog``'s wall clock (same instants as the GCS receive clock)."""
+    lead = record.vehicles["leader"].track
+    grid, _, rate = pairing_grid(record)
+    if grid.size == 0 or not lead.rx_unix_s:
+        return {"pairing": "GCS receive time", "window_unix_s": None, "vehicle_s_per_wall_s": None}
+    offset = float(np.median(np.asarray(lead.rx_unix_s) - np.asarray(lead.rx_s)))
+    return {"pairing": "GCS receive time (the .tlog record's wall stamp)",
+            "window_unix_s": [float(grid[0] + offset), float(grid[-1] + offset)],
+            "grid_step_wall_s": float(grid[1] - grid[0]) if grid.size > 1 else None,
+            "vehicle_s_per_wall_s": rate}
 
 
 def compute_summary(record: RunRecord) -> dict[str, Any]:
@@ -84,9 +128,13 @@ def compute_summary(record: RunRecord) -> dict[str, Any]:
     flown: dict[str, float] = {}
     incursions: dict[str, int] = {}
     for name in VEHICLES:
-        tr = record.vehicles[name].track.array()
-        flown[name] = float(np.hypot(*np.diff(tr[:, 1:3], axis=0).T).sum()) if len(tr) > 1 else 0.0
-        pts = densify(tr, 20.0) if len(tr) else np.empty((0, 2))
+        track = record.vehicles[name].track
+        tr = track.array()
+        joined = np.asarray(track.joined, dtype=bool)
+        # a step into a report that does not continue the previous one (jump, long gap) is not flown
+        steps = np.hypot(*np.diff(tr[:, 1:3], axis=0).T) if len(tr) > 1 else np.empty(0)
+        flown[name] = float(steps[joined[1:]].sum()) if len(tr) > 1 else 0.0
+        pts = densify(tr, 20.0, track.joined) if len(tr) else np.empty((0, 2))
         incursions[name] = int(field.in_grown_exact(pts).sum() + field.outside_area(pts).sum()) if len(pts) else 0
     form: dict[str, Any] = {}
     if t.size:
@@ -126,6 +174,8 @@ def compute_summary(record: RunRecord) -> dict[str, Any]:
         "segments": len(record.segments),
         "planning_time_s": record.planning_time_s,
         "flown_distance_m": flown,
+        "time_base": _time_base(record),
+        "telemetry": {n: tel.summary() for n in VEHICLES if (tel := record.vehicles[n].telemetry) is not None},
         "formation_from_telemetry": form,
         "obstacle_or_geofence_incursions": incursions,
         "upload_retries": {n: record.vehicles[n].upload_retries for n in VEHICLES},

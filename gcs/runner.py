@@ -63,6 +63,7 @@ from gcs.mission_build import (
 )
 from gcs.protocol import TransferConfig
 from gcs.protocol.items import MissionItemInt
+from gcs.telemetry import DEFAULT_RATES_HZ, PositionFilter, PositionReport, VehicleTelemetry, step_points
 from gcs.transfer import set_current
 from planner.belief import BeliefGrid
 from planner.holding import hold_centre_m
@@ -103,16 +104,42 @@ class RunOptions:
 
 @dataclass
 class VehicleTrack:
-    """Reported positions of one vehicle (``t_s`` = vehicle boot time)."""
+    """Accepted position reports of one vehicle (rules and time base: :mod:`gcs.telemetry`).
+
+    ``t_s`` is the vehicle's own time (boot clock, continued across a reboot), ``rx_s`` the GCS's
+    monotonic receive time (pair vehicles on it), ``rx_unix_s`` the ``.tlog``'s wall stamp of the
+    same packet, ``joined[i]`` whether report ``i`` continues report ``i - 1`` (no jump, no long gap).
+    """
 
     t_s: list[float] = field(default_factory=list)
     x_m: list[float] = field(default_factory=list)
     y_m: list[float] = field(default_factory=list)
     heading_rad: list[float] = field(default_factory=list)
     speed_m_s: list[float] = field(default_factory=list)
+    rx_s: list[float] = field(default_factory=list)
+    rx_unix_s: list[float] = field(default_factory=list)
+    boot_s: list[float] = field(default_factory=list)
+    joined: list[bool] = field(default_factory=list)
 
     def array(self) -> FloatArray:
         return np.array([self.t_s, self.x_m, self.y_m, self.heading_rad, self.speed_m_s]).T.reshape(-1, 5)
+
+    def append(self, rep: PositionReport, heading_rad: float, speed_m_s: float) -> None:
+        self.t_s.append(rep.vehicle_s)
+        self.x_m.append(rep.x_m)
+        self.y_m.append(rep.y_m)
+        self.heading_rad.append(heading_rad)
+        self.speed_m_s.append(speed_m_s)
+        self.rx_s.append(rep.rx_s)
+        self.rx_unix_s.append(rep.rx_unix_s)
+        self.boot_s.append(rep.boot_s)
+        self.joined.append(rep.joined and bool(self.t_s[:-1]))
+
+    def vehicle_s_at(self, rx_s: float) -> float | None:
+        """This vehicle's own time when the GCS clock read ``rx_s`` (interpolated; ``None`` without reports)."""
+        if not self.rx_s:
+            return None
+        return float(np.interp(rx_s, self.rx_s, self.t_s))
 
 
 class PlanProgress:
@@ -191,6 +218,7 @@ class VehicleRuntime:
     progress: PlanProgress = field(default_factory=PlanProgress)
     last_speed_cmd: float = 0.0
     speed_commands: int = 0
+    telemetry: VehicleTelemetry | None = None  # set by SearchRun (needs the run's frame)
 
 
 @dataclass(frozen=True)
@@ -220,6 +248,8 @@ class RunRecord:
     wall_time_s: float = 0.0
     search_start_s: float = 0.0  # leader's boot time when AUTO was engaged
     search_end_s: float | None = None  # leader's boot time when the search ended (detection, cap, abort)
+    search_start_rx_s: float | None = None  # GCS receive clock (link clock) when AUTO was engaged
+    search_end_rx_s: float | None = None  # GCS receive clock when the search ended
 
 
 # ---------------------------------------------------------------------- planning worker
@@ -283,23 +313,34 @@ def _worker_warmup() -> bool:
 # ---------------------------------------------------------------------- helpers
 
 
-def densify(track: FloatArray, spacing_m: float) -> FloatArray:
+def densify(track: FloatArray, spacing_m: float, joined: Sequence[bool] | None = None) -> FloatArray:
     """Positions along a reported track with at most ``spacing_m`` between points, ``(m, 2)``.
+
+    With ``joined`` (:attr:`VehicleTrack.joined`), a step into a report that does not continue
+    the previous one (a jump, a long gap) is not filled in: its two ends only.
 
     Examples
     --------
     >>> np.round(densify(np.array([[0, 0.0, 0.0, 0, 0], [1, 100.0, 0.0, 0, 0]]), 40.0)[:, 0], 3).tolist()
     [0.0, 33.333, 66.667, 100.0]
+    >>> densify(np.array([[0, 0.0, 0.0, 0, 0], [1, 1e7, 0.0, 0, 0]]), 40.0, [False, False])[:, 0].tolist()
+    [0.0, 10000000.0]
     """
     if track.shape[0] < 2:
         return np.asarray(track[:, 1:3], dtype=np.float64)
     xy = track[:, 1:3]
     seg = np.diff(xy, axis=0)
     n = np.maximum(np.ceil(np.hypot(seg[:, 0], seg[:, 1]) / spacing_m).astype(int), 1)
+    if joined is not None:
+        n = np.where(np.asarray(joined[1:], dtype=bool), n, 1)
     idx = np.repeat(np.arange(len(n)), n)
     frac = np.concatenate([np.arange(k) / k for k in n])
     pts = xy[idx] + seg[idx] * frac[:, None]
     return np.asarray(np.vstack([pts, xy[-1:]]), dtype=np.float64)
+
+
+def _hz(x: object) -> str:
+    return f"{x:.1f}" if isinstance(x, float) else "-"
 
 
 def _nav_first(items: list[MissionItemInt]) -> list[MissionItemInt]:
@@ -346,6 +387,11 @@ class SearchRun:
         self.vehicles = [VehicleRuntime(n, link) for n, link in zip(VEHICLES, links, strict=True)]
         self.record.vehicles = {v.name: v for v in self.vehicles}
         self.record.missions = {v.name: [] for v in self.vehicles}
+        max_speed = max(60.0, 3.0 * float(scenario.uav.speed_range_m_s[1]))
+        for v in self.vehicles:
+            v.telemetry = VehicleTelemetry(PositionFilter(self._to_local, max_speed_m_s=max_speed))
+        self.rates_hz: dict[str, float] = dict(DEFAULT_RATES_HZ)
+        self._rate_tasks: set[asyncio.Future[None]] = set()
         self._decoder = DetectionDecoder()
         self._detected: asyncio.Event | None = None
         self._stop: asyncio.Event | None = None  # detection or abort
@@ -353,7 +399,7 @@ class SearchRun:
         self._aborted = False
         self.upload_progress: dict[str, float] = {n: 0.0 for n in VEHICLES}
         self._t0 = time.perf_counter()
-        self._belief_cache: tuple[int, BeliefGrid] | None = None
+        self._belief_reports: BeliefGrid = self.belief0  # belief after every coverage point consumed so far
         self._final_segment = False
         self._no_more_reason = ""
         self._segment_end_heading: dict[int, float] = {}  # the leader's final heading per segment
@@ -371,21 +417,11 @@ class SearchRun:
         def on_msg(msg: Any) -> None:
             t = msg.get_type()
             if t == "GLOBAL_POSITION_INT":
-                x, y = self.frame.to_local(msg.lat / 1e7, msg.lon / 1e7)
-                tr = v.track
-                ts = msg.time_boot_ms / 1000.0
-                if tr.t_s and ts <= tr.t_s[-1]:
-                    return  # duplicate or reordered report
-                tr.t_s.append(ts)
-                if v is self.vehicles[0]:
-                    self._clock.append((time.perf_counter(), ts))
-                tr.x_m.append(float(x))
-                tr.y_m.append(float(y))
-                # GLOBAL_POSITION_INT: vx is north, vy east (cm/s); local heading is from east, CCW
-                tr.heading_rad.append(math.atan2(msg.vx, msg.vy) if (msg.vx or msg.vy) else
-                                      math.radians(90.0 - msg.hdg / 100.0))
-                v.progress.update(float(x), float(y), t_s=ts)
-                tr.speed_m_s.append(math.hypot(msg.vx, msg.vy) / 100.0)
+                self._on_position(v, msg)
+            elif t == "GPS_RAW_INT":
+                self._telemetry(v).filter.gps_raw(int(msg.fix_type))
+            elif t == "SYSTEM_TIME":
+                self._telemetry(v).filter.system_time(int(msg.time_unix_usec), int(msg.time_boot_ms))
             elif t == "MISSION_CURRENT":
                 seq = int(msg.seq)
                 if v.current_history and seq < v.current_seq and v.uploaded_len > 0:
@@ -409,9 +445,19 @@ class SearchRun:
                 report = self._decoder.feed(msg)
                 if report is not None and self.record.detection is None:
                     x, y = self.frame.to_local(report.lat_deg, report.lon_deg)
+                    rx, _ = self._rx_stamps(v)
+                    # the report's time is the detecting vehicle's boot clock: its own flight time since AUTO
+                    # comes from its own clock, at the GCS time AUTO was engaged
+                    boot_s = report.time_boot_ms / 1000.0
+                    tr = v.track
+                    own_s = (boot_s - tr.boot_s[-1] + tr.t_s[-1]) if tr.t_s else None
+                    start = (tr.vehicle_s_at(self.record.search_start_rx_s)
+                             if self.record.search_start_rx_s is not None else None)
                     self.record.detection = {
                         "vehicle": v.name,
-                        "t_s": report.time_boot_ms / 1000.0,
+                        "t_s": boot_s,  # the detecting vehicle's time_boot_ms (its own clock)
+                        "search_time_s": (own_s - start) if own_s is not None and start is not None else None,
+                        "rx_s": rx,
                         "position_m": [float(x), float(y)],
                         "wall_s": time.perf_counter() - self._t0,
                     }
@@ -423,6 +469,87 @@ class SearchRun:
 
         return on_msg
 
+    # ---- telemetry: rates, gating, stamps (rules in gcs.telemetry)
+    def _to_local(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        x, y = self.frame.to_local(lat_deg, lon_deg)
+        return float(x), float(y)
+
+    @staticmethod
+    def _telemetry(v: VehicleRuntime) -> VehicleTelemetry:
+        assert v.telemetry is not None
+        return v.telemetry
+
+    @staticmethod
+    def _rx_stamps(v: VehicleRuntime) -> tuple[float, float]:
+        """The link's receive stamps of the message being delivered (monotonic, tlog wall)."""
+        rx = float(getattr(v.link, "last_rx_s", math.nan))
+        unix = float(getattr(v.link, "last_rx_unix_s", math.nan))
+        if not math.isfinite(rx):  # fed without a link (tests, replays)
+            rx, unix = time.monotonic(), time.time()
+        return rx, unix
+
+    def _on_position(self, v: VehicleRuntime, msg: Any) -> None:
+        """One GLOBAL_POSITION_INT: gate, stamp, append, queue its coverage; O(1) work per report."""
+        tel = self._telemetry(v)
+        rx, unix = self._rx_stamps(v)
+        rep = tel.filter.position(int(msg.lat), int(msg.lon), int(msg.time_boot_ms), rx, unix)
+        if tel.filter.reboots > tel.handled_reboots:
+            tel.handled_reboots = tel.filter.reboots
+            self._emit("telemetry", f"{v.name}: vehicle rebooted (time_boot_ms went back); asking for rates again",
+                       v.name)
+            self.request_rates_soon(v, "reboot")
+        if rep is None:
+            return
+        tr = v.track
+        if tr.t_s:
+            if rep.joined:
+                pts = step_points(tr.x_m[-1], tr.y_m[-1], rep.x_m, rep.y_m, self.opts.densify_m)
+            else:
+                pts = np.array([[rep.x_m, rep.y_m]])
+        else:
+            pts = np.array([[rep.x_m, rep.y_m]])
+        tel.pending_points.append(pts)
+        tel.points_added = int(pts.shape[0])
+        # GLOBAL_POSITION_INT: vx is north, vy east (cm/s); local heading is from east, CCW
+        heading = math.atan2(msg.vx, msg.vy) if (msg.vx or msg.vy) else math.radians(90.0 - msg.hdg / 100.0)
+        tr.append(rep, heading, math.hypot(msg.vx, msg.vy) / 100.0)
+        tel.meter.add(rx, rep.vehicle_s)
+        if v is self.vehicles[0]:
+            self._clock.append((rx, rep.vehicle_s))
+        v.progress.update(rep.x_m, rep.y_m, t_s=rep.vehicle_s)
+        if tel.rate_event_due(rx):
+            d = tel.summary()
+            vhz, whz = d["position_rate_vehicle_hz"], d["position_rate_wall_hz"]
+            asked = tel.requested_hz.get("GLOBAL_POSITION_INT")
+            self._emit("telemetry", f"{v.name}: positions at {_hz(vhz)} Hz vehicle time ({_hz(whz)} Hz wall), "
+                       f"asked {asked if asked is not None else '-'} Hz", v.name,
+                       vehicle_hz=vhz, wall_hz=whz)
+
+    def request_rates_soon(self, v: VehicleRuntime, why: str) -> None:
+        """Ask ``v`` for :attr:`rates_hz` in the background (start, link regained, reboot)."""
+        try:
+            task = asyncio.ensure_future(self._request_rates(v, why))
+        except RuntimeError:  # no running loop (unit tests feeding messages by hand)
+            return
+        self._rate_tasks.add(task)
+        task.add_done_callback(self._rate_tasks.discard)
+
+    async def _request_rates(self, v: VehicleRuntime, why: str) -> None:
+        tel = self._telemetry(v)
+        try:
+            res = await v.link.request_message_rates(self.rates_hz)
+        except (LinkError, ValueError, OSError) as exc:
+            self._emit("error", f"{v.name}: cannot ask for telemetry rates ({why}): {exc}", v.name)
+            return
+        tel.requests += 1
+        tel.requested_hz = dict(res.requested_hz)
+        tel.request_results = dict(res.results)
+        tel.fallback_streams = dict(res.fallback_streams)
+        tel.requested_at_rx_s = v.link.now()
+        tel.rate_reported = False
+        self._emit("telemetry", f"{v.name}: rates asked ({why}): {res.summary()}", v.name,
+                   accepted=res.all_accepted)
+
     def _state_listener(self, v: VehicleRuntime) -> Callable[[LinkState, LinkState], None]:
         def on_state(old: LinkState, new: LinkState) -> None:
             if new == LinkState.LOST:
@@ -431,6 +558,7 @@ class SearchRun:
             elif new == LinkState.UP and old == LinkState.LOST:
                 v.needs_resync = True
                 self._emit("link_regained", f"{v.name}: link regained", v.name)
+                self.request_rates_soon(v, "link regained")  # a rebooted or reconnected autopilot forgot them
 
         return on_state
 
@@ -470,7 +598,7 @@ class SearchRun:
                     0.0, cmd, -1.0, 0.0, 0.0, 0.0, 0.0))
 
     def vehicle_time_rate(self) -> float:
-        """Vehicle seconds per wall second, from the leader's recent reports (1 until known)."""
+        """Vehicle seconds per GCS second, from the leader's recent reports (its own clock's deltas; 1 until known)."""
         if len(self._clock) < 2:
             return 1.0
         (w0, t0), (w1, t1) = self._clock[0], self._clock[-1]
@@ -488,19 +616,24 @@ class SearchRun:
         return max(self.opts.lookahead_s, self.opts.lookahead_cycles * cycle * self.vehicle_time_rate())
 
     def sim_time_s(self) -> float:
-        """The leader's last reported boot time (the vehicles' clock)."""
+        """The leader's time at its last accepted report (its boot clock, continued across a reboot)."""
         tr = self.vehicles[0].track
         return tr.t_s[-1] if tr.t_s else 0.0
 
     def belief_from_reports(self) -> BeliefGrid:
-        """Belief after the non-detections along every reported track (Eq. 2 with reports)."""
-        total = sum(len(v.track.t_s) for v in self.vehicles)
-        if self._belief_cache is not None and self._belief_cache[0] == total:
-            return self._belief_cache[1]
-        pts = [densify(v.track.array(), self.opts.densify_m) for v in self.vehicles if v.track.t_s]
-        b = self.belief0 if not pts else self.belief0.observe(np.concatenate(pts), self.ctx.sensor_radius_m)
-        self._belief_cache = (total, b)
-        return b
+        """Belief after the non-detections along every reported track (Eq. 2 with reports).
+
+        Incremental: each report queued its own densified step (:func:`gcs.telemetry.step_points`,
+        bounded by the jump rule); only the points queued since the last call are observed.
+        """
+        pts = []
+        for v in self.vehicles:
+            tel = self._telemetry(v)
+            pts.extend(tel.pending_points)
+            tel.pending_points = []
+        if pts:
+            self._belief_reports = self._belief_reports.observe(np.concatenate(pts), self.ctx.sensor_radius_m)
+        return self._belief_reports
 
     # -------------------------------------------------------------- missions
     def _append_segment(self, seg: SegmentPlan) -> None:
@@ -667,6 +800,7 @@ class SearchRun:
         await asyncio.gather(*(arm(v) for v in self.vehicles))
         await asyncio.gather(*(auto(v) for v in self.vehicles))  # together: the formation starts as one
         self.record.search_start_s = self.sim_time_s()
+        self.record.search_start_rx_s = self.vehicles[0].link.now()
         self._emit("state", "all vehicles armed and in AUTO")
 
     async def _all_mode(self, mode: str, reason: str) -> bool:
@@ -719,6 +853,7 @@ class SearchRun:
                 "upload_retries": v.upload_retries,
                 "upload_failures": v.upload_failures,
                 "speed_commands": v.speed_commands,
+                "telemetry": self._telemetry(v).summary(),
                 "wall_s": now,
             })
         return out
@@ -797,6 +932,8 @@ class SearchRun:
             warm = loop.run_in_executor(pool, _worker_warmup)
             self.phase = "connecting"
             await self._wait_vehicles()
+            for v in self.vehicles:
+                self.request_rates_soon(v, "start")
             await warm
             await self._fly(loop, pool)
         except asyncio.CancelledError:
@@ -807,6 +944,8 @@ class SearchRun:
             for u in unsubs:
                 u()
             pool.shutdown(wait=False, cancel_futures=True)
+            for task in list(self._rate_tasks):
+                task.cancel()
             self.record.wall_time_s = time.perf_counter() - self._t0
             self.phase = "done"
         return self.record
@@ -878,6 +1017,7 @@ class SearchRun:
             with contextlib.suppress(asyncio.CancelledError):
                 await keeper
         self.record.search_end_s = self.sim_time_s()
+        self.record.search_end_rx_s = self.vehicles[0].link.now()
         if self._detected.is_set():
             self.record.found = True
             self.record.end_reason = "target detected"
