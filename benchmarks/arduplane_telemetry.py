@@ -23,7 +23,7 @@ from gcs.link import MavLink
 from gcs.telemetry import DEFAULT_RATES_HZ
 
 
-async def main(base: int, n: int, before_s: float, after_s: float) -> dict[str, Any]:
+async def main(base: int, n: int, before_s: float, after_s: float, stagger_s: float = 0.0) -> dict[str, Any]:
     links = [MavLink(f"tcp:127.0.0.1:{base + 10 * i}", name=f"v{i}") for i in range(n)]
     logs: list[dict[str, list[Any]]] = [{"gpi": [], "gps": []} for _ in links]
 
@@ -39,6 +39,8 @@ async def main(base: int, n: int, before_s: float, after_s: float) -> dict[str, 
     for i, link in enumerate(links):
         link.add_listener(listener(i, link))
         await link.open()
+        if i + 1 < len(links):
+            await asyncio.sleep(stagger_s)  # each instance boots when we connect: independent boot clocks
     t0 = links[0].now()
     await asyncio.gather(*(link.wait_heartbeat(60.0) for link in links))
     await asyncio.sleep(before_s)
@@ -73,6 +75,7 @@ async def main(base: int, n: int, before_s: float, after_s: float) -> dict[str, 
             fix = max((g for g in gps if g[0] <= r[0]), key=lambda g: g[0], default=None)
             gpi_vs_fix.append((r[2] == 0 and r[3] == 0, None if fix is None else fix[1]))
         zero_with_fix3 = sum(1 for z, f in gpi_vs_fix if z and f is not None and f >= 3)
+        nonzero_without_fix = sum(1 for z, f in gpi_vs_fix if not z and (f is None or f < 3))
         vhz_pre, whz_pre = rates(pre)
         vhz, whz = rates(win)
         gps_win = [g for g in gps if w0 <= g[0] <= w1]
@@ -86,6 +89,7 @@ async def main(base: int, n: int, before_s: float, after_s: float) -> dict[str, 
             "first_nonzero_position_boot_s": first_nonzero[1] / 1000.0 if first_nonzero else None,
             "zero_positions": sum(1 for r in gpi if r[2] == 0 and r[3] == 0),
             "zero_positions_while_fix3": zero_with_fix3,
+            "nonzero_positions_before_fix3": nonzero_without_fix,
             "fix_type_changes": fix_changes[:8],
         })
     for link in links:
@@ -99,5 +103,6 @@ if __name__ == "__main__":
     ap.add_argument("-n", type=int, default=3)
     ap.add_argument("--before", type=float, default=6.0, help="wall s at default rates")
     ap.add_argument("--after", type=float, default=20.0, help="wall s measured after the request")
+    ap.add_argument("--stagger", type=float, default=0.0, help="wall s between connecting (booting) instances")
     a = ap.parse_args()
-    print(json.dumps(asyncio.run(main(a.base, a.n, a.before, a.after)), indent=1))
+    print(json.dumps(asyncio.run(main(a.base, a.n, a.before, a.after, a.stagger)), indent=1))

@@ -124,7 +124,7 @@ def main() -> None:
             wall = time.perf_counter() - t0
         assert sc.target is not None  # set by with_target
         det = summary["detection"]
-        t_det = (det["t_s"] - record.search_start_s) if (summary["found"] and det) else args.cap_s
+        t_det = det["search_time_s"] if (summary["found"] and det and det.get("search_time_s") is not None) else args.cap_s
         rows.append({"scenario": name, "method": method, "seed": seed, "found": summary["found"],
                      "detection_time_s": t_det, "wall_s": wall, "target": [sc.target.x_m, sc.target.y_m],
                      **safety_figures(summary)})

@@ -133,7 +133,7 @@ class VehicleTrack:
         self.rx_s.append(rep.rx_s)
         self.rx_unix_s.append(rep.rx_unix_s)
         self.boot_s.append(rep.boot_s)
-        self.joined.append(rep.joined and bool(self.t_s[:-1]))
+        self.joined.append(rep.joined and len(self.t_s) > 1)
 
     def vehicle_s_at(self, rx_s: float) -> float | None:
         """This vehicle's own time when the GCS clock read ``rx_s`` (interpolated; ``None`` without reports)."""
@@ -378,7 +378,7 @@ class SearchRun:
             # hold on the tightest circle the aircraft flies (the autopilot's default may be wider)
             opts = replace(opts, mission=replace(opts.mission, loiter_radius_m=scenario.uav.min_turn_radius_m))
         self.opts = opts
-        self._clock: collections.deque[tuple[float, float]] = collections.deque(maxlen=64)  # (wall, leader time)
+        self._clock: collections.deque[tuple[float, float]] = collections.deque(maxlen=512)  # (GCS rx, leader time)
         self._cycle_wall_s: collections.deque[float] = collections.deque(maxlen=5)  # plan + upload per segment
         self.on_event = on_event
         self.ctx = MissionContext.from_scenario(scenario)

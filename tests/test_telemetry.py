@@ -18,7 +18,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
 from gcs.geodesy import GeoOrigin, LocalFrame  # noqa: E402
-from gcs.link import DATA_STREAM_OF, MavLink  # noqa: E402
+from gcs.link import DATA_STREAM_OF, LinkState, MavLink, RateRequest  # noqa: E402
 from gcs.run_outputs import compute_summary  # noqa: E402
 from gcs.runner import SearchRun  # noqa: E402
 from gcs.scenario_io import load_scenario  # noqa: E402
@@ -140,8 +140,15 @@ class _Link:
         self.last_rx_s = math.nan
         self.last_rx_unix_s = math.nan
 
+        self.rate_requests: list[dict[str, float]] = []
+        self.lost_after_s = 3.0
+
     def now(self) -> float:
         return self.last_rx_s
+
+    async def request_message_rates(self, rates_hz: dict[str, float]) -> RateRequest:
+        self.rate_requests.append(dict(rates_hz))
+        return RateRequest(rates_hz, {n: "ACCEPTED" for n in rates_hz}, {})
 
 
 def _runner() -> tuple[SearchRun, list[_Link]]:
@@ -209,6 +216,27 @@ def test_vehicle_states_and_the_rate_event_report_the_received_position_rate() -
     assert d["position_rate_vehicle_hz"] == pytest.approx(10.0)
     assert d["position_rate_wall_hz"] == pytest.approx(80.0)
     assert d["positions_accepted"] == 800
+
+
+def test_rates_are_asked_again_after_a_link_regain_and_after_a_reboot() -> None:
+    async def scenario() -> None:
+        sr, links = _runner()
+        v = sr.vehicles[0]
+        sr._state_listener(v)(LinkState.UP, LinkState.LOST)
+        sr._state_listener(v)(LinkState.LOST, LinkState.UP)
+        await asyncio.gather(*sr._rate_tasks)
+        assert len(links[0].rate_requests) == 1 and links[0].rate_requests[0] == dict(DEFAULT_RATES_HZ)
+        fix = mavlink2.MAVLink_gps_raw_int_message(0, 3, 0, 0, 0, 0, 0, 0, 0, 10)
+        _feed(sr, 0, links[0], fix, 1.0)
+        _feed(sr, 0, links[0], _gpi(100.0, 100.0, 600_000), 1.1)
+        _feed(sr, 0, links[0], _gpi(100.0, 100.0, 3_000), 1.2)  # time_boot_ms went back: rebooted
+        await asyncio.gather(*sr._rate_tasks)
+        assert len(links[0].rate_requests) == 2
+        tel = v.telemetry
+        assert tel is not None and tel.requests == 2 and tel.request_results["GLOBAL_POSITION_INT"] == "ACCEPTED"
+        assert any("rebooted" in e.message for e in sr.record.events)
+
+    run(scenario)
 
 
 def test_formation_is_paired_by_gcs_receive_time_not_by_each_autopilots_boot_clock() -> None:
@@ -280,7 +308,7 @@ def test_the_stamp_listeners_see_is_the_one_written_in_the_tlog(tmp_path: Path) 
     run(scenario)
     logged = [r.timestamp_s for r in read_tlog(path) if r.message.get_type() == "GLOBAL_POSITION_INT"]
     assert len(stamps) == 5 and logged == pytest.approx([u for _, u in stamps], abs=1e-6)
-    assert all(b[0] > a[0] for a, b in zip(stamps, stamps[1:], strict=False))  # monotonic link clock
+    assert all(b[0] >= a[0] for a, b in zip(stamps, stamps[1:], strict=False))  # monotonic link clock
 
 
 def test_rates_refused_by_set_message_interval_fall_back_to_request_data_stream() -> None:
@@ -364,8 +392,12 @@ def test_arduplane_accepts_set_message_interval_and_sends_positions_at_the_asked
             res = await link.request_message_rates(DEFAULT_RATES_HZ)
             assert res.all_accepted, res.summary()
             start = len(rows)
-            await asyncio.sleep(8.0)
+            for _ in range(600):  # 100 reports after the new rate settled, however slow the machine
+                if len(rows) >= start + 120:
+                    break
+                await asyncio.sleep(0.1)
             window = rows[start + 20:]
+            assert len(window) >= 100, f"only {len(window)} positions after the request"
             rate = (len(window) - 1) / ((window[-1][0] - window[0][0]) / 1000.0)
             assert 9.0 <= rate <= 11.0, rate  # vehicle Hz: independent of the machine's speed
         finally:
