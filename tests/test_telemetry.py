@@ -20,10 +20,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 from gcs.geodesy import GeoOrigin, LocalFrame  # noqa: E402
 from gcs.link import DATA_STREAM_OF, LinkState, MavLink, RateRequest  # noqa: E402
 from gcs.run_outputs import compute_summary  # noqa: E402
-from gcs.runner import SearchRun  # noqa: E402
+from gcs.runner import RunOptions, SearchRun  # noqa: E402
 from gcs.scenario_io import load_scenario  # noqa: E402
 from gcs.telemetry import DEFAULT_RATES_HZ, PositionFilter, RateMeter, step_points  # noqa: E402
 from gcs.tlog import TlogWriter, read_tlog  # noqa: E402
+from gcs.tlog_metrics import tlog_formation  # noqa: E402
 from sitl_stub.telemetry import detection_messages  # noqa: E402
 from sitl_stub.vehicle import TargetDetected  # noqa: E402
 from tests.test_link import fake_vehicle, run  # noqa: E402
@@ -412,3 +413,25 @@ def test_arduplane_accepts_set_message_interval_and_sends_positions_at_the_asked
     # exactly what the gate drops; at the end every report has its fix and a real position
     assert any(f is None or f < 3 for _, _, f in rows[:20])
     assert all(f is not None and f >= 3 and lat != 0 for _, lat, f in rows[-10:])
+
+
+# --------------------------------------------------------------------------- summary vs the tlogs
+
+
+def test_summary_formation_agrees_with_a_recomputation_from_the_tlogs_by_wall_time(tmp_path: Path) -> None:
+    from gcs.demo import DemoOptions, demo
+
+    sc = load_scenario(ROOT / "scenarios" / "scenario-2.json")
+    sc = sc.model_copy(update={"stop": sc.stop.model_copy(update={"mode": "segments", "segments": 3})})
+    _, summary = asyncio.run(demo(sc, tmp_path, RunOptions(seed=1), DemoOptions(speedup=50.0, seed=1)))
+    d = sc.formation_distance_m
+    tb = summary["time_base"]
+    again = tlog_formation(tmp_path / "tlogs", d, tb["window_unix_s"], step_s=tb["grid_step_wall_s"])
+    form = summary["formation_from_telemetry"]
+    assert again["samples"] >= 0.9 * summary["flight_time_s"]  # about one sample per leader second
+    p95 = form["distance_error_m"]["p95"]
+    assert abs(again["distance_error_m_p95"] - p95) <= 0.02 * max(p95, 1.0)
+    sep = form["min_follower_separation_m"]
+    assert abs(again["min_follower_separation_m"] - sep) <= 0.02 * sep
+    for name in ("leader", "follower_1", "follower_2"):
+        assert summary["telemetry"][name]["positions_accepted"] > 20
