@@ -389,7 +389,8 @@ class SearchRun:
         self.record.missions = {v.name: [] for v in self.vehicles}
         max_speed = max(60.0, 3.0 * float(scenario.uav.speed_range_m_s[1]))
         for v in self.vehicles:
-            v.telemetry = VehicleTelemetry(PositionFilter(self._to_local, max_speed_m_s=max_speed))
+            # the frame's method, not the run's: the record is pickled to write the run outputs
+            v.telemetry = VehicleTelemetry(PositionFilter(frame.to_local, max_speed_m_s=max_speed))
         self.rates_hz: dict[str, float] = dict(DEFAULT_RATES_HZ)
         self._rate_tasks: set[asyncio.Future[None]] = set()
         self._decoder = DetectionDecoder()
@@ -470,10 +471,6 @@ class SearchRun:
         return on_msg
 
     # ---- telemetry: rates, gating, stamps (rules in gcs.telemetry)
-    def _to_local(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
-        x, y = self.frame.to_local(lat_deg, lon_deg)
-        return float(x), float(y)
-
     @staticmethod
     def _telemetry(v: VehicleRuntime) -> VehicleTelemetry:
         assert v.telemetry is not None

@@ -47,6 +47,7 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -144,7 +145,8 @@ class PositionFilter:
     Parameters
     ----------
     to_local : callable
-        ``(lat_deg, lon_deg) -> (x_m, y_m)`` of the run's local frame.
+        ``(lat_deg, lon_deg) -> (x_m, y_m)`` of the run's local frame (picklable: run records are
+        sent to a worker process to write the run outputs).
     max_speed_m_s : float
         Above this between two reports, the second one is a jump, not flight.
     max_join_gap_s : float
@@ -155,7 +157,7 @@ class PositionFilter:
 
     def __init__(
         self,
-        to_local: Callable[[float, float], tuple[float, float]],
+        to_local: Callable[[float, float], Any],
         *,
         max_speed_m_s: float = 100.0,
         max_join_gap_s: float = 30.0,

@@ -8,6 +8,7 @@ import os
 import signal
 import socket
 import subprocess
+import threading
 from pathlib import Path
 from typing import Any, cast
 
@@ -143,6 +144,7 @@ class _Link:
 
         self.rate_requests: list[dict[str, float]] = []
         self.lost_after_s = 3.0
+        self.transfer_lock = threading.Lock()  # like a real link: cannot be pickled
 
     def now(self) -> float:
         return self.last_rx_s
@@ -435,3 +437,18 @@ def test_summary_formation_agrees_with_a_recomputation_from_the_tlogs_by_wall_ti
     assert abs(again["min_follower_separation_m"] - sep) <= 0.02 * sep
     for name in ("leader", "follower_1", "follower_2"):
         assert summary["telemetry"][name]["positions_accepted"] > 20
+
+
+def test_a_run_record_with_its_telemetry_pickles_for_the_output_worker() -> None:
+    import pickle
+    from dataclasses import replace
+
+    sr, links = _runner()
+    _feed(sr, 0, links[0], mavlink2.MAVLink_gps_raw_int_message(0, 3, 0, 0, 0, 0, 0, 0, 0, 10), 0.0)
+    _feed(sr, 0, links[0], _gpi(100.0, 100.0, 5000), 0.1)
+    rec = sr.record
+    rec.vehicles = {n: replace(v, link=None) for n, v in rec.vehicles.items()}  # type: ignore[arg-type]
+    back = pickle.loads(pickle.dumps(rec))
+    assert back.vehicles["leader"].track.x_m == pytest.approx([100.0], abs=0.05)
+    tel = back.vehicles["leader"].telemetry
+    assert tel is not None and tel.filter.position(*_e7(110.0, 100.0), 5100, 0.2, 0.0) is not None
