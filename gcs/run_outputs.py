@@ -118,6 +118,29 @@ def _time_base(record: RunRecord) -> dict[str, Any]:
             "vehicle_s_per_wall_s": rate}
 
 
+def _telemetry_summary(record: RunRecord) -> dict[str, Any]:
+    """Per vehicle: rates asked and received, gating counts, and its clock against the leader's.
+
+    ``clock_behind_leader_s``: how many seconds the vehicle's own clock reads less than the
+    leader's at the same GCS instant (a follower booted 51.6 s after the leader: ~51.6 at
+    speed-up 1).  A diagnostic only: pairing never uses it.
+    """
+    out: dict[str, Any] = {}
+    lead = record.vehicles["leader"].track
+    for n in VEHICLES:
+        v = record.vehicles[n]
+        if v.telemetry is None:
+            continue
+        d = v.telemetry.summary()
+        tr = v.track
+        lo, hi = (max(lead.rx_s[0], tr.rx_s[0]), min(lead.rx_s[-1], tr.rx_s[-1])) if lead.rx_s and tr.rx_s else (0, -1)
+        if hi >= lo:
+            mid = 0.5 * (lo + hi)
+            d["clock_behind_leader_s"] = float(np.interp(mid, lead.rx_s, lead.t_s) - np.interp(mid, tr.rx_s, tr.t_s))
+        out[n] = d
+    return out
+
+
 def compute_summary(record: RunRecord) -> dict[str, Any]:
     sc = record.scenario
     d = sc.formation_distance_m
@@ -175,7 +198,7 @@ def compute_summary(record: RunRecord) -> dict[str, Any]:
         "planning_time_s": record.planning_time_s,
         "flown_distance_m": flown,
         "time_base": _time_base(record),
-        "telemetry": {n: tel.summary() for n in VEHICLES if (tel := record.vehicles[n].telemetry) is not None},
+        "telemetry": _telemetry_summary(record),
         "formation_from_telemetry": form,
         "obstacle_or_geofence_incursions": incursions,
         "upload_retries": {n: record.vehicles[n].upload_retries for n in VEHICLES},

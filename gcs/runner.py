@@ -108,7 +108,8 @@ class VehicleTrack:
 
     ``t_s`` is the vehicle's own time (boot clock, continued across a reboot), ``rx_s`` the GCS's
     monotonic receive time (pair vehicles on it), ``rx_unix_s`` the ``.tlog``'s wall stamp of the
-    same packet, ``joined[i]`` whether report ``i`` continues report ``i - 1`` (no jump, no long gap).
+    same packet, ``gps_unix_s`` the vehicle's GPS time (from ``SYSTEM_TIME``), ``joined[i]`` whether
+    report ``i`` continues report ``i - 1`` (no jump, no long gap).
     """
 
     t_s: list[float] = field(default_factory=list)
@@ -120,6 +121,7 @@ class VehicleTrack:
     rx_unix_s: list[float] = field(default_factory=list)
     boot_s: list[float] = field(default_factory=list)
     joined: list[bool] = field(default_factory=list)
+    gps_unix_s: list[float] = field(default_factory=list)  # NaN until the vehicle sent SYSTEM_TIME
 
     def array(self) -> FloatArray:
         return np.array([self.t_s, self.x_m, self.y_m, self.heading_rad, self.speed_m_s]).T.reshape(-1, 5)
@@ -134,6 +136,7 @@ class VehicleTrack:
         self.rx_unix_s.append(rep.rx_unix_s)
         self.boot_s.append(rep.boot_s)
         self.joined.append(rep.joined and len(self.t_s) > 1)
+        self.gps_unix_s.append(math.nan if rep.gps_unix_s is None else rep.gps_unix_s)
 
     def vehicle_s_at(self, rx_s: float) -> float | None:
         """This vehicle's own time when the GCS clock read ``rx_s`` (interpolated; ``None`` without reports)."""

@@ -269,6 +269,7 @@ def test_formation_is_paired_by_gcs_receive_time_not_by_each_autopilots_boot_clo
     assert tb["vehicle_s_per_wall_s"] == pytest.approx(8.0, rel=1e-3)
     assert tb["window_unix_s"][0] == pytest.approx(1.7e9 + 10.5, abs=0.02)
     assert s["telemetry"]["follower_1"]["positions_accepted"] == 1200
+    assert s["telemetry"]["follower_1"]["clock_behind_leader_s"] == pytest.approx(51.6, abs=0.05)
     flown = s["flown_distance_m"]["leader"]
     assert flown == pytest.approx(speed * 0.1 * 1199, rel=1e-3)
 
