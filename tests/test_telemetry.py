@@ -371,11 +371,13 @@ def _free_tcp_base() -> int:
 
 @pytest.mark.skipif(not ARDUPLANE, reason="MTS_ARDUPLANE (path to the arduplane SITL binary) not set")
 def test_arduplane_accepts_set_message_interval_and_sends_positions_at_the_asked_rate(tmp_path: Path) -> None:
+    """MTS_ARDUPLANE_PORT / MTS_ARDUPLANE_INSTANCE pick the TCP port and SITL instance (its simulator's own
+    UDP ports follow -I: two SITLs with the same -I on one machine disturb each other)."""
     binary = Path(str(ARDUPLANE))
     base = int(os.environ.get("MTS_ARDUPLANE_PORT", "0")) or _free_tcp_base()
     proc = subprocess.Popen(
         [str(binary), "--model", "plane", "--speedup", "4", "--defaults", str(binary.parent / "plane.parm"),
-         "--base-port", str(base), "-I", "0", "--sysid", "1", "-w"],
+         "--base-port", str(base), "-I", os.environ.get("MTS_ARDUPLANE_INSTANCE", "0"), "--sysid", "1", "-w"],
         cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     rows: list[tuple[int, int, int | None]] = []
     fix: list[int] = []
