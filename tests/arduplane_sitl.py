@@ -1,0 +1,432 @@
+"""Real ArduPlane SITL fleets for tests and benchmarks, and an independent tlog re-computation.
+
+The binary comes from ``MTS_ARDUPLANE`` (path to ``arduplane``), else from
+``<repo>/../shared/tools/arduplane/arduplane`` when that exists.  Without one the
+tests skip with a single line naming the variable; with
+``MTS_REQUIRE_ARDUPLANE=1`` (set by ``.ci/run``) a missing binary is a failure,
+never a skip, so CI cannot go green without having flown ArduPlane.
+
+:class:`ArduPlaneFleet` starts N instances directly (as ``run-fleet.sh`` does,
+but with one home per instance so the followers start at their formation
+slots), on free TCP ports, in a temporary folder, each with
+``PR_SET_PDEATHSIG`` so none outlives the test process even on SIGKILL; stop()
+kills them (also on failure and Ctrl-C through the fixtures' ``finally``).
+An instance does not boot until a client connects to its SERIAL0: the fleet
+connects there once (and lets go), then watches boot progress on SERIAL1 so the
+GCS under test has SERIAL0 to itself and its own stream rates.
+
+:func:`tlog_figures` recomputes flown distance, incursions, minimum follower
+separation and the formation distance error from ``tlogs/*.tlog`` alone, pairing
+vehicles by the tlog's wall timestamps (the GCS receive time), with nothing
+imported from ``gcs`` or ``planner``: the test compares it with ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import math
+import os
+import signal
+import socket
+import subprocess
+import tempfile
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pyproj import Geod
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+ENV_BINARY = "MTS_ARDUPLANE"
+ENV_REQUIRE = "MTS_REQUIRE_ARDUPLANE"
+#: ArduPilot's default SITL home (CMAC): lat, lon, alt AMSL, yaw (compass deg)
+CMAC = (-35.363261, 149.165230, 584.0, 353.0)
+#: SYS_STATUS bit ArduPilot sets (health) once every pre-arm check passes
+PREARM_BIT = 0x10000000
+
+
+def find_binary() -> Path | None:
+    """The ``arduplane`` binary: ``$MTS_ARDUPLANE``, else the shared default beside the repo."""
+    env = os.environ.get(ENV_BINARY)
+    if env:
+        p = Path(env).expanduser()
+        return p if p.is_file() and os.access(p, os.X_OK) else None
+    default = REPO.parent / "shared" / "tools" / "arduplane" / "arduplane"
+    return default if default.is_file() else None
+
+
+def require_binary() -> Path:
+    """The binary, or a skip naming the variable (a failure under ``MTS_REQUIRE_ARDUPLANE=1``)."""
+    import pytest
+
+    b = find_binary()
+    if b is not None:
+        return b
+    env = os.environ.get(ENV_BINARY)
+    msg = (f"ArduPlane SITL not found: set {ENV_BINARY}=/path/to/arduplane"
+           + (f" ({ENV_BINARY}={env} is not an executable file)" if env else ""))
+    if os.environ.get(ENV_REQUIRE) == "1":
+        pytest.fail(msg + f" ({ENV_REQUIRE}=1: required)", pytrace=False)
+    pytest.skip(msg)
+
+
+def _port_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def free_base_port(n: int, preferred: Sequence[int] = (5760, 8760)) -> int:
+    """A base port B with B+10i, B+2+10i, B+3+10i (i < n) all free on 127.0.0.1."""
+    def ok(b: int) -> bool:
+        return 1024 < b and b + 10 * n < 65000 and all(
+            _port_free(b + 10 * i + k) for i in range(n) for k in (0, 2, 3))
+
+    for b in preferred:
+        if ok(b):
+            return b
+    rng = np.random.default_rng()
+    for _ in range(200):
+        b = int(rng.integers(20000, 60000)) // 10 * 10
+        if ok(b):
+            return b
+    raise RuntimeError(f"no free base port for {n} ArduPlane instances")
+
+
+_GEOD = Geod(ellps="WGS84")
+
+
+def offset_deg(lat_deg: float, lon_deg: float, east_m: float, north_m: float) -> tuple[float, float]:
+    """The point ``east_m``/``north_m`` from (lat, lon) on the WGS84 ellipsoid.
+
+    Exactly the azimuthal-equidistant frame centred on (lat, lon): the geodesic of
+    length hypot(east, north) at azimuth atan2(east, north).
+    """
+    lon, lat, _ = _GEOD.fwd(lon_deg, lat_deg, math.degrees(math.atan2(east_m, north_m)), math.hypot(east_m, north_m))
+    return float(lat), float(lon)
+
+
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    with contextlib.suppress(Exception):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+@dataclass
+class ArduPlaneFleet:
+    """N ArduPlane SITL instances on loopback TCP; ``urls`` are the SERIAL0 links for the GCS.
+
+    Parameters
+    ----------
+    binary : Path
+        The ``arduplane`` executable (``plane.parm`` is taken from its folder).
+    homes : sequence of (lat, lon, alt, yaw)
+        One home per instance (sysid i + 1).
+    speedup : float
+        ``--speedup``: simulated seconds per wall second.
+    params : dict
+        Extra parameters applied after ``plane.parm``.
+    """
+
+    binary: Path
+    homes: Sequence[tuple[float, float, float, float]]
+    speedup: float = 8.0
+    params: dict[str, float] = field(default_factory=dict)
+    base_port: int = 0
+    #: wall seconds between releasing one instance's boot and the next: real fleets never share a boot clock
+    boot_stagger_s: float = 2.0
+    workdir: Path | None = None
+    procs: list[subprocess.Popen[bytes]] = field(default_factory=list)
+    _tmp: Any = None
+    _boot_socks: list[socket.socket] = field(default_factory=list)
+
+    @property
+    def n(self) -> int:
+        return len(self.homes)
+
+    def port(self, i: int, serial: int = 0) -> int:
+        return self.base_port + 10 * i + (0 if serial == 0 else serial + 1)
+
+    @property
+    def urls(self) -> list[str]:
+        return [f"tcp:127.0.0.1:{self.port(i)}" for i in range(self.n)]
+
+    def start(self) -> None:
+        if not self.base_port:
+            self.base_port = free_base_port(self.n)
+        if self.workdir is None:
+            self._tmp = tempfile.TemporaryDirectory(prefix="arduplane-")
+            self.workdir = Path(self._tmp.name)
+        defaults = [str(self.binary.parent / "plane.parm")]
+        if self.params:
+            extra = self.workdir / "extra.parm"
+            extra.write_text("".join(f"{k} {v}\n" for k, v in self.params.items()))
+            defaults.append(str(extra))
+        for i, (lat, lon, alt, yaw) in enumerate(self.homes):
+            d = self.workdir / f"instance-{i}"
+            d.mkdir(parents=True, exist_ok=True)
+            log = open(d / "sitl.log", "wb")  # noqa: SIM115 - closed with the process
+            cmd = [str(self.binary), "--model", "plane", "--speedup", f"{self.speedup:g}",
+                   "--defaults", ",".join(defaults), "--base-port", str(self.base_port + 10 * i),
+                   "-I", str(i), "--sysid", str(i + 1), "--home", f"{lat:.8f},{lon:.8f},{alt:g},{yaw:g}", "-w"]
+            self.procs.append(subprocess.Popen(cmd, cwd=d, stdout=log, stderr=subprocess.STDOUT,
+                                               stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent))
+            log.close()
+        # release the boot: each instance waits for a client on SERIAL0
+        for i in range(self.n):
+            if i:
+                time.sleep(self.boot_stagger_s)
+            self._boot_socks.append(self._connect(self.port(i), 20.0))
+        time.sleep(0.5)
+        for s in self._boot_socks:
+            s.close()
+        self._boot_socks.clear()
+
+    def _connect(self, port: int, timeout_s: float) -> socket.socket:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self._check_alive()
+            try:
+                return socket.create_connection(("127.0.0.1", port), timeout=1.0)
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"ArduPlane did not listen on 127.0.0.1:{port} within {timeout_s:g} s") from None
+                time.sleep(0.1)
+
+    def _check_alive(self) -> None:
+        for i, p in enumerate(self.procs):
+            if p.poll() is not None:
+                log = self.workdir / f"instance-{i}" / "sitl.log" if self.workdir else None
+                tail = log.read_text(errors="replace")[-400:] if log and log.exists() else ""
+                raise RuntimeError(f"ArduPlane instance {i} exited with {p.returncode}: {tail!r}")
+
+    def wait_ready(self, timeout_s: float = 120.0, prearm: bool = True) -> dict[str, float]:
+        """Block until every instance reports a non-zero position with a 3-D fix (and pre-arm passes).
+
+        Watches on SERIAL1 (its own stream rates), so SERIAL0 stays untouched for the GCS.
+        Returns the wall seconds each condition took (longest instance).
+        """
+        t0 = time.monotonic()
+        took = {"position_s": 0.0, "prearm_s": 0.0}
+        for i in range(self.n):
+            m = mavutil.mavlink_connection(f"tcp:127.0.0.1:{self.port(i, 1)}", source_system=250,
+                                           autoreconnect=True)
+            try:
+                pos = pre = False
+                next_req = 0.0
+                while not (pos and (pre or not prearm)):
+                    self._check_alive()
+                    now = time.monotonic()
+                    if now - t0 > timeout_s:
+                        raise RuntimeError(f"ArduPlane instance {i} not ready within {timeout_s:g} s "
+                                           f"(position {pos}, prearm {pre})")
+                    if now > next_req:
+                        next_req = now + 2.0
+                        for msg_id in (33, 24, 1):  # GLOBAL_POSITION_INT, GPS_RAW_INT, SYS_STATUS
+                            m.mav.command_long_send(i + 1, 1, 511, 0, msg_id, 200000, 0, 0, 0, 0, 0)
+                    msg = m.recv_match(type=["GLOBAL_POSITION_INT", "GPS_RAW_INT", "SYS_STATUS"],
+                                       blocking=True, timeout=0.5)
+                    if msg is None:
+                        continue
+                    t = msg.get_type()
+                    if t == "GLOBAL_POSITION_INT" and (msg.lat != 0 or msg.lon != 0):
+                        if abs(msg.lat / 1e7 - self.homes[i][0]) < 0.01:
+                            if not pos:
+                                took["position_s"] = max(took["position_s"], time.monotonic() - t0)
+                            pos = True
+                    elif t == "SYS_STATUS" and pos:
+                        if (msg.onboard_control_sensors_present & PREARM_BIT
+                                and msg.onboard_control_sensors_health & PREARM_BIT):
+                            if not pre:
+                                took["prearm_s"] = max(took["prearm_s"], time.monotonic() - t0)
+                            pre = True
+            finally:
+                m.close()
+        return took
+
+    def stop(self) -> None:
+        for p in self.procs:
+            if p.poll() is None:
+                p.terminate()
+        for p in self.procs:
+            try:
+                p.wait(5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(5)
+        self.procs.clear()
+        if self._tmp is not None:
+            self._tmp.cleanup()
+            self._tmp = None
+
+    def cpu_s(self) -> float:
+        """User + system CPU seconds all instances have used so far (from /proc)."""
+        total = 0.0
+        tick = os.sysconf("SC_CLK_TCK")
+        for p in self.procs:
+            with contextlib.suppress(OSError):
+                f = Path(f"/proc/{p.pid}/stat").read_text().rsplit(")", 1)[1].split()
+                total += (int(f[11]) + int(f[12])) / tick
+        return total
+
+
+@contextlib.contextmanager
+def arduplane_fleet(homes: Sequence[tuple[float, float, float, float]], speedup: float = 8.0,
+                    params: dict[str, float] | None = None, binary: Path | None = None,
+                    ready: bool = True) -> Iterator[ArduPlaneFleet]:
+    """Start a fleet, wait until it can fly (``ready``), yield it, always kill it."""
+    fleet = ArduPlaneFleet(binary or require_binary(), homes, speedup, dict(params or {}))
+    try:
+        fleet.start()
+        if ready:
+            fleet.wait_ready()
+        yield fleet
+    finally:
+        fleet.stop()
+
+
+# --------------------------------------------------------------------------- scenario geometry
+
+
+def formation_homes(scenario: dict[str, Any], origin: tuple[float, float, float],
+                    behind_m: float = 0.0) -> list[tuple[float, float, float, float]]:
+    """Homes (lat, lon, alt, yaw) of leader, follower_1 (left), follower_2 (right) at the scenario start.
+
+    The followers stand at the initial azimuth (from the leader's tail, left/right) and
+    formation distance; all face the start heading; ``behind_m`` moves all of them back
+    along it (room for the take-off run).
+    """
+    st = scenario["start"]
+    h = math.radians(st["heading_deg"])  # from east, counter-clockwise
+    rs = scenario["uav"]["sensor_radius_m"]
+    d = scenario.get("formation", {}).get("distance_m", 2 * rs)
+    az = math.radians(scenario.get("formation", {}).get("initial_azimuth_deg", 90.0))
+    x0, y0 = st["x_m"] - behind_m * math.cos(h), st["y_m"] - behind_m * math.sin(h)
+    out = []
+    for side in (0, 1, -1):
+        # azimuth measured from the leader's tail (-x in its frame); side +1 = left
+        xl, yl = (0.0, 0.0) if side == 0 else (-d * math.cos(az), side * d * math.sin(az))
+        x = x0 + xl * math.cos(h) - yl * math.sin(h)
+        y = y0 + xl * math.sin(h) + yl * math.cos(h)
+        lat, lon = offset_deg(origin[0], origin[1], x, y)
+        yaw = (90.0 - math.degrees(h)) % 360.0
+        out.append((lat, lon, origin[2], yaw))
+    return out
+
+
+# --------------------------------------------------------------------------- independent tlog figures
+
+
+def read_positions(tlog: Path) -> np.ndarray:
+    """``(n, 4)`` rows ``wall_s, lat_deg, lon_deg, relative_alt_m`` of every GLOBAL_POSITION_INT in a tlog.
+
+    Reports at lat = lon = 0 (ArduPlane before its EKF origin) are dropped.
+    """
+    m = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    rows = []
+    try:
+        while True:
+            msg = m.recv_match(type="GLOBAL_POSITION_INT")
+            if msg is None:
+                break
+            if msg.lat == 0 and msg.lon == 0:
+                continue
+            rows.append((msg._timestamp, msg.lat / 1e7, msg.lon / 1e7, msg.relative_alt / 1e3))
+    finally:
+        m.close()
+    return np.array(rows, dtype=float).reshape(-1, 4)
+
+
+def to_local(lat: np.ndarray, lon: np.ndarray, origin: tuple[float, float, float]) -> np.ndarray:
+    """East/north metres of the azimuthal-equidistant frame about ``origin`` (WGS84 geodesics)."""
+    az, _, dist = _GEOD.inv(np.full_like(lon, origin[1]), np.full_like(lat, origin[0]), lon, lat)
+    a = np.radians(np.asarray(az))
+    return np.stack([dist * np.sin(a), dist * np.cos(a)], axis=1)
+
+
+def origin_for(scenario: dict[str, Any], leader_home: tuple[float, float, float, float] = CMAC
+               ) -> tuple[float, float, float]:
+    """The local frame's origin (the area's south-west corner) that puts the scenario start at ``leader_home``."""
+    x, y = scenario["start"]["x_m"], scenario["start"]["y_m"]
+    lon, lat, _ = _GEOD.fwd(leader_home[1], leader_home[0], math.degrees(math.atan2(-x, -y)), math.hypot(x, y))
+    return float(lat), float(lon), leader_home[2]
+
+
+def _inside(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Even-odd point-in-polygon for ``(n, 2)`` points."""
+    inside = np.zeros(len(pts), dtype=bool)
+    x, y = pts[:, 0], pts[:, 1]
+    for (x1, y1), (x2, y2) in zip(poly, np.roll(poly, -1, axis=0), strict=True):
+        cond = (y1 > y) != (y2 > y)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xc = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
+        inside ^= cond & (x < xc)
+    return inside
+
+
+def tlog_figures(run_dir: Path, origin: tuple[float, float, float], area_m: tuple[float, float],
+                 distance_m: float, grown_obstacles_m: Sequence[Sequence[Sequence[float]]] = (),
+                 window_wall_s: tuple[float, float] | None = None, dt_s: float = 0.1,
+                 max_gap_s: float = 3.0) -> dict[str, Any]:
+    """Flown distance, incursions, min follower separation and formation error from the tlogs alone.
+
+    Pairing is by the tlog's wall timestamp of each received report, on a common
+    ``dt_s`` wall grid inside ``window_wall_s`` (default: where all three have
+    reports), linearly interpolated, not across gaps longer than ``max_gap_s``.
+    Flown distance and incursions use every valid report (incursions: points
+    outside the area or inside a grown obstacle polygon, on the track densified
+    to 20 m).
+    """
+    names = ("leader", "follower_1", "follower_2")
+    tracks = {}
+    for n in names:
+        p = read_positions(run_dir / "tlogs" / f"{n}.tlog")
+        xy = to_local(p[:, 1], p[:, 2], origin)
+        tracks[n] = np.column_stack([p[:, 0], xy])
+    out: dict[str, Any] = {"flown_distance_m": {}, "incursions": {}, "reports": {}}
+    polys = [np.asarray(g, dtype=float) for g in grown_obstacles_m]
+    for n, tr in tracks.items():
+        seg = np.hypot(*np.diff(tr[:, 1:3], axis=0).T)
+        out["flown_distance_m"][n] = float(seg.sum())
+        out["reports"][n] = int(len(tr))
+        pts = [tr[:1, 1:3]]
+        for a, b, L in zip(tr[:-1, 1:3], tr[1:, 1:3], seg, strict=True):
+            k = max(1, int(math.ceil(L / 20.0)))
+            pts.append(a + (b - a) * (np.arange(1, k + 1)[:, None] / k))
+        P = np.concatenate(pts)
+        bad = (P[:, 0] < 0) | (P[:, 1] < 0) | (P[:, 0] > area_m[0]) | (P[:, 1] > area_m[1])
+        for poly in polys:
+            bad |= _inside(poly, P)
+        out["incursions"][n] = int(bad.sum())
+    lo = max(tr[0, 0] for tr in tracks.values())
+    hi = min(tr[-1, 0] for tr in tracks.values())
+    if window_wall_s is not None:
+        lo, hi = max(lo, window_wall_s[0]), min(hi, window_wall_s[1])
+    t = np.arange(lo, hi, dt_s)
+    res = {}
+    for n, tr in tracks.items():
+        xy = np.stack([np.interp(t, tr[:, 0], tr[:, 1]), np.interp(t, tr[:, 0], tr[:, 2])], axis=1)
+        k = np.clip(np.searchsorted(tr[:, 0], t), 1, len(tr) - 1)
+        gap = tr[k, 0] - tr[k - 1, 0]
+        xy[gap > max_gap_s] = np.nan
+        res[n] = xy
+    err = np.concatenate([np.hypot(*(res[f] - res["leader"]).T) - distance_m for f in names[1:]])
+    err = np.abs(err[np.isfinite(err)])
+    sep = np.hypot(*(res["follower_1"] - res["follower_2"]).T)
+    out["formation_distance_error_m"] = {
+        "mean": float(err.mean()) if err.size else None,
+        "p95": float(np.percentile(err, 95)) if err.size else None,
+        "max": float(err.max()) if err.size else None,
+    }
+    out["min_follower_separation_m"] = float(np.nanmin(sep)) if np.isfinite(sep).any() else None
+    out["window_wall_s"] = (float(lo), float(hi))
+    return out
