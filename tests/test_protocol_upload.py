@@ -89,6 +89,21 @@ def test_upload_resends_item_on_duplicate_request() -> None:
     assert not up.done
 
 
+def test_upload_ignores_invalid_sequence_ack_to_a_duplicate_item_as_arduplane_keeps_receiving() -> None:
+    # ArduPlane SITL: it re-requests item 1 while ours is in flight, we answer both, it stores the
+    # first, answers the duplicate with MISSION_ACK(INVALID_SEQUENCE) and goes on requesting item 2
+    up = upload(3)
+    up.start(0.0)
+    up.on_message(request(0), 0.1)
+    up.on_message(request(1), 0.2)
+    up.on_message(request(1), 0.3)
+    assert up.on_message(ack(mavlink2.MAV_MISSION_INVALID_SEQUENCE), 0.4) == []
+    assert not up.done
+    assert types(up.on_message(request(2), 0.5)) == ["MISSION_ITEM_INT"]
+    up.on_message(ack(mavlink2.MAV_MISSION_ACCEPTED), 0.6)
+    assert up.result is Result.SUCCESS
+
+
 def test_upload_resends_item_on_duplicate_request_then_gives_up() -> None:
     up = upload(3)
     up.start(0.0)

@@ -35,6 +35,11 @@ Retry policy:
   :attr:`Result.PROTOCOL_ERROR` and tells the vehicle with
   ``MISSION_ACK(MAV_MISSION_INVALID_SEQUENCE)``.  A request that skips
   items never sent is ignored (as MAVSDK does).
+* ``MISSION_ACK(MAV_MISSION_INVALID_SEQUENCE)`` once an item was sent twice
+  is ignored: ArduPilot answers so to the duplicate of an item it already
+  stored (it re-requests an item while ours is in flight, we answer both)
+  and keeps requesting the next items (seen on ArduPlane SITL, a 383-item
+  upload in flight).  A vehicle that really gave up is caught by the timer.
 * ``MISSION_ACK(ACCEPTED)`` before every item was sent is a
   :attr:`Result.PROTOCOL_ERROR`; an ACK with an error code ends the upload
   with the mapped result at any time.
@@ -213,6 +218,9 @@ class MissionUpload(Operation):
                 return UploadEvent.REQUEST_EXHAUSTED
             return UploadEvent.REQUEST_FINAL_ITEM if seq == self.count - 1 else UploadEvent.REQUEST_ITEM
         if kind == MSG_ID_MISSION_ACK:
+            if (self._resends and not self._final_resent
+                    and int_field(msg, "type") == MAV_MISSION_INVALID_SEQUENCE):
+                return None  # ArduPilot's answer to a duplicate item; it keeps receiving
             if self._final_resent and int_field(msg, "type") in _NOT_RECEIVING_CODES:
                 return UploadEvent.ACK_NOT_RECEIVING
             complete = UploadEvent.ACK_COMPLETE if self.all_items_sent else UploadEvent.ACK_EARLY
