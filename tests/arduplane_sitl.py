@@ -326,24 +326,51 @@ def formation_homes(scenario: dict[str, Any], origin: tuple[float, float, float]
 # --------------------------------------------------------------------------- independent tlog figures
 
 
-def read_positions(tlog: Path) -> np.ndarray:
-    """``(n, 4)`` rows ``wall_s, lat_deg, lon_deg, relative_alt_m`` of every GLOBAL_POSITION_INT in a tlog.
+AUTO_MODE = 10  # ArduPlane custom_mode of AUTO
 
-    Reports at lat = lon = 0 (ArduPlane before its EKF origin) are dropped.
+
+@dataclass
+class TlogTrack:
+    """What :func:`read_tlog` takes from one vehicle's tlog."""
+
+    positions: np.ndarray  # (n, 4): wall_s, lat_deg, lon_deg, relative_alt_m
+    auto_from_wall_s: float | None  # first heartbeat in AUTO
+    auto_until_wall_s: float | None  # first heartbeat after that in another mode
+
+
+def read_tlog(tlog: Path) -> TlogTrack:
+    """Every GLOBAL_POSITION_INT (wall-stamped by the tlog) and when the vehicle was in AUTO.
+
+    Reports at lat = lon = 0 (ArduPlane before its EKF origin) are dropped; only
+    heartbeats from the vehicle itself (component 1) count for the mode.
     """
     m = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
     rows = []
+    auto_from = auto_until = None
     try:
         while True:
-            msg = m.recv_match(type="GLOBAL_POSITION_INT")
+            msg = m.recv_match(type=["GLOBAL_POSITION_INT", "HEARTBEAT"])
             if msg is None:
                 break
+            if msg.get_type() == "HEARTBEAT":
+                if msg.get_srcComponent() != 1 or msg.get_srcSystem() >= 200:
+                    continue
+                if msg.custom_mode == AUTO_MODE and auto_from is None:
+                    auto_from = msg._timestamp
+                elif msg.custom_mode != AUTO_MODE and auto_from is not None and auto_until is None:
+                    auto_until = msg._timestamp
+                continue
             if msg.lat == 0 and msg.lon == 0:
                 continue
             rows.append((msg._timestamp, msg.lat / 1e7, msg.lon / 1e7, msg.relative_alt / 1e3))
     finally:
         m.close()
-    return np.array(rows, dtype=float).reshape(-1, 4)
+    return TlogTrack(np.array(rows, dtype=float).reshape(-1, 4), auto_from, auto_until)
+
+
+def read_positions(tlog: Path) -> np.ndarray:
+    """``(n, 4)`` rows ``wall_s, lat_deg, lon_deg, relative_alt_m`` (see :func:`read_tlog`)."""
+    return read_tlog(tlog).positions
 
 
 def to_local(lat: np.ndarray, lon: np.ndarray, origin: tuple[float, float, float]) -> np.ndarray:
@@ -380,18 +407,23 @@ def tlog_figures(run_dir: Path, origin: tuple[float, float, float], area_m: tupl
     """Flown distance, incursions, min follower separation and formation error from the tlogs alone.
 
     Pairing is by the tlog's wall timestamp of each received report, on a common
-    ``dt_s`` wall grid inside ``window_wall_s`` (default: where all three have
-    reports), linearly interpolated, not across gaps longer than ``max_gap_s``.
-    Flown distance and incursions use every valid report (incursions: points
-    outside the area or inside a grown obstacle polygon, on the track densified
-    to 20 m).
+    ``dt_s`` wall grid inside ``window_wall_s`` (default: from the last vehicle's
+    first heartbeat in AUTO to the first vehicle's first heartbeat in another mode
+    after it, as summary.json's "from AUTO until the search ended"), linearly
+    interpolated, not across gaps longer than ``max_gap_s``.
+    Flown distance and incursions use every valid report up to the end of the
+    shortest tlog (incursions: points outside the area or inside a grown
+    obstacle polygon, on the track densified to 20 m).
     """
     names = ("leader", "follower_1", "follower_2")
     tracks = {}
-    for n in names:
-        p = read_positions(run_dir / "tlogs" / f"{n}.tlog")
-        xy = to_local(p[:, 1], p[:, 2], origin)
-        tracks[n] = np.column_stack([p[:, 0], xy])
+    logs = {n: read_tlog(run_dir / "tlogs" / f"{n}.tlog") for n in names}
+    for n, log in logs.items():
+        p = log.positions
+        tracks[n] = np.column_stack([p[:, 0], to_local(p[:, 1], p[:, 2], origin)])
+    # the GCS closes the links one after the other: cut every tlog where the first one ends
+    end = min(tr[-1, 0] for tr in tracks.values())
+    tracks = {n: tr[tr[:, 0] <= end] for n, tr in tracks.items()}
     out: dict[str, Any] = {"flown_distance_m": {}, "incursions": {}, "reports": {}}
     polys = [np.asarray(g, dtype=float) for g in grown_obstacles_m]
     for n, tr in tracks.items():
@@ -409,8 +441,11 @@ def tlog_figures(run_dir: Path, origin: tuple[float, float, float], area_m: tupl
         out["incursions"][n] = int(bad.sum())
     lo = max(tr[0, 0] for tr in tracks.values())
     hi = min(tr[-1, 0] for tr in tracks.values())
-    if window_wall_s is not None:
-        lo, hi = max(lo, window_wall_s[0]), min(hi, window_wall_s[1])
+    if window_wall_s is None:
+        starts = [g.auto_from_wall_s for g in logs.values()]
+        ends = [g.auto_until_wall_s for g in logs.values() if g.auto_until_wall_s is not None]
+        window_wall_s = (max(x for x in starts if x is not None) if all(starts) else lo, min(ends, default=hi))
+    lo, hi = max(lo, window_wall_s[0]), min(hi, window_wall_s[1])
     t = np.arange(lo, hi, dt_s)
     res = {}
     for n, tr in tracks.items():
