@@ -1,0 +1,81 @@
+"""A search of more than 3600 s of vehicle time on real ArduPlane SITL without NO_SPACE (issue 9).
+
+``scenarios/arduplane-long.json`` (arduplane.json's airframe over 30 km x 30 km,
+time cap 3700 s) flown by ``mts-gcs fly`` on three ArduPlane SITL instances at
+speed-up 16: ~4-5 minutes wall on this 2-core machine, inside CI's budget.
+Every uploaded mission must fit ArduPlane's capacity (655 items in SITL): no
+``MISSION_ACK(NO_SPACE)`` once flying, no vehicle left holding at its last
+loiter, every vehicle in AUTO to the end.  Skips/fails like
+``test_arduplane_sitl.py`` (``MTS_ARDUPLANE``, ``MTS_REQUIRE_ARDUPLANE``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from arduplane_sitl import arduplane_fleet, formation_homes, origin_for, require_binary
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+pytestmark = pytest.mark.timeout(3600)
+
+REPO = Path(__file__).resolve().parent.parent
+SCENARIO = REPO / "scenarios" / "arduplane-long.json"
+MAV_MISSION_NO_SPACE = 4
+AUTO = 10
+RTL = 11
+
+
+def _mission_answers(tlog: Path) -> tuple[int, int, list[int]]:
+    """NO_SPACE answers after the first AUTO heartbeat, largest MISSION_COUNT sent, modes seen in flight."""
+    m = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    flying, no_space, largest, modes = False, 0, 0, []
+    try:
+        while True:
+            msg = m.recv_match(type=["HEARTBEAT", "MISSION_ACK", "MISSION_COUNT"])
+            if msg is None:
+                break
+            t = msg.get_type()
+            if t == "HEARTBEAT" and msg.get_srcSystem() < 200 and msg.get_srcComponent() == 1:
+                flying = flying or msg.custom_mode == AUTO
+                if flying and (not modes or modes[-1] != msg.custom_mode):
+                    modes.append(msg.custom_mode)
+            elif t == "MISSION_ACK" and flying and msg.get_srcSystem() < 200 and msg.type == MAV_MISSION_NO_SPACE:
+                no_space += 1
+            elif t == "MISSION_COUNT" and msg.get_srcSystem() >= 200 and msg.mission_type == 0:
+                largest = max(largest, msg.count)
+    finally:
+        m.close()
+    return no_space, largest, modes
+
+
+def test_fly_more_than_3600_s_of_search_on_arduplane_without_no_space(tmp_path: Path) -> None:
+    require_binary()
+    scenario = json.loads(SCENARIO.read_text())
+    origin = origin_for(scenario)
+    run_dir = tmp_path / "run"
+    with arduplane_fleet(formation_homes(scenario, origin), speedup=16.0) as fleet:
+        r = subprocess.run([sys.executable, "-m", "gcs.cli", "fly", str(SCENARIO), "--vehicles", ",".join(fleet.urls),
+                            f"--origin={origin[0]:.9f},{origin[1]:.9f},{origin[2]:g}", "--run-dir", str(run_dir)],
+                           capture_output=True, text=True, timeout=3000, cwd=REPO, env=dict(os.environ, MAVLINK20="1"))
+    tail = r.stdout[-1500:] + r.stderr[-1500:]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["flight_time_s"] >= 3600.0, tail
+    for name in ("leader", "follower_1", "follower_2"):
+        no_space, largest, modes = _mission_answers(run_dir / "tlogs" / f"{name}.tlog")
+        assert no_space == 0, f"{name}: {no_space} NO_SPACE answers in flight (largest upload {largest} items)"
+        assert largest <= 655, f"{name}: an upload of {largest} items (ArduPlane SITL holds 655)"
+        assert summary["upload_failures"][name] == 0, f"{name}: {summary['upload_failures'][name]} failed uploads"
+        assert not summary["loitered_before_end"][name], f"{name} held at its last loiter"
+        assert modes[:1] == [AUTO] and RTL not in modes, f"{name}: modes in flight {modes}"
+    # ended by the time cap with the leader on its plan (not "... the leader was behind its plan");
+    # the exit status of a capped search without a target is not asserted (1 today)
+    assert summary["end_reason"] == "time cap reached", tail
+    assert summary.get("verdict", "completed") == "completed", summary.get("verdict")
+
