@@ -54,6 +54,9 @@ from arduplane_sitl import (  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 NAMES = ("leader", "follower_1", "follower_2")
+#: homes this far behind the start slots: ArduPlane's take-off run ends near the first waypoint
+#: (from the slots themselves every aircraft turns back after take-off, see the tests)
+BEHIND_M = 400.0
 
 
 def fly(scenario_path: Path, urls: list[str], origin: tuple[float, float, float], run_dir: Path,
@@ -93,6 +96,17 @@ def _nearest_on_polyline(pts: np.ndarray, line: np.ndarray) -> tuple[np.ndarray,
     return dist, idx
 
 
+def _vehicle_per_wall(tlog: Path) -> float:
+    m = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    rows = []
+    try:
+        while (msg := m.recv_match(type="GLOBAL_POSITION_INT")) is not None:
+            rows.append((msg._timestamp, msg.time_boot_ms / 1000.0))
+    finally:
+        m.close()
+    return (rows[-1][1] - rows[0][1]) / (rows[-1][0] - rows[0][0])
+
+
 def _rates_and_items(tlog: Path) -> dict[str, Any]:
     m = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
     boots, walls, counts, no_space, mode = [], [], [], 0, None
@@ -120,7 +134,9 @@ def _rates_and_items(tlog: Path) -> dict[str, Any]:
             "items_max": max(counts, default=0), "no_space_acks": no_space}
 
 
-def figures(run_dir: Path, scenario: dict[str, Any], origin: tuple[float, float, float]) -> dict[str, Any]:
+def figures(run_dir: Path, scenario: dict[str, Any], origin: tuple[float, float, float],
+            settle_s: float = 0.0) -> dict[str, Any]:
+    """Per-vehicle figures over the AUTO window, without its first ``settle_s`` of vehicle time."""
     d_lf = scenario.get("formation", {}).get("distance_m", 2 * scenario["uav"]["sensor_radius_m"])
     area = (scenario["area"]["width_m"], scenario["area"]["height_m"])
     summary = json.loads((run_dir / "summary.json").read_text())
@@ -128,7 +144,9 @@ def figures(run_dir: Path, scenario: dict[str, Any], origin: tuple[float, float,
     lo, hi = ind["window_wall_s"]
     plan = _planned(run_dir)
     logs = {n: read_tlog(run_dir / "tlogs" / f"{n}.tlog") for n in NAMES}
-    grid = np.arange(lo, hi, 0.1)
+    # vehicle seconds per wall second, from the leader's wall-stamped reports and their time_boot_ms
+    ratio = _vehicle_per_wall(run_dir / "tlogs" / "leader.tlog") if settle_s else 1.0
+    grid = np.arange(lo + settle_s / ratio, hi, 0.1)
     pos = {}
     for n, g in logs.items():
         p = g.positions
@@ -177,7 +195,7 @@ def run_stub(scenario_path: Path, scenario: dict[str, Any], origin: tuple[float,
     from sitl_stub.server import SitlFleet, SitlOptions
     from sitl_stub.vehicle import AirframeParams, StartState
 
-    homes = formation_homes(scenario, origin)
+    homes = formation_homes(scenario, origin, behind_m=BEHIND_M)
     oxy = to_local(np.array([h[0] for h in homes]), np.array([h[1] for h in homes]), origin)
     h = math.radians(scenario["start"]["heading_deg"])
     starts = tuple(StartState(x_m=float(x), y_m=float(y), heading_rad=h) for x, y in oxy)
@@ -223,25 +241,30 @@ def main() -> int:
     doc["git"] = {"commit": commit, "dirty_files": dirty[1::2]}
     with tempfile.TemporaryDirectory(prefix="arduplane-fly-") as tmp:
         runs = Path(tmp)
-        with arduplane_fleet(formation_homes(scenario, origin), speedup=args.speedup, binary=binary) as fleet:
+        with arduplane_fleet(formation_homes(scenario, origin, behind_m=BEHIND_M), speedup=args.speedup,
+                             binary=binary) as fleet:
             c0 = fleet.cpu_s()
             rc, wall = fly(args.scenario, fleet.urls, origin, runs / "arduplane", args.timeout_s)
             cpu = (fleet.cpu_s() - c0) / wall / fleet.n
         doc["arduplane"] = {"speedup": args.speedup, "exit": rc, "wall_s": wall, "sitl_cpu_per_instance": cpu,
-                            **figures(runs / "arduplane", scenario, origin)}
+                            **figures(runs / "arduplane", scenario, origin),
+                            "after_first_60_s": figures(runs / "arduplane", scenario, origin, 60.0)["vehicles"]}
         rc, wall = run_stub(args.scenario, scenario, origin, args.stub_speedup, runs / "stub", args.timeout_s)
         doc["stub"] = {"speedup": args.stub_speedup, "exit": rc, "wall_s": wall,
-                       **figures(runs / "stub", scenario, origin)}
+                       **figures(runs / "stub", scenario, origin),
+                       "after_first_60_s": figures(runs / "stub", scenario, origin, 60.0)["vehicles"]}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=2, default=float) + "\n")
     keys = ("position_rate_hz_vehicle_time", "cross_track_p95_m", "distance_error_p95_pct_of_dLF",
             "time_within_10pct_of_dLF", "slot_error_p95_m", "items_max", "no_space_acks", "upload_retries")
     print(f"{'vehicle':<12}{'fleet':<10}" + "".join(f"{k[:22]:>24}" for k in keys))
-    for n in NAMES:
-        for fl in ("arduplane", "stub"):
-            v = doc[fl]["vehicles"][n]
-            cells = "".join(f"{'-' if v.get(k) is None else f'{v[k]:.3g}':>24}" for k in keys)
-            print(f"{n:<12}{fl:<10}{cells}")
+    for part, title in (("vehicles", "whole AUTO window"), ("after_first_60_s", "after the first 60 s")):
+        print(title)
+        for n in NAMES:
+            for fl in ("arduplane", "stub"):
+                v = doc[fl][part][n]
+                cells = "".join(f"{'-' if v.get(k) is None else f'{v[k]:.3g}':>24}" for k in keys)
+                print(f"{n:<12}{fl:<10}{cells}")
     for fl in ("arduplane", "stub"):
         s = doc[fl]["summary"]
         print(f"{fl}: exit {doc[fl]['exit']}, {s['end_reason']}, {s['segments']} segments, "

@@ -60,7 +60,7 @@ def test_fly_more_than_3600_s_of_search_on_arduplane_without_no_space(tmp_path: 
     scenario = json.loads(SCENARIO.read_text())
     origin = origin_for(scenario)
     run_dir = tmp_path / "run"
-    with arduplane_fleet(formation_homes(scenario, origin), speedup=16.0) as fleet:
+    with arduplane_fleet(formation_homes(scenario, origin, behind_m=400.0), speedup=16.0) as fleet:
         r = subprocess.run([sys.executable, "-m", "gcs.cli", "fly", str(SCENARIO), "--vehicles", ",".join(fleet.urls),
                             f"--origin={origin[0]:.9f},{origin[1]:.9f},{origin[2]:g}", "--run-dir", str(run_dir)],
                            capture_output=True, text=True, timeout=3000, cwd=REPO, env=dict(os.environ, MAVLINK20="1"))

@@ -43,6 +43,9 @@ REPO = Path(__file__).resolve().parent.parent
 SCENARIO = REPO / "scenarios" / "arduplane.json"
 NAMES = ("leader", "follower_1", "follower_2")
 SPEEDUP = 8.0
+#: homes this far behind the start slots, so the take-off run ends before the first waypoint: from the
+#: slots themselves each aircraft climbs out past it and turns back (a loop that wrecks the formation)
+BEHIND_M = 400.0
 MAV_CMD_DO_CHANGE_SPEED = 178
 
 
@@ -71,7 +74,7 @@ def origin(scenario: dict[str, Any]) -> tuple[float, float, float]:
 @pytest.fixture(scope="module")
 def fleet(scenario: dict[str, Any], origin: tuple[float, float, float]) -> Iterator[ArduPlaneFleet]:
     require_binary()
-    with arduplane_fleet(formation_homes(scenario, origin), speedup=SPEEDUP) as f:
+    with arduplane_fleet(formation_homes(scenario, origin, behind_m=BEHIND_M), speedup=SPEEDUP) as f:
         yield f
 
 
