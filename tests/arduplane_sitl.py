@@ -30,6 +30,7 @@ import os
 import signal
 import socket
 import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Iterator, Sequence
@@ -465,3 +466,43 @@ def tlog_figures(run_dir: Path, origin: tuple[float, float, float], area_m: tupl
     out["min_follower_separation_m"] = float(np.nanmin(sep)) if np.isfinite(sep).any() else None
     out["window_wall_s"] = (float(lo), float(hi))
     return out
+
+
+# --------------------------------------------------------------------------- the CLI under test
+
+
+@dataclass
+class CliRun:
+    """What :func:`run_cli` saw: exit status, output, and whether the hang guard fired."""
+
+    returncode: int
+    stdout: str
+    stderr: str
+    timed_out: bool
+
+    @property
+    def tail(self) -> str:
+        return self.stdout[-2000:] + self.stderr[-2000:]
+
+
+def run_cli(args: Sequence[str], timeout_s: float, cwd: Path = REPO) -> CliRun:
+    """``python -m gcs.cli ARGS`` as a user runs ``mts-gcs``; Ctrl-C (SIGINT) after ``timeout_s``.
+
+    The timeout is a hang guard far above any machine's need; on expiry the
+    command gets SIGINT as from a terminal, so it tells the vehicles to loiter
+    and still writes its run directory for the assertions that follow.
+    """
+    env = dict(os.environ, MAVLINK20="1")
+    p = subprocess.Popen([sys.executable, "-m", "gcs.cli", *args], cwd=cwd, env=env, text=True,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        out, err = p.communicate(timeout=timeout_s)
+        return CliRun(p.returncode, out, err, False)
+    except subprocess.TimeoutExpired:
+        p.send_signal(signal.SIGINT)
+        try:
+            out, err = p.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            out, err = p.communicate()
+        return CliRun(p.returncode, out, err, True)

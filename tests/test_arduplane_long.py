@@ -13,12 +13,10 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-from arduplane_sitl import arduplane_fleet, formation_homes, origin_for, require_binary
+from arduplane_sitl import arduplane_fleet, formation_homes, origin_for, require_binary, run_cli
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
@@ -61,11 +59,13 @@ def test_fly_more_than_3600_s_of_search_on_arduplane_without_no_space(tmp_path: 
     origin = origin_for(scenario)
     run_dir = tmp_path / "run"
     with arduplane_fleet(formation_homes(scenario, origin, behind_m=400.0), speedup=16.0) as fleet:
-        r = subprocess.run([sys.executable, "-m", "gcs.cli", "fly", str(SCENARIO), "--vehicles", ",".join(fleet.urls),
-                            f"--origin={origin[0]:.9f},{origin[1]:.9f},{origin[2]:g}", "--run-dir", str(run_dir)],
-                           capture_output=True, text=True, timeout=3000, cwd=REPO, env=dict(os.environ, MAVLINK20="1"))
-    tail = r.stdout[-1500:] + r.stderr[-1500:]
+        # ~4-5 min wall expected; the guard (SIGINT, run directory still written) only catches a hang
+        r = run_cli(["fly", str(SCENARIO), "--vehicles", ",".join(fleet.urls),
+                     "--origin", f"{origin[0]:.9f},{origin[1]:.9f},{origin[2]:g}", "--run-dir", str(run_dir)],
+                    timeout_s=1500)
+    tail = r.tail
     summary = json.loads((run_dir / "summary.json").read_text())
+    assert not r.timed_out, f"no end after 1500 s wall ({summary['flight_time_s']:.0f} s of flight): {tail}"
     assert summary["flight_time_s"] >= 3600.0, tail
     for name in ("leader", "follower_1", "follower_2"):
         no_space, largest, modes = _mission_answers(run_dir / "tlogs" / f"{name}.tlog")

@@ -31,6 +31,7 @@ from arduplane_sitl import (
     formation_homes,
     origin_for,
     require_binary,
+    run_cli,
     tlog_figures,
 )
 
@@ -56,9 +57,9 @@ def mts_gcs(*args: str, timeout_s: float = 600.0) -> subprocess.CompletedProcess
                           timeout=timeout_s, cwd=REPO, env=env)
 
 
-def origin_flag(origin: tuple[float, float, float]) -> str:
-    # the "=" form: a separate "-35..." value is refused by argparse until main's fix lands
-    return f"--origin={origin[0]:.9f},{origin[1]:.9f},{origin[2]:g}"
+def origin_flag(origin: tuple[float, float, float]) -> list[str]:
+    # a separate southern-hemisphere value, as a user types it (argparse once took it for a flag)
+    return ["--origin", f"{origin[0]:.9f},{origin[1]:.9f},{origin[2]:g}"]
 
 
 @pytest.fixture(scope="module")
@@ -90,7 +91,7 @@ def plan_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_upload_with_fence_exits_0_with_all_three_arduplanes_verified(
     fleet: ArduPlaneFleet, plan_path: Path, origin: tuple[float, float, float], tmp_path: Path
 ) -> None:
-    r = mts_gcs("upload", str(plan_path), "--vehicles", ",".join(fleet.urls), origin_flag(origin), "--fence",
+    r = mts_gcs("upload", str(plan_path), "--vehicles", ",".join(fleet.urls), *origin_flag(origin), "--fence",
                 "--quiet", "--tlog-dir", str(tmp_path / "tlogs"))
     assert "3/3 vehicles verified" in r.stdout, r.stdout + r.stderr
     assert r.returncode == 0, r.stdout + r.stderr
@@ -133,14 +134,16 @@ def test_fly_arduplane_scenario_completes_20_segments_and_summary_agrees_with_th
     fleet: ArduPlaneFleet, scenario: dict[str, Any], origin: tuple[float, float, float], tmp_path: Path
 ) -> None:
     run_dir = tmp_path / "run"
-    r = mts_gcs("fly", str(SCENARIO), "--vehicles", ",".join(fleet.urls), origin_flag(origin),
-                "--run-dir", str(run_dir), timeout_s=1500)
+    # ~1-2 min wall expected; the guard (SIGINT, run directory still written) only catches a hang
+    r = run_cli(["fly", str(SCENARIO), "--vehicles", ",".join(fleet.urls), *origin_flag(origin),
+                 "--run-dir", str(run_dir)], timeout_s=900)
     summary = json.loads((run_dir / "summary.json").read_text())
+    assert not r.timed_out, f"no end after 900 s wall ({summary['flight_time_s']:.0f} s of flight): {r.tail}"
     n = scenario["stop"]["segments"]
-    assert summary["end_reason"] == f"{n} segments flown", r.stdout[-2000:] + r.stderr[-2000:]
+    assert summary["end_reason"] == f"{n} segments flown", r.tail
     assert summary["segments"] >= 20
     assert summary.get("verdict", "completed") == "completed", summary.get("verdict")
-    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    assert r.returncode == 0, r.tail
     assert all(v == 0 for v in summary["obstacle_or_geofence_incursions"].values())
 
     d_lf = scenario.get("formation", {}).get("distance_m", 2 * scenario["uav"]["sensor_radius_m"])
