@@ -898,7 +898,10 @@ class SearchRun:
         no_more = False
         while not self._stop.is_set():
             await self._resumed.wait()  # paused: vehicles loiter, nothing new is planned or uploaded
-            while not no_more and not self._stop.is_set() and (
+            # the time cap (vehicle time) is checked here too: a leader that held and rejoined lags its
+            # plan, the look-ahead then never fills and this loop alone kept a run going past the cap
+            # (ArduPlane SITL: 5175 s of flight under a 3700 s cap, ended only by Ctrl-C)
+            while not no_more and not self._stop.is_set() and not self.time_cap_passed() and (
                 len(planned) < k + 1 + self.opts.lookahead_segments
                 or planned[-1].segment.t_end_s - self.plan_time_s() < self.lookahead_s()
             ):
