@@ -154,6 +154,12 @@ class ArduPlaneFleet:
     def n(self) -> int:
         return len(self.homes)
 
+    @property
+    def instance_base(self) -> int:
+        """SITL ``-I`` of instance 0.  The simulator's own UDP ports follow ``-I`` (not ``--base-port``):
+        two SITLs with the same ``-I`` on one machine disturb each other, so it follows the base port."""
+        return max(0, (self.base_port - 5760) // 10)
+
     def port(self, i: int, serial: int = 0) -> int:
         return self.base_port + 10 * i + (0 if serial == 0 else serial + 1)
 
@@ -178,7 +184,7 @@ class ArduPlaneFleet:
             log = open(d / "sitl.log", "wb")  # noqa: SIM115 - closed with the process
             cmd = [str(self.binary), "--model", "plane", "--speedup", f"{self.speedup:g}",
                    "--defaults", ",".join(defaults), "--base-port", str(self.base_port + 10 * i),
-                   "-I", str(i), "--sysid", str(i + 1), "--home", f"{lat:.8f},{lon:.8f},{alt:g},{yaw:g}", "-w"]
+                   "-I", str(self.instance_base + i), "--sysid", str(i + 1), "--home", f"{lat:.8f},{lon:.8f},{alt:g},{yaw:g}", "-w"]
             self.procs.append(subprocess.Popen(cmd, cwd=d, stdout=log, stderr=subprocess.STDOUT,
                                                stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent))
             log.close()

@@ -5,9 +5,6 @@ from __future__ import annotations
 import asyncio
 import math
 import os
-import signal
-import socket
-import subprocess
 import threading
 from pathlib import Path
 from typing import Any, cast
@@ -348,42 +345,14 @@ def test_rates_refused_by_set_message_interval_fall_back_to_request_data_stream(
 
 # --------------------------------------------------------------------------- real ArduPlane SITL
 
-ARDUPLANE = os.environ.get("MTS_ARDUPLANE")
-
-
-def _free_tcp_base() -> int:
-    """A port P with P, P+2 and P+3 free (ArduPlane SITL's SERIAL0..2); MTS_ARDUPLANE_PORT overrides."""
-    for _ in range(50):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            port = int(s.getsockname()[1])
-        if port + 3 > 65535:
-            continue
-        try:
-            for p in (port, port + 2, port + 3):
-                with socket.socket() as t:
-                    t.bind(("127.0.0.1", p))
-        except OSError:
-            continue
-        return port
-    raise RuntimeError("no free TCP port triple for ArduPlane SITL")
-
-
-@pytest.mark.skipif(not ARDUPLANE, reason="MTS_ARDUPLANE (path to the arduplane SITL binary) not set")
-def test_arduplane_accepts_set_message_interval_and_sends_positions_at_the_asked_rate(tmp_path: Path) -> None:
-    """MTS_ARDUPLANE_PORT / MTS_ARDUPLANE_INSTANCE pick the TCP port and SITL instance (its simulator's own
-    UDP ports follow -I: two SITLs with the same -I on one machine disturb each other)."""
-    binary = Path(str(ARDUPLANE))
-    base = int(os.environ.get("MTS_ARDUPLANE_PORT", "0")) or _free_tcp_base()
-    proc = subprocess.Popen(
-        [str(binary), "--model", "plane", "--speedup", "4", "--defaults", str(binary.parent / "plane.parm"),
-         "--base-port", str(base), "-I", os.environ.get("MTS_ARDUPLANE_INSTANCE", "0"), "--sysid", "1", "-w"],
-        cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+def test_arduplane_accepts_set_message_interval_and_sends_positions_at_the_asked_rate() -> None:
+    """Real ArduPlane SITL (tests/arduplane_sitl.py: $MTS_ARDUPLANE or the shared binary; skipped with one
+    line naming the variable where there is none, a failure under MTS_REQUIRE_ARDUPLANE=1)."""
     rows: list[tuple[int, int, int | None]] = []
     fix: list[int] = []
 
-    async def scenario() -> None:
-        link = MavLink(f"tcp:127.0.0.1:{base}")
+    async def scenario(url: str) -> None:
+        link = MavLink(url)
         for _ in range(50):
             try:
                 await link.open()
@@ -409,11 +378,11 @@ def test_arduplane_accepts_set_message_interval_and_sends_positions_at_the_asked
         finally:
             await link.close()
 
-    try:
-        run(scenario)
-    finally:
-        os.killpg(proc.pid, signal.SIGTERM)
-        proc.wait(10)
+    from tests.arduplane_sitl import CMAC, arduplane_fleet
+
+    # ready=False: the GCS connects while the vehicle boots, so the reports before the fix are seen too
+    with arduplane_fleet([CMAC], speedup=4.0, ready=False) as fleet:
+        run(lambda: scenario(fleet.urls[0]))
     # early in the boot ArduPlane sends positions without a 3-D fix (lat 0 first, then non-zero ones):
     # exactly what the gate drops; at the end every report has its fix and a real position
     assert any(f is None or f < 3 for _, _, f in rows[:20])
