@@ -135,8 +135,9 @@ def _run_search(coro_factory: Any, run_dir: Path) -> int:
         return 130
     print(format_result(summary))
     print(f"run directory: {run_dir}")
-    completed = record.scenario.target is None and record.end_reason.endswith("segments flown")
-    return 0 if record.found or completed else 1
+    from gcs.verdict import exit_code
+
+    return exit_code(record.verdict)  # 0 found/completed, 1 not found/aborted/failed, 3 degraded
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -151,7 +152,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         return serve_demo(scenario, run_dir, args.speedup, args.optimizer, args.seed, loss=args.loss,
                           cut_vehicle=args.cut_vehicle, cut_at_s=args.cut_at_s, cut_duration_s=args.cut_duration_s)
     printer = ProgressPrinter()
-    opts = RunOptions(optimizer=args.optimizer, seed=args.seed)
+    opts = RunOptions(optimizer=args.optimizer, seed=args.seed, max_mission_items=args.max_mission_items,
+                      upload_failure_limit=args.upload_failure_limit, link_loss_limit_s=args.link_loss_limit_s)
     dopts = DemoOptions(speedup=args.speedup, loss=args.loss, seed=args.seed, cut_vehicle=args.cut_vehicle,
                         cut_at_wall_s=args.cut_at_s, cut_duration_s=args.cut_duration_s)
     print(f"mts-gcs demo: {scenario.name}, 3 simulated ArduPlanes at speed-up {args.speedup:g}, run dir {run_dir}",
@@ -173,12 +175,24 @@ def cmd_fly(args: argparse.Namespace) -> int:
         raise CliError(f"--vehicles: expected 3 comma-separated URLs (leader, follower 1, follower 2), got {len(urls)}")
     run_dir = _run_dir(args.run_dir, scenario.name)
     printer = ProgressPrinter()
-    opts = RunOptions(optimizer=args.optimizer, seed=args.seed, fence=args.fence)
+    opts = RunOptions(optimizer=args.optimizer, seed=args.seed, fence=args.fence,
+                      max_mission_items=args.max_mission_items, upload_failure_limit=args.upload_failure_limit,
+                      link_loss_limit_s=args.link_loss_limit_s)
     try:
         return _run_search(lambda: fly(scenario, urls, args.origin, run_dir, opts, on_event=printer,
                                        on_run=lambda r: setattr(printer, "run", r)), run_dir)
     except RunError as exc:
         raise CliError(str(exc)) from None
+
+
+def _add_run_limits(p: argparse.ArgumentParser) -> None:
+    """Mission capacity and what makes a run ``degraded`` (exit 3; see :mod:`gcs.verdict`)."""
+    p.add_argument("--max-mission-items", type=argtypes.integer(minimum=20), default=300,
+                   help="most mission items a vehicle may hold (rolling window; default 300)")
+    p.add_argument("--upload-failure-limit", type=argtypes.integer(minimum=1), default=3,
+                   help="consecutive failed uploads of a vehicle that make the run degraded (default 3)")
+    p.add_argument("--link-loss-limit-s", type=argtypes.positive_float, default=30.0,
+                   help="a link lost longer than this (wall s) makes the run degraded (default 30)")
 
 
 def cmd_schema(args: argparse.Namespace) -> int:
@@ -223,6 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     dm.add_argument("--cut-vehicle", type=int, choices=[0, 1, 2], help="cut this vehicle's link once")
     dm.add_argument("--cut-at-s", type=argtypes.positive_float, default=3.0, help="wall seconds before the cut")
     dm.add_argument("--cut-duration-s", type=argtypes.positive_float, default=5.0)
+    _add_run_limits(dm)
     dm.set_defaults(func=cmd_demo)
 
     fl = sub.add_parser("fly", help="closed-loop search against existing vehicles")
@@ -234,6 +249,7 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("--optimizer", choices=["acor", "pso", "lawnmower"], default="acor")
     fl.add_argument("--fence", action="store_true", help="also upload the geofence")
     fl.add_argument("--run-dir")
+    _add_run_limits(fl)
     fl.set_defaults(func=cmd_fly)
 
     from sitl_stub.cli import add_sitl_parser

@@ -211,7 +211,10 @@ def format_result(summary: dict[str, Any]) -> str:
     det = summary.get("detection")
     form = summary.get("formation_from_telemetry") or {}
     derr = (form.get("distance_error_pct_of_dLF") or {}).get("p95")
-    if summary["found"] and det:
+    if summary.get("verdict") == "degraded":
+        found = ("DEGRADED (" + "; ".join(summary.get("verdict_reasons", [])) + f"; {summary['end_reason']}"
+                 + (f"; found by {det['vehicle']}" if summary["found"] and det else "") + ")")
+    elif summary["found"] and det:
         found = f"FOUND by {det['vehicle']} at t={det['t_s']:.0f} s"
     elif summary["end_reason"].endswith("segments flown"):
         found = f"completed ({summary['end_reason']}; no hidden target)"

@@ -280,6 +280,7 @@ class VehicleUploadResult:
     upload_s: float = 0.0
     verify_s: float = 0.0
     total_s: float = 0.0
+    verified: bool = False
 
     @property
     def ok(self) -> bool:
@@ -305,7 +306,8 @@ class VehicleUploadResult:
                 extra.append(f"{retries} {word}" + (f" after {', '.join(causes)}" if causes else ""))
             extra.extend(self.notes)
             tail = f" ({'; '.join(extra)})" if extra else ""
-            return f"Success: {lists} uploaded and verified{tail}"
+            done = "uploaded and verified" if self.verified else "uploaded (not read back)"
+            return f"Success: {lists} {done}{tail}"
         head = self.status.value
         if retries:
             head += f" after {retries} {'retry' if retries == 1 else 'retries'}"
@@ -430,6 +432,7 @@ class _VehicleRun:
         self.downloaded: dict[int, tuple[MissionItemInt, ...]] = {}
         self.loop = asyncio.get_running_loop()
         self.notes: list[str] = []
+        self.no_space_final_above: int | None = None
         self.t0 = self.loop.time()
         self.t_link: float | None = None
         self.t_upload: float | None = None
@@ -459,7 +462,7 @@ class _VehicleRun:
 
     # -------------------------------------------------------------- results
     def result(
-        self, status: VehicleStatus, detail: str, mismatches: Sequence[ItemMismatch] = ()
+        self, status: VehicleStatus, detail: str, mismatches: Sequence[ItemMismatch] = (), verified: bool = False
     ) -> VehicleUploadResult:
         now = self.loop.time()
         t_link = self.t_link if self.t_link is not None else now
@@ -483,6 +486,7 @@ class _VehicleRun:
             upload_s=t_upload - t_link,
             verify_s=now - t_upload if self.t_upload is not None else 0.0,
             total_s=now - self.t0,
+            verified=verified,
         )
 
     # ---------------------------------------------------------------- steps
@@ -561,6 +565,14 @@ class _VehicleRun:
                     what = _TYPE_NAMES.get(mission_type, str(mission_type))
                     self.notes.append(f"final MISSION_ACK of the {what} lost; the download matches")
                     return Result.SUCCESS, ""
+            if (
+                result is Result.NO_SPACE
+                and mission_type == int(MissionType.MISSION)
+                and self.no_space_final_above is not None
+                and len(items) > self.no_space_final_above
+            ):
+                return result, (f"{detail}; {self.no_space_final_above} items were accepted before, so "
+                                f"{len(items)} is over the vehicle's capacity (not retried)")
             if result not in _RETRYABLE or k + 1 == self.retry.max_attempts:
                 return result, detail
             await self.backoff(self.attempts[-1], k)
@@ -610,6 +622,7 @@ async def upload_vehicle(
     compare_home: bool = True,
     heartbeat_timeout_s: float = 10.0,
     on_progress: ProgressHandler | None = None,
+    no_space_final_above: int | None = None,
 ) -> VehicleUploadResult:
     """Upload (with retries) and verify one vehicle's mission and optional fence.
 
@@ -636,6 +649,10 @@ async def upload_vehicle(
         How long to wait for the vehicle's heartbeat before each attempt.
     on_progress : callable, optional
         Receives :class:`UploadProgress`.
+    no_space_final_above : int, optional
+        Most items this vehicle has accepted before.  ``NO_SPACE`` is transient while ArduPlane
+        boots, so it is retried; but a MISSION list longer than this refused with ``NO_SPACE`` is
+        over the vehicle's capacity: not retried (status ``NoSpace`` at once).
     """
     lists: list[tuple[int, tuple[MissionItemInt, ...]]] = [(int(MissionType.MISSION), tuple(mission))]
     if fence is not None:
@@ -653,6 +670,7 @@ async def upload_vehicle(
         heartbeat_timeout_s,
         on_progress,
     )
+    run.no_space_final_above = no_space_final_above
     why = await run.ensure_link()
     if why is not None:
         run.report("no link")
@@ -685,7 +703,7 @@ async def upload_vehicle(
         detail = f"{len(found)} differences, first: {found[0]}"
         return run.result(VehicleStatus.MISMATCH, detail, found[:_MAX_MISMATCHES])
     run.report("done", 1.0, run._total)
-    return run.result(VehicleStatus.SUCCESS, "")
+    return run.result(VehicleStatus.SUCCESS, "", verified=True)
 
 
 def _status_of(result: Result) -> VehicleStatus:

@@ -105,6 +105,7 @@ __all__ = [
     "build_segment_items",
     "build_vehicle_mission",
     "fence_from_plan",
+    "follower_mission_options",
     "from_file_frame",
     "home_item",
     "is_global_frame",
@@ -232,6 +233,11 @@ class MissionOptions:
     command_initial_speed : bool
         Put a DO_CHANGE_SPEED to the first planned speed before the first
         waypoint.
+    speed_waypoints : bool
+        ``True``: a speed change gets its own waypoint where it starts (rule 4).
+        ``False``: no extra waypoint; the change goes before the waypoint that ends
+        the leg where it starts, at most one per waypoint (the last change wins) -
+        the sparse profile of :func:`follower_mission_options`.
     """
 
     altitude_m: float = 120.0
@@ -244,6 +250,7 @@ class MissionOptions:
     straight_rate_threshold_deg_s: float = 0.5
     turn_rate_tolerance_deg_s: float = 0.5
     command_initial_speed: bool = True
+    speed_waypoints: bool = True
 
     def __post_init__(self) -> None:
         def finite(name: str, value: object) -> float:
@@ -278,6 +285,27 @@ class MissionOptions:
     def effective_takeoff_altitude_m(self) -> float:
         """Takeoff altitude actually used (``altitude_m`` when not set)."""
         return self.altitude_m if self.takeoff_altitude_m is None else self.takeoff_altitude_m
+
+
+def follower_mission_options(opts: MissionOptions, speed_tolerance_m_s: float = 3.0) -> MissionOptions:
+    """``opts`` for a follower: a sparse speed profile (no waypoint of its own per speed change, a change
+    only beyond ``speed_tolerance_m_s``).
+
+    The GCS commands each follower's speed from the position reports anyway (formation keeping by
+    ``DO_CHANGE_SPEED`` commands), so the mission only needs the profile's large steps as a
+    feed-forward that survives a lost link; every item saved keeps the rolling window on the vehicle
+    short.
+
+    Examples
+    --------
+    >>> o = follower_mission_options(MissionOptions(speed_tolerance_m_s=2.0))
+    >>> o.speed_tolerance_m_s, o.speed_waypoints
+    (3.0, False)
+    """
+    from dataclasses import replace
+
+    return replace(opts, speed_tolerance_m_s=max(opts.speed_tolerance_m_s, speed_tolerance_m_s),
+                   speed_waypoints=False)
 
 
 # ---------------------------------------------------------------------------
@@ -405,7 +433,10 @@ def _place(samples: FloatArray, opts: MissionOptions, last_commanded_speed_m_s: 
             speed_cmd[jj - 1] = value
             commanded = value
 
-    fixed = np.unique(np.concatenate((breaks, np.fromiter(speed_cmd, dtype=np.int64, count=len(speed_cmd)))))
+    if opts.speed_waypoints:
+        fixed = np.unique(np.concatenate((breaks, np.fromiter(speed_cmd, dtype=np.int64, count=len(speed_cmd)))))
+    else:
+        fixed = np.unique(breaks)
 
     # merge: a fractional point that coincides with a sample becomes that sample
     u_frac = j + frac
@@ -437,10 +468,17 @@ def _place(samples: FloatArray, opts: MissionOptions, last_commanded_speed_m_s: 
     speed_before: list[float | None] = [None] * u_sorted.size
     if initial is not None:
         speed_before[0] = initial
-    positions = {int(u): pos for pos, u in zip(np.flatnonzero(is_int), ii, strict=True)}
-    for sample, value in speed_cmd.items():
-        pos = positions[sample]
-        speed_before[pos + 1] = value
+    if opts.speed_waypoints:
+        positions = {int(u): pos for pos, u in zip(np.flatnonzero(is_int), ii, strict=True)}
+        for sample, value in speed_cmd.items():
+            pos = positions[sample]
+            speed_before[pos + 1] = value
+    else:
+        # before the waypoint ending the leg where the change starts; the last change wins (one per NAV item)
+        for sample, value in speed_cmd.items():
+            after = int(np.searchsorted(u_sorted, sample, side="right"))
+            if after < u_sorted.size:
+                speed_before[after] = value
     return _Placement(x_m=wx, y_m=wy, speed_before=tuple(speed_before))
 
 

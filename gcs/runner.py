@@ -50,7 +50,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.fleet_upload import RetryPolicy, UploadProgress, upload_vehicle
+from gcs.fleet_upload import RetryPolicy, UploadProgress, VehicleStatus, upload_vehicle
 from gcs.geodesy import LocalFrame
 from gcs.link import LinkError, LinkState, MavLink
 from gcs.mission_build import (
@@ -59,11 +59,14 @@ from gcs.mission_build import (
     build_fence,
     build_segment_items,
     build_vehicle_mission,
+    follower_mission_options,
     last_commanded_speed,
 )
+from gcs.mission_window import Roll, SeqMap, plan_roll
 from gcs.protocol import TransferConfig
 from gcs.protocol.items import MissionItemInt
 from gcs.transfer import set_current
+from gcs.verdict import VehicleHealth, run_verdict
 from planner.belief import BeliefGrid
 from planner.holding import hold_centre_m
 from planner.problem import FleetState, MissionContext
@@ -99,6 +102,9 @@ class RunOptions:
     lookahead_cycles: float = 3.0  # ... and this many times the recent plan+upload wall time, in vehicle time
     formation_gain_1_s: float = 0.05
     formation_period_s: float = 0.1
+    max_mission_items: int = 300  # a vehicle never holds more (ArduPlane SITL: 655; real boards vary)
+    upload_failure_limit: int = 3  # this many consecutive failed uploads of a vehicle -> run degraded
+    link_loss_limit_s: float = 30.0  # a link lost longer than this (wall seconds) -> run degraded
 
 
 @dataclass
@@ -191,6 +197,17 @@ class VehicleRuntime:
     progress: PlanProgress = field(default_factory=PlanProgress)
     last_speed_cmd: float = 0.0
     speed_commands: int = 0
+    onboard: list[MissionItemInt] = field(default_factory=list)  # the list the vehicle holds
+    seqmap: SeqMap = field(default_factory=SeqMap)  # vehicle seq <-> index along the plan (re-bases)
+    plan_seq: int = 0  # MISSION_CURRENT as index along the plan (never goes back)
+    capacity_learned: int | None = None  # from a NO_SPACE refusal after a smaller list was accepted
+    max_accepted: int = 0  # longest list the vehicle accepted
+    max_items_onboard: int = 0
+    rolls: int = 0  # window re-bases done
+    consecutive_upload_failures: int = 0
+    max_consecutive_upload_failures: int = 0
+    link_lost_since: float | None = None  # perf_counter when the link was lost
+    link_lost_max_s: float = 0.0  # longest loss (wall seconds)
 
 
 @dataclass(frozen=True)
@@ -220,6 +237,8 @@ class RunRecord:
     wall_time_s: float = 0.0
     search_start_s: float = 0.0  # leader's boot time when AUTO was engaged
     search_end_s: float | None = None  # leader's boot time when the search ended (detection, cap, abort)
+    verdict: str = ""  # found | completed | degraded | not_found | aborted | cancelled | failed (gcs.verdict)
+    verdict_reasons: list[str] = field(default_factory=list)
 
 
 # ---------------------------------------------------------------------- planning worker
@@ -388,13 +407,16 @@ class SearchRun:
                 tr.speed_m_s.append(math.hypot(msg.vx, msg.vy) / 100.0)
             elif t == "MISSION_CURRENT":
                 seq = int(msg.seq)
-                if v.current_history and seq < v.current_seq and v.uploaded_len > 0:
+                # progress along the plan: a re-base of the window changes the seq, not this index
+                absolute = v.seqmap.absolute(seq)
+                if v.current_history and absolute < v.plan_seq and v.uploaded_len > 0:
                     v.current_regressions += 1
-                    self._emit("error", f"{v.name}: MISSION_CURRENT went back from {v.current_seq} to {seq}",
-                               v.name, previous=v.current_seq, seq=seq)
+                    self._emit("error", f"{v.name}: MISSION_CURRENT went back from {v.current_seq} to {seq} "
+                               f"(plan item {v.plan_seq} -> {absolute})", v.name, previous=v.current_seq, seq=seq)
                 if seq != v.current_seq or not v.current_history:
                     v.current_history.append((time.perf_counter() - self._t0, seq))
                 v.current_seq = seq
+                v.plan_seq = absolute
                 if (
                     v.uploaded_len > 0
                     and seq == v.uploaded_len - 1
@@ -426,13 +448,21 @@ class SearchRun:
     def _state_listener(self, v: VehicleRuntime) -> Callable[[LinkState, LinkState], None]:
         def on_state(old: LinkState, new: LinkState) -> None:
             if new == LinkState.LOST:
+                v.link_lost_since = time.perf_counter()
                 self._emit("link_lost", f"{v.name}: link lost (no heartbeat for {v.link.lost_after_s:g} s)",
                            v.name)
             elif new == LinkState.UP and old == LinkState.LOST:
+                self._close_link_loss(v)
                 v.needs_resync = True
                 self._emit("link_regained", f"{v.name}: link regained", v.name)
 
         return on_state
+
+    @staticmethod
+    def _close_link_loss(v: VehicleRuntime) -> None:
+        if v.link_lost_since is not None:
+            v.link_lost_max_s = max(v.link_lost_max_s, time.perf_counter() - v.link_lost_since)
+            v.link_lost_since = None
 
     def plan_time_s(self) -> float:
         """The leader's progress along the plan (plan time of its nearest planned point)."""
@@ -506,9 +536,10 @@ class SearchRun:
     def _append_segment(self, seg: SegmentPlan) -> None:
         # every vehicle, followers included, keeps its planned speed changes as DO_CHANGE_SPEED items
         # (feed-forward that survives a lost link); the formation keeper corrects on top of them
-        opts = self.opts.mission
         self._segment_end_heading[seg.index] = float(seg.trajectories["leader"][-1, 3])
         for v in self.vehicles:
+            # followers carry a sparser speed profile: the formation keeper commands their speed anyway
+            opts = self.opts.mission if v is self.vehicles[0] else follower_mission_options(self.opts.mission)
             samples = seg.trajectories[v.name]
             v.progress.extend(samples)
             if not v.mission:
@@ -529,7 +560,7 @@ class SearchRun:
                 new = _nav_first(build_segment_items(samples[1:], self.frame, opts, start_seq=len(body),
                                                      last_commanded_speed_m_s=last_commanded_speed(body)))
                 hx, hy = self._hold_point(v, samples[-1], seg.index)
-                v.segment_first_seq[seg.index] = len(body)
+                v.segment_first_seq[seg.index] = v.seqmap.base + len(body)  # index along the plan
                 v.mission = [*body, *new, _loiter_at(loiter, len(body) + len(new), self.frame, hx, hy)]
             self.record.missions[v.name].append(list(v.mission))
 
@@ -578,31 +609,129 @@ class SearchRun:
             return float(end[1]), float(end[2])
         return centre
 
-    async def _upload(self, v: VehicleRuntime, label: str, fence: list[MissionItemInt] | None = None) -> bool:
-        """Upload ``v.mission`` (and ``fence``) with :func:`gcs.fleet_upload.upload_vehicle`: retries with
+    def capacity(self, v: VehicleRuntime) -> int:
+        """Most items ``v`` may hold: ``max_mission_items``, or less once a NO_SPACE taught us its capacity."""
+        cap = self.opts.max_mission_items
+        return cap if v.capacity_learned is None else min(cap, v.capacity_learned)
+
+    async def _send(self, v: VehicleRuntime, items: list[MissionItemInt], label: str,
+                    fence: list[MissionItemInt] | None = None) -> bool:
+        """Upload ``items`` (and ``fence``) with :func:`gcs.fleet_upload.upload_vehicle`: retries with
         exponential backoff (ArduPlane's NO_SPACE at boot, timeouts, loss), a lost final ACK settled by
-        download; the reason is reported when it fails."""
+        download; the reason is reported when it fails.  A NO_SPACE for a list longer than one the
+        vehicle accepted before is not retried: it teaches the vehicle's capacity (``count - 1``)."""
         retry = RetryPolicy(max_attempts=self.opts.upload_attempts, initial_backoff_s=self.opts.upload_backoff_s)
 
         def progress(p: UploadProgress) -> None:
             self.upload_progress[v.name] = p.fraction
 
         res = await upload_vehicle(
-            v.link, v.mission, fence, name=v.name, upload_config=self.opts.transfer, retry=retry, verify=False,
+            v.link, items, fence, name=v.name, upload_config=self.opts.transfer, retry=retry, verify=False,
             heartbeat_timeout_s=self.opts.upload_heartbeat_wait_s, on_progress=progress,
+            no_space_final_above=v.max_accepted or None,
         )
         v.upload_retries += res.upload_retries
         if res.ok:
-            self._emit("uploaded", f"{v.name}: {label} uploaded ({len(v.mission)} items; {res.summary()})", v.name,
-                       items=len(v.mission), retries=res.upload_retries)
+            v.onboard = list(items)
+            v.max_accepted = max(v.max_accepted, len(items))
+            v.max_items_onboard = max(v.max_items_onboard, len(items))
+            v.consecutive_upload_failures = 0
+            # truthful: these uploads are not read back ("uploaded", not "uploaded and verified")
+            self._emit("uploaded", f"{v.name}: {label} uploaded ({len(items)} items; {res.summary()})", v.name,
+                       items=len(items), retries=res.upload_retries, verified=res.verified)
             return True
-        v.upload_failures += 1
-        self._emit("upload_failed", f"{v.name}: {label} failed ({res.summary()}); will retry with the next segment",
-                   v.name, reason=res.status.value)
+        if res.status is VehicleStatus.NO_SPACE and v.max_accepted and len(items) > v.max_accepted:
+            v.capacity_learned = min(v.capacity_learned or len(items), len(items) - 1)
+            self._emit("state", f"{v.name}: {len(items)} items refused with NO_SPACE after {v.max_accepted} were "
+                       f"accepted: capacity taken as {v.capacity_learned}", v.name, capacity=v.capacity_learned)
+        self._count_failure(v, f"{label} failed ({res.summary()})", res.status.value)
         return False
 
+    def _count_failure(self, v: VehicleRuntime, message: str, reason: str) -> None:
+        v.upload_failures += 1
+        v.consecutive_upload_failures += 1
+        v.max_consecutive_upload_failures = max(v.max_consecutive_upload_failures, v.consecutive_upload_failures)
+        self._emit("upload_failed", f"{v.name}: {message}; will retry with the next segment", v.name,
+                   reason=reason, consecutive=v.consecutive_upload_failures)
+
+    async def _upload(self, v: VehicleRuntime, label: str, fence: list[MissionItemInt] | None = None) -> bool:
+        """Put ``v.mission`` on the vehicle within its capacity: appended as it is while it fits, else as a
+        re-based window (:meth:`_roll`); once more after a NO_SPACE taught a smaller capacity."""
+        for _ in range(2):
+            cap = self.capacity(v)
+            if len(v.mission) > cap and v.uploaded_len == 0:
+                self._count_failure(v, f"{label}: the first mission needs {len(v.mission)} items, more than "
+                                    f"the {cap} the vehicle may hold", "capacity")
+                return False
+            learned = v.capacity_learned
+            if len(v.mission) > cap:
+                ok = await self._roll(v, label, cap)
+            else:
+                ok = await self._send(v, list(v.mission), label, fence)
+            if ok or v.capacity_learned == learned:
+                return ok
+        return False
+
+    async def _roll(self, v: VehicleRuntime, label: str, cap: int) -> bool:
+        """Re-base the mission on the vehicle to a window of at most ``cap`` items (:mod:`gcs.mission_window`):
+        bridge upload, ``MISSION_SET_CURRENT`` to the copy of the item flown, window upload."""
+        roll = plan_roll(v.onboard, v.mission, v.current_seq, cap)
+        if isinstance(roll, str):
+            self._count_failure(v, f"{label}: window not rolled now ({roll})", "window")
+            return False
+        v.seqmap.begin(roll.dropped, roll.prefix_end)
+        if not await self._send(v, list(roll.bridge), f"{label}: bridge for a {len(roll.window)}-item window"):
+            v.seqmap.abort()
+            return False
+        target = await self._set_current_copy(v, roll)
+        if target is None:
+            v.seqmap.abort()  # the vehicle still flies the old numbering; the bridge keeps its rest intact
+            self._count_failure(v, f"{label}: MISSION_SET_CURRENT to the re-based item was not confirmed", "window")
+            return False
+        v.rolls += 1
+        window = list(roll.window)
+        ok = await self._send(v, window, f"{label}: window (re-based by {roll.dropped}; item {target})")
+        v.seqmap.commit()
+        v.mission = window
+        self.record.missions[v.name].append(list(window))
+        if not ok:
+            # the vehicle flies the rest copied to the bridge's first slots, up to the old final loiter there
+            v.onboard = list(roll.bridge[: roll.prefix_end])
+        return ok
+
+    async def _set_current_copy(self, v: VehicleRuntime, roll: Roll) -> int | None:
+        """Send the vehicle (bridge on board) to the window copy of the item it flies; ``None`` if refused.
+
+        Not while it is about to reach that item (within two acceptance radii): a switch arriving just
+        after it moved on would send it back to a waypoint it has passed.
+        """
+        t_end = time.perf_counter() + 5.0
+        while time.perf_counter() < t_end and self._near_target(v):
+            await asyncio.sleep(self.opts.poll_s)
+        for _ in range(3):
+            seq = v.current_seq
+            if seq < roll.prefix_end:  # already in the new numbering
+                return seq
+            target = roll.new_seq(seq)
+            out = await set_current(v.link, target, config=self.opts.transfer)
+            if out.ok:
+                self._emit("state", f"{v.name}: window re-based by {roll.dropped} items; item {seq} is now {target}",
+                           v.name, seq=seq, new_seq=target)
+                return target
+        return None
+
+    def _near_target(self, v: VehicleRuntime) -> bool:
+        if not v.track.t_s or not 0 < v.current_seq < len(v.onboard):
+            return False
+        it = v.onboard[v.current_seq]
+        if it.command != MAV_CMD_NAV_WAYPOINT:
+            return False
+        x, y = self.frame.to_local(it.x / 1e7, it.y / 1e7)
+        d = math.hypot(float(x) - v.track.x_m[-1], float(y) - v.track.y_m[-1])
+        return d < 2.0 * max(float(it.param2), 1.0)
+
     async def _upload_all(self, k: int) -> None:
-        """Upload every vehicle's (cumulative) mission.
+        """Upload every vehicle's mission (appended, or re-based within its capacity).
 
         The vehicles keep their current item across the upload (ArduPilot keeps its
         index), so a vehicle that had reached its old final loiter, or that missed
@@ -614,16 +743,18 @@ class SearchRun:
         async def one(v: VehicleRuntime) -> None:
             fence = self.record.fences.get(v.name) if v.uploaded_len == 0 else None
             holding = v.uploaded_len > 0 and v.current_seq >= v.uploaded_len - 1  # at its old final loiter
+            hold_at = v.seqmap.absolute(v.uploaded_len - 1)
             ok = await self._upload(v, f"mission to segment {k}" + (" and fence" if fence else ""), fence)
+            v.uploaded_len = len(v.onboard)
             if not ok:
                 return
             if holding and self.phase == "flying":
-                await self._rejoin(v, v.uploaded_len - 1)
+                await self._rejoin(v, v.seqmap.to_seq(hold_at))
             if v.needs_resync:
                 self._emit("state", f"{v.name}: mission re-sent after the link came back (item {v.current_seq})",
                            v.name)
                 v.needs_resync = False
-            v.uploaded_len = len(v.mission)
+            v.uploaded_len = len(v.onboard)
 
         await asyncio.gather(*(one(v) for v in self.vehicles))
 
@@ -808,8 +939,22 @@ class SearchRun:
                 u()
             pool.shutdown(wait=False, cancel_futures=True)
             self.record.wall_time_s = time.perf_counter() - self._t0
+            self._set_verdict()
             self.phase = "done"
         return self.record
+
+    def _set_verdict(self) -> None:
+        """``record.verdict``: found / completed / degraded ... (:func:`gcs.verdict.run_verdict`)."""
+        for v in self.vehicles:
+            self._close_link_loss(v)
+        health = [VehicleHealth(v.name, v.loitered_early, v.max_consecutive_upload_failures, v.link_lost_max_s)
+                  for v in self.vehicles]
+        self.record.verdict, self.record.verdict_reasons = run_verdict(
+            found=self.record.found, end_reason=self.record.end_reason, has_target=self.scenario.target is not None,
+            vehicles=health, upload_failure_limit=self.opts.upload_failure_limit,
+            link_loss_limit_s=self.opts.link_loss_limit_s)
+        if self.record.verdict_reasons:
+            self._emit("error", "run degraded: " + "; ".join(self.record.verdict_reasons))
 
     async def _plan(self, loop: asyncio.AbstractEventLoop, pool: concurrent.futures.Executor,
                     state: FleetState, belief: BeliefGrid, k: int) -> SegmentStep | None:
@@ -849,6 +994,8 @@ class SearchRun:
             last = planned[-1]
             if k > self.opts.lookahead_segments and last.segment.t_end_s >= self.opts.lookahead_s:
                 break
+            if max(len(v.mission) for v in self.vehicles) > self.opts.max_mission_items // 2:
+                break  # the first upload must fit (and leave room) under max_mission_items
             if last.segment.t_end_s >= self.scenario.stop.time_cap_s or (
                 self.scenario.stop.mode == "segments" and len(planned) >= self.scenario.stop.segments
             ):
@@ -927,7 +1074,8 @@ class SearchRun:
             seg = planned[k].segment
             if k + 1 >= len(planned):  # flying the last segment
                 self._final_segment = True
-                await self._wait_leader(seg.t_end_s, len(self.vehicles[0].mission) - 1)
+                lead = self.vehicles[0]
+                await self._wait_leader(seg.t_end_s, lead.seqmap.base + len(lead.mission) - 1)
                 if self._no_more_reason:
                     self.record.end_reason = self._no_more_reason
                 elif self.time_cap_passed() and self.plan_time_s() < seg.t_end_s - 1.0:
@@ -972,7 +1120,7 @@ class SearchRun:
         lead = self.vehicles[0]
 
         def done() -> bool:
-            return (self.plan_time_s() >= t_end_s - 1.0 or (seq is not None and lead.current_seq >= seq)
+            return (self.plan_time_s() >= t_end_s - 1.0 or (seq is not None and lead.plan_seq >= seq)
                     or self.time_cap_passed())
 
         await self._wait_until(done)
