@@ -287,9 +287,12 @@ class MissionOptions:
         return self.altitude_m if self.takeoff_altitude_m is None else self.takeoff_altitude_m
 
 
-def follower_mission_options(opts: MissionOptions, speed_tolerance_m_s: float = 3.0) -> MissionOptions:
+def follower_mission_options(
+    opts: MissionOptions, speed_tolerance_m_s: float = 3.0, turn_rate_tolerance_deg_s: float = 2.0
+) -> MissionOptions:
     """``opts`` for a follower: a sparse speed profile (no waypoint of its own per speed change, a change
-    only beyond ``speed_tolerance_m_s``).
+    only beyond ``speed_tolerance_m_s``) and arcs merged across turn-rate jumps up to
+    ``turn_rate_tolerance_deg_s`` (still a waypoint every ``max_heading_step_deg``, on the planned path).
 
     The GCS commands each follower's speed from the position reports anyway (formation keeping by
     ``DO_CHANGE_SPEED`` commands), so the mission only needs the profile's large steps as a
@@ -299,12 +302,13 @@ def follower_mission_options(opts: MissionOptions, speed_tolerance_m_s: float = 
     Examples
     --------
     >>> o = follower_mission_options(MissionOptions(speed_tolerance_m_s=2.0))
-    >>> o.speed_tolerance_m_s, o.speed_waypoints
-    (3.0, False)
+    >>> o.speed_tolerance_m_s, o.turn_rate_tolerance_deg_s, o.speed_waypoints
+    (3.0, 2.0, False)
     """
     from dataclasses import replace
 
     return replace(opts, speed_tolerance_m_s=max(opts.speed_tolerance_m_s, speed_tolerance_m_s),
+                   turn_rate_tolerance_deg_s=max(opts.turn_rate_tolerance_deg_s, turn_rate_tolerance_deg_s),
                    speed_waypoints=False)
 
 
