@@ -48,7 +48,7 @@ from dataclasses import dataclass, replace
 
 from gcs.protocol.items import MissionItemInt
 
-__all__ = ["Roll", "SeqMap", "is_nav", "plan_roll", "renumber"]
+__all__ = ["Roll", "SeqMap", "fit", "is_nav", "plan_roll", "renumber"]
 
 #: MAV_CMD ids below this are NAV commands (ArduPilot's ``is_nav_cmd``: ``id <= MAV_CMD_NAV_LAST``).
 _MAV_CMD_NAV_LAST = 95
@@ -121,8 +121,9 @@ def plan_roll(
     Returns
     -------
     Roll or str
-        The roll, or one line saying why none is possible now (the vehicle has not flown far enough
-        for the bridge, or the rest plus the new items alone exceed ``capacity``).
+        The roll (its window cut by :func:`fit` when the rest plus the new items exceed
+        ``capacity``), or one line saying why none is possible now (the vehicle has not flown far
+        enough for the bridge, or the rest alone fills the capacity).
 
     Examples
     --------
@@ -145,16 +146,39 @@ def plan_roll(
     if p <= 1:
         return f"nothing flown to drop yet (current item {current_seq})"
     dropped = p - 1
-    window = renumber([wanted[0], *wanted[p:]])
-    if len(window) > capacity:
-        return (f"the rest of the mission and the new items need {len(window)} items, "
-                f"more than the capacity of {capacity}")
     prefix_end = 1 + n_on - p
+    if prefix_end > capacity - 1:
+        return (f"the rest of the mission alone needs {prefix_end} items, more than the capacity of {capacity} "
+                "leaves room for")
+    window = fit(renumber([wanted[0], *wanted[p:]]), capacity)
     if prefix_end > current_seq:
         return (f"the rest of the mission ({n_on - p} items) does not fit in the {current_seq - 1} "
                 "flown slots yet")
     bridge = [onboard[0], *renumber(onboard[p:], 1), *onboard[prefix_end:]]
     return Roll(tuple(bridge), tuple(window), dropped, prefix_end)
+
+
+def fit(items: Sequence[MissionItemInt], capacity: int) -> list[MissionItemInt]:
+    """``items`` cut to at most ``capacity`` items: up to the last NAV item that fits, then a copy of the
+    final item (the mission's ``NAV_LOITER_UNLIM``) moved onto it, where the vehicle would hold.
+
+    The rest is sent once the window can roll on; a vehicle normally never reaches that loiter.
+
+    Examples
+    --------
+    >>> wp = [MissionItemInt(seq=k, frame=6, command=16 if k % 3 else 178, x=k) for k in range(9)]
+    >>> loiter = MissionItemInt(seq=9, frame=6, command=17, x=9)
+    >>> [(it.command, it.x) for it in fit([*wp, loiter], 6)]
+    [(178, 0), (16, 1), (16, 2), (178, 3), (16, 4), (17, 4)]
+    """
+    if len(items) <= capacity:
+        return list(items)
+    cut = list(items[: capacity - 1])
+    last = next((k for k in range(len(cut) - 1, 0, -1) if is_nav(cut[k])), None)
+    if last is None:
+        raise ValueError(f"capacity: {capacity} items hold no NAV item after home")
+    hold = replace(items[-1], seq=last + 1, x=cut[last].x, y=cut[last].y)
+    return [*cut[: last + 1], hold]
 
 
 @dataclass

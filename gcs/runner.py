@@ -62,7 +62,7 @@ from gcs.mission_build import (
     follower_mission_options,
     last_commanded_speed,
 )
-from gcs.mission_window import Roll, SeqMap, plan_roll
+from gcs.mission_window import Roll, SeqMap, fit, is_nav, plan_roll, renumber
 from gcs.protocol import TransferConfig
 from gcs.protocol.items import MissionItemInt
 from gcs.transfer import set_current
@@ -656,27 +656,31 @@ class SearchRun:
 
     async def _upload(self, v: VehicleRuntime, label: str, fence: list[MissionItemInt] | None = None) -> bool:
         """Put ``v.mission`` on the vehicle within its capacity: appended as it is while it fits, else as a
-        re-based window (:meth:`_roll`); once more after a NO_SPACE taught a smaller capacity."""
+        re-based window (:meth:`_roll`), else cut to what fits (:func:`gcs.mission_window.fit`; the rest
+        follows when the window can roll); once more after a NO_SPACE taught a smaller capacity."""
         for _ in range(2):
             cap = self.capacity(v)
-            if len(v.mission) > cap and v.uploaded_len == 0:
-                self._count_failure(v, f"{label}: the first mission needs {len(v.mission)} items, more than "
-                                    f"the {cap} the vehicle may hold", "capacity")
-                return False
             learned = v.capacity_learned
-            if len(v.mission) > cap:
-                ok = await self._roll(v, label, cap)
-            else:
+            if len(v.mission) <= cap:
                 ok = await self._send(v, list(v.mission), label, fence)
+            elif v.uploaded_len == 0:
+                ok = await self._send(v, fit(v.mission, cap), f"{label} (cut to {cap} items)", fence)
+            else:
+                ok = await self._roll(v, label, cap)
             if ok or v.capacity_learned == learned:
                 return ok
         return False
 
     async def _roll(self, v: VehicleRuntime, label: str, cap: int) -> bool:
         """Re-base the mission on the vehicle to a window of at most ``cap`` items (:mod:`gcs.mission_window`):
-        bridge upload, ``MISSION_SET_CURRENT`` to the copy of the item flown, window upload."""
+        bridge upload, ``MISSION_SET_CURRENT`` to the copy of the item flown, window upload.  When no roll
+        is possible yet, the mission is extended as far as ``cap`` allows."""
         roll = plan_roll(v.onboard, v.mission, v.current_seq, cap)
         if isinstance(roll, str):
+            cut = fit(v.mission, cap)
+            nav_on = sum(1 for it in v.onboard if is_nav(it))
+            if sum(1 for it in cut if is_nav(it)) > nav_on:
+                return await self._send(v, cut, f"{label} (cut to {len(cut)} items: {roll})")
             self._count_failure(v, f"{label}: window not rolled now ({roll})", "window")
             return False
         v.seqmap.begin(roll.dropped, roll.prefix_end)
@@ -692,7 +696,7 @@ class SearchRun:
         window = list(roll.window)
         ok = await self._send(v, window, f"{label}: window (re-based by {roll.dropped}; item {target})")
         v.seqmap.commit()
-        v.mission = window
+        v.mission = renumber([v.mission[0], *v.mission[roll.dropped + 1:]])  # the whole plan, new numbering
         self.record.missions[v.name].append(list(window))
         if not ok:
             # the vehicle flies the rest copied to the bridge's first slots, up to the old final loiter there

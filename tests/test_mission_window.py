@@ -10,7 +10,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from test_upload_e2e import close_all, mission, open_links, run  # noqa: E402
 
 from gcs.fleet_upload import RetryPolicy, VehicleStatus, upload_vehicle  # noqa: E402
-from gcs.mission_window import Roll, SeqMap, is_nav, plan_roll, renumber  # noqa: E402
+from gcs.mission_window import Roll, SeqMap, fit, is_nav, plan_roll, renumber  # noqa: E402
 from gcs.protocol import MissionItemInt, Result  # noqa: E402
 from gcs.verdict import VehicleHealth, exit_code, run_verdict  # noqa: E402
 from sitl_stub.server import SitlFleet  # noqa: E402
@@ -83,13 +83,23 @@ def test_a_single_rebased_upload_would_be_unsafe_on_ardupilot_which_is_why_there
 
 @pytest.mark.parametrize(("cur", "n_on", "n_new", "cap", "why"), [
     (60, 190, 40, 200, "does not fit in the"),  # not flown far enough to copy the rest in front
-    (141, 190, 200, 200, "more than the capacity"),  # the rest + the new segment alone are too long
+    (141, 190, 40, 40, "rest of the mission alone"),  # the rest alone fills the capacity
     (2, 190, 40, 200, "nothing flown to drop"),
 ])
 def test_roll_is_refused_with_a_reason_when_it_cannot_be_done_safely(cur, n_on, n_new, cap, why) -> None:
     onboard = mission(n_on)
     out = plan_roll(onboard, _continued(onboard, n_new), cur, cap)
     assert isinstance(out, str) and why in out
+
+
+def test_a_window_longer_than_the_capacity_is_cut_after_a_nav_item_and_ends_in_a_hold_there() -> None:
+    onboard = mission(190)
+    wanted = _continued(onboard, 200)  # a long new segment: the rest + it exceed the capacity
+    roll = plan_roll(onboard, wanted, 141, 120)
+    assert isinstance(roll, Roll)
+    assert len(roll.window) <= 120 and roll.window[-1].command == wanted[-1].command  # the final loiter kind
+    assert is_nav(roll.window[-2]) and (roll.window[-1].x, roll.window[-1].y) == (roll.window[-2].x, roll.window[-2].y)
+    assert fit(wanted, len(wanted)) == wanted  # nothing cut when it fits
 
 
 def test_progress_along_the_plan_never_goes_back_across_a_rebase() -> None:

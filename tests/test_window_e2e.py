@@ -1,0 +1,64 @@
+"""Rolling mission window and truthful verdict end to end: runner + 3 simulated ArduPlanes over UDP."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+from pathlib import Path
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+from gcs.cli import main  # noqa: E402
+from gcs.demo import DemoOptions, demo  # noqa: E402
+from gcs.runner import RunOptions  # noqa: E402
+from gcs.scenario_io import load_scenario  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+VEHICLES = ("leader", "follower_1", "follower_2")
+
+
+def _mission_counts_sent(tlog: Path) -> list[int]:
+    """``count`` of every MISSION list the GCS announced to the vehicle (MISSION_COUNT, from the tlog)."""
+    log = mavutil.mavlink_connection(str(tlog))
+    out = []
+    while (m := log.recv_match(type="MISSION_COUNT")) is not None:
+        if getattr(m, "mission_type", 0) == 0:
+            out.append(int(m.count))
+    return out
+
+
+def test_small_capacity_rolls_the_window_several_times_without_no_space_or_regression_and_finds(tmp_path) -> None:
+    sc = load_scenario(ROOT / "scenarios" / "scenario-2.json")
+    cap = 40
+    # a short look-ahead keeps the rest of the mission short, so the window can roll
+    opts = RunOptions(seed=1, max_mission_items=cap, lookahead_segments=1, lookahead_s=60.0)
+    record, summary = asyncio.run(demo(sc, tmp_path, opts, DemoOptions(speedup=30.0, seed=1, lookahead_wall_s=2.0)))
+    assert summary["found"], summary["end_reason"]
+    assert summary["verdict"] == "found", summary["verdict_reasons"]
+    assert sum(summary["mission_window_rolls"].values()) >= 2
+    events = json.loads((tmp_path / "events.json").read_text())
+    events = events["events"] if isinstance(events, dict) else events
+    assert not [e for e in events if "NO_SPACE" in e["message"] or "NoSpace" in e["message"]]
+    for name in VEHICLES:
+        counts = _mission_counts_sent(tmp_path / "tlogs" / f"{name}.tlog")
+        assert counts and max(counts) <= cap, (name, counts)  # never more than the cap on the wire
+        assert summary["mission_items_max"][name] <= cap
+        assert summary["mission_current_regressions"][name] == 0
+        assert not summary["loitered_before_end"][name]
+        assert record.vehicles[name].seqmap.pending_base is None
+    # the longest vehicle mission would have needed more than the cap without the window
+    assert max(v.seqmap.base + len(v.mission) for v in record.vehicles.values()) > cap
+    assert sum(summary["obstacle_or_geofence_incursions"].values()) == 0
+
+
+def test_follower_cut_longer_than_the_link_loss_limit_makes_the_run_degraded_with_exit_3(tmp_path, capsys) -> None:
+    rc = main(["demo", "--headless", "--speedup", "40", "--seed", "1", "--run-dir", str(tmp_path),
+               "--cut-vehicle", "2", "--cut-at-s", "0.2", "--cut-duration-s", "6", "--link-loss-limit-s", "1"])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert rc == 3, capsys.readouterr().out
+    assert summary["verdict"] == "degraded"
+    assert any(r.startswith("follower_2: link lost for") for r in summary["verdict_reasons"])
+    assert summary["link_lost_max_s"]["follower_2"] > 1.0
+    assert "DEGRADED" in capsys.readouterr().out
