@@ -415,6 +415,9 @@ class SearchRun:
                                f"(plan item {v.plan_seq} -> {absolute})", v.name, previous=v.current_seq, seq=seq)
                 if seq != v.current_seq or not v.current_history:
                     v.current_history.append((time.perf_counter() - self._t0, seq))
+                    # the DO_CHANGE_SPEED items before the new NAV item just replaced the formation
+                    # keeper's speed command: have it sent again with the next position report
+                    v.last_speed_cmd = 0.0
                 v.current_seq = seq
                 v.plan_seq = absolute
                 if (
