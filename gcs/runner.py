@@ -644,9 +644,12 @@ class SearchRun:
                        items=len(items), retries=res.upload_retries, verified=res.verified)
             return True
         if res.status is VehicleStatus.NO_SPACE and v.max_accepted and len(items) > v.max_accepted:
-            v.capacity_learned = min(v.capacity_learned or len(items), len(items) - 1)
+            # max_accepted <= capacity < len(items): take the middle (bisection over the refusals, so a
+            # few round trips find it; it may stay a little under the real capacity, never over it)
+            v.capacity_learned = min(v.capacity_learned or len(items), (v.max_accepted + len(items)) // 2)
             self._emit("state", f"{v.name}: {len(items)} items refused with NO_SPACE after {v.max_accepted} were "
                        f"accepted: capacity taken as {v.capacity_learned}", v.name, capacity=v.capacity_learned)
+            return False  # not a failure yet: :meth:`_upload` tries again within the capacity learned
         self._count_failure(v, f"{label} failed ({res.summary()})", res.status.value)
         return False
 
@@ -660,8 +663,8 @@ class SearchRun:
     async def _upload(self, v: VehicleRuntime, label: str, fence: list[MissionItemInt] | None = None) -> bool:
         """Put ``v.mission`` on the vehicle within its capacity: appended as it is while it fits, else as a
         re-based window (:meth:`_roll`), else cut to what fits (:func:`gcs.mission_window.fit`; the rest
-        follows when the window can roll); once more after a NO_SPACE taught a smaller capacity."""
-        for _ in range(2):
+        follows when the window can roll); again at once while NO_SPACE refusals teach a smaller capacity."""
+        for _ in range(12):  # again while NO_SPACE refusals teach a smaller capacity
             cap = self.capacity(v)
             learned = v.capacity_learned
             if len(v.mission) <= cap:
@@ -672,6 +675,7 @@ class SearchRun:
                 ok = await self._roll(v, label, cap)
             if ok or v.capacity_learned == learned:
                 return ok
+        self._count_failure(v, f"{label} failed: still refused with NO_SPACE at {len(v.onboard)} items", "NoSpace")
         return False
 
     async def _roll(self, v: VehicleRuntime, label: str, cap: int) -> bool:
