@@ -1,0 +1,261 @@
+"""The real CLI against the stub fleet with its ArduPlane behaviours on (issue 9, "What must be shown").
+
+The same assertions as ``tests/test_arduplane_sitl.py`` (real ArduPlane SITL),
+here in the normal suite against three simulated ArduPlanes with
+``SitlOptions(arduplane=ArduPlaneBehaviour())``: boot ``NO_SPACE``, prearm
+refusals for 20 s, no fix (``lat = lon = 0``) for 9 s, 1 Hz streams until a
+rate is asked, an own boot clock per vehicle, 655-item capacity and
+normalised downloads (item 0 = home).  The fleet starts on the ground, 400 m
+behind the formation's start slots as the SITL homes are, and runs in a
+thread of the test process; ``mts-gcs`` runs as a subprocess as a user runs
+it.  In file order: ``upload --fence`` (3/3 verified), ``download`` (equals
+the plan, items compared with :func:`gcs.mission_compare.compare_items`),
+``fly`` of ``scenarios/arduplane.json`` (>= 20 segments, ``completed``,
+summary.json agreeing with :func:`arduplane_sitl.tlog_figures` from the
+tlogs), then a fresh fleet flies more than 3600 s of search without
+``NO_SPACE``.
+
+Nothing here asserts a duration or a rate: the waits end on conditions and the
+timeouts are hang guards only.  What a slow machine can change (the planner
+falling behind a fast stub, so a vehicle holds at its last loiter) is not
+asserted where it does not change the figure under test.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import math
+import os
+import subprocess
+import sys
+import threading
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from arduplane_sitl import formation_homes, origin_for, run_cli, tlog_figures, to_local
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+from gcs.geodesy import GeoOrigin, LocalFrame  # noqa: E402
+from gcs.mission_build import MissionOptions, fence_from_plan, missions_from_plan  # noqa: E402
+from gcs.mission_compare import compare_items  # noqa: E402
+from gcs.protocol.items import MissionItemInt  # noqa: E402
+from gcs.qgc_plan import read_qgc_plan  # noqa: E402
+from sitl_stub.arduplane import ArduPlaneBehaviour  # noqa: E402
+from sitl_stub.server import SitlFleet, SitlOptions  # noqa: E402
+from sitl_stub.vehicle import AirframeParams, StartState  # noqa: E402
+
+pytestmark = pytest.mark.timeout(900)
+
+REPO = Path(__file__).resolve().parent.parent
+SCENARIO = REPO / "scenarios" / "arduplane.json"
+LONG_SCENARIO = REPO / "scenarios" / "arduplane-long.json"
+NAMES = ("leader", "follower_1", "follower_2")
+BEHIND_M = 400.0  # as test_arduplane_sitl.py: room for the take-off run before the first waypoint
+MAV_MISSION_NO_SPACE = 4
+AUTO = 10
+#: the profile with every ArduPlane number (boot NO_SPACE 2 s, prearm 20 s, fix 9 s, 1 Hz, capacity 655)
+PROFILE = ArduPlaneBehaviour()
+#: stub speed-ups: the fly test like the SITL test's x8 and twice that; the long flight as fast as the
+#: planner keeps up on this machine (a slower one only holds at the loiter, which d) does not assert)
+SPEEDUP = 16.0
+LONG_SPEEDUP = 40.0
+
+
+def mts_gcs(*args: str, timeout_s: float = 600.0) -> subprocess.CompletedProcess[str]:
+    """``python -m gcs.cli ARGS`` as a user would run ``mts-gcs`` (this worktree's code)."""
+    env = dict(os.environ, MAVLINK20="1")
+    return subprocess.run([sys.executable, "-m", "gcs.cli", *args], capture_output=True, text=True,
+                          timeout=timeout_s, cwd=REPO, env=env)
+
+
+def origin_flag(origin: tuple[float, float, float]) -> list[str]:
+    # a separate southern-hemisphere value, as a user types it
+    return ["--origin", f"{origin[0]:.9f},{origin[1]:.9f},{origin[2]:g}"]
+
+
+def arduplane_airframe(scenario: dict[str, Any]) -> AirframeParams:
+    """ArduPlane SITL's 'plane' as the stub flies it (AIRSPEED_MIN/MAX 10/30 EAS ~ x1.07 true, ROLL_LIMIT 65)."""
+    u = scenario["uav"]
+    return AirframeParams(cruise_speed_m_s=u["speed_m_s"], min_speed_m_s=10.0 * 1.07, max_speed_m_s=30.0 * 1.07,
+                          max_bank_deg=65.0, waypoint_radius_m=60.0, loiter_radius_m=80.0,
+                          sensor_radius_m=u["sensor_radius_m"])
+
+
+@dataclass
+class StubFleet:
+    """A :class:`SitlFleet` with the ArduPlane profile, driven by its own event loop in a thread."""
+
+    fleet: SitlFleet
+    loop: asyncio.AbstractEventLoop
+    thread: threading.Thread
+
+    @property
+    def urls(self) -> list[str]:
+        return [f"udp:127.0.0.1:{p}" for p in self.fleet.ports]
+
+    def stop(self) -> None:
+        with contextlib.suppress(Exception):
+            asyncio.run_coroutine_threadsafe(self.fleet.stop(), self.loop).result(10)
+        self.loop.call_soon_threadsafe(self.loop.stop)
+        self.thread.join(10)
+
+
+@contextlib.contextmanager
+def stub_fleet(scenario: dict[str, Any], origin: tuple[float, float, float], speedup: float,
+               seed: int) -> Iterator[StubFleet]:
+    """Three grounded stub ArduPlanes at the SITL tests' homes, the full ArduPlane profile on; always stopped."""
+    homes = formation_homes(scenario, origin, behind_m=BEHIND_M)
+    xy = to_local(np.array([h[0] for h in homes]), np.array([h[1] for h in homes]), origin)
+    heading = math.radians(scenario["start"]["heading_deg"])
+    starts = tuple(StartState(x_m=float(x), y_m=float(y), heading_rad=heading) for x, y in xy)
+    opts = SitlOptions(speedup=speedup, origin=GeoOrigin(*origin), starts=starts, seed=seed,
+                       params=arduplane_airframe(scenario), arduplane=PROFILE)
+    loop = asyncio.new_event_loop()
+    thread = threading.Thread(target=loop.run_forever, name="stub-fleet", daemon=True)
+    thread.start()
+    fleet = SitlFleet(n=3, base_port=0, options=opts)
+    sf = StubFleet(fleet, loop, thread)
+    try:
+        asyncio.run_coroutine_threadsafe(fleet.start(), loop).result(10)
+        yield sf
+    finally:
+        sf.stop()
+
+
+def mission_answers(tlog: Path) -> tuple[int, int, list[int]]:
+    """NO_SPACE answers after the first AUTO heartbeat, largest MISSION_COUNT the GCS sent, modes in flight."""
+    m = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    flying, no_space, largest, modes = False, 0, 0, []
+    try:
+        while True:
+            msg = m.recv_match(type=["HEARTBEAT", "MISSION_ACK", "MISSION_COUNT"])
+            if msg is None:
+                break
+            t = msg.get_type()
+            if t == "HEARTBEAT" and msg.get_srcSystem() < 200 and msg.get_srcComponent() == 1:
+                flying = flying or msg.custom_mode == AUTO
+                if flying and (not modes or modes[-1] != msg.custom_mode):
+                    modes.append(msg.custom_mode)
+            elif t == "MISSION_ACK" and flying and msg.get_srcSystem() < 200 and msg.type == MAV_MISSION_NO_SPACE:
+                no_space += 1
+            elif t == "MISSION_COUNT" and msg.get_srcSystem() >= 200 and getattr(msg, "mission_type", 0) == 0:
+                largest = max(largest, msg.count)
+    finally:
+        m.close()
+    return no_space, largest, modes
+
+
+# --------------------------------------------------------------------------- fixtures
+
+
+@pytest.fixture(scope="module")
+def scenario() -> dict[str, Any]:
+    return dict(json.loads(SCENARIO.read_text()))
+
+
+@pytest.fixture(scope="module")
+def origin(scenario: dict[str, Any]) -> tuple[float, float, float]:
+    return origin_for(scenario)
+
+
+@pytest.fixture(scope="module")
+def fleet(scenario: dict[str, Any], origin: tuple[float, float, float]) -> Iterator[StubFleet]:
+    # started right before the first test: the upload meets the boot NO_SPACE and the fix delay
+    with stub_fleet(scenario, origin, SPEEDUP, seed=9) as f:
+        yield f
+
+
+@pytest.fixture(scope="module")
+def plan_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("plan") / "plan.json"
+    r = mts_gcs("plan", str(SCENARIO), "--seed", "1", "--out", str(out), "--quiet")
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def _expected(plan_path: Path, origin: tuple[float, float, float]) -> dict[str, list[MissionItemInt]]:
+    plan = json.loads(plan_path.read_text())
+    return dict(missions_from_plan(plan, LocalFrame(GeoOrigin(*origin)), MissionOptions()))
+
+
+# --------------------------------------------------------------------------- a. b. upload, download
+
+
+def test_upload_with_fence_exits_0_with_all_three_stub_arduplanes_verified(
+    fleet: StubFleet, plan_path: Path, origin: tuple[float, float, float], tmp_path: Path
+) -> None:
+    assert all(e.arduplane is not None for e in fleet.fleet.endpoints)
+    r = mts_gcs("upload", str(plan_path), "--vehicles", ",".join(fleet.urls), *origin_flag(origin), "--fence",
+                "--quiet", "--tlog-dir", str(tmp_path / "tlogs"))
+    assert "3/3 vehicles verified" in r.stdout, r.stdout + r.stderr
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_download_from_each_stub_arduplane_equals_the_planned_mission(
+    fleet: StubFleet, plan_path: Path, origin: tuple[float, float, float], tmp_path: Path
+) -> None:
+    expected = _expected(plan_path, origin)
+    for i, name in enumerate(NAMES):
+        out = tmp_path / f"{name}.plan"
+        r = mts_gcs("download", "--vehicle", fleet.urls[i], "--out", str(out), "--fence")
+        assert r.returncode == 0, r.stdout + r.stderr
+        got = read_qgc_plan(out)
+        want = expected[name]
+        n_got = len(got.mission_items)
+        assert n_got == len(want), f"{name}: {n_got} items on the vehicle, {len(want)} planned"
+        # item 0 is the vehicle's home (the stub's, as ArduPlane's): command, seq and type compared only
+        diffs = compare_items(want, list(got.mission_items), compare_home=False)
+        assert diffs == (), f"{name}: " + "; ".join(map(str, diffs[:5]))
+        assert got.mission_items[1:] != tuple(want[1:])  # the stub gave back its stored form, not our bytes
+        fence = fence_from_plan(json.loads(plan_path.read_text()), LocalFrame(GeoOrigin(*origin)))
+        diffs = compare_items(fence, list(got.fence_items))
+        assert diffs == (), f"{name} fence: " + "; ".join(map(str, diffs[:5]))
+
+
+# --------------------------------------------------------------------------- c. fly, summary vs the tlogs
+
+
+def test_fly_arduplane_scenario_on_the_stub_completes_20_segments_and_summary_agrees_with_the_tlogs(
+    fleet: StubFleet, scenario: dict[str, Any], origin: tuple[float, float, float], tmp_path: Path
+) -> None:
+    run_dir = tmp_path / "run"
+    # the guard (SIGINT, run directory still written) only catches a hang
+    r = run_cli(["fly", str(SCENARIO), "--vehicles", ",".join(fleet.urls), *origin_flag(origin),
+                 "--run-dir", str(run_dir)], timeout_s=600)
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert not r.timed_out, f"no end after 600 s wall ({summary['flight_time_s']:.0f} s of flight): {r.tail}"
+    n = scenario["stop"]["segments"]
+    assert summary["end_reason"] == f"{n} segments flown", r.tail
+    assert summary["segments"] >= 20
+    assert summary.get("verdict", "completed") == "completed", summary.get("verdict_reasons")
+    assert r.returncode == 0, r.tail
+    assert all(v == 0 for v in summary["obstacle_or_geofence_incursions"].values())
+    # the stub's behaviours were met: 1 Hz until asked (rates requested), own boot clocks
+    for name in NAMES:
+        assert summary["telemetry"][name]["positions_accepted"] > 20, name
+    offsets = [e.arduplane.boot_offset_s for e in fleet.fleet.endpoints if e.arduplane is not None]
+    assert len(set(offsets)) == 3, offsets
+
+    d_lf = scenario.get("formation", {}).get("distance_m", 2 * scenario["uav"]["sensor_radius_m"])
+    area = (scenario["area"]["width_m"], scenario["area"]["height_m"])
+    ind = tlog_figures(run_dir, origin, area, d_lf)
+    for name in NAMES:
+        s_m, t_m = summary["flown_distance_m"][name], ind["flown_distance_m"][name]
+        assert t_m > 5000.0, f"{name} flew only {t_m:.0f} m by its tlog"
+        assert math.isclose(s_m, t_m, rel_tol=0.02), f"{name} flown: summary {s_m:.0f} m, tlog {t_m:.0f} m"
+        assert ind["incursions"][name] == 0, name
+    form = summary["formation_from_telemetry"]
+    sep_s, sep_t = form["min_follower_separation_m"], ind["min_follower_separation_m"]
+    assert math.isclose(sep_s, sep_t, rel_tol=0.02), f"min separation: summary {sep_s:.1f} m, tlog {sep_t:.1f} m"
+    # error figures are small numbers: they agree within 2 % of d_LF
+    for stat in ("mean", "p95"):
+        e_s, e_t = form["distance_error_m"][stat], ind["formation_distance_error_m"][stat]
+        assert abs(e_s - e_t) <= 0.02 * d_lf, f"distance error {stat}: summary {e_s:.1f} m, tlog {e_t:.1f} m"
