@@ -61,12 +61,14 @@ NAMES = ("leader", "follower_1", "follower_2")
 BEHIND_M = 400.0  # as test_arduplane_sitl.py: room for the take-off run before the first waypoint
 MAV_MISSION_NO_SPACE = 4
 AUTO = 10
+RTL = 11
 #: the profile with every ArduPlane number (boot NO_SPACE 2 s, prearm 20 s, fix 9 s, 1 Hz, capacity 655)
 PROFILE = ArduPlaneBehaviour()
 #: stub speed-ups: the fly test like the SITL test's x8 and twice that; the long flight as fast as the
 #: planner keeps up on this machine (a slower one only holds at the loiter, which d) does not assert)
 SPEEDUP = 16.0
 LONG_SPEEDUP = 40.0
+LONG_ITERATIONS = 15
 
 
 def mts_gcs(*args: str, timeout_s: float = 600.0) -> subprocess.CompletedProcess[str]:
@@ -259,3 +261,56 @@ def test_fly_arduplane_scenario_on_the_stub_completes_20_segments_and_summary_ag
     for stat in ("mean", "p95"):
         e_s, e_t = form["distance_error_m"][stat], ind["formation_distance_error_m"][stat]
         assert abs(e_s - e_t) <= 0.02 * d_lf, f"distance error {stat}: summary {e_s:.1f} m, tlog {e_t:.1f} m"
+
+
+# --------------------------------------------------------------------------- d. >= 3600 s without NO_SPACE
+
+
+def long_variant(tmp_path: Path) -> Path:
+    """``arduplane-long.json`` with segments ~1.7 times as long (7-10 Rmin) and a cheaper ACO_R.
+
+    Fewer segments, plans and uploads per second of flight, so the GCS keeps
+    ahead of a fast stub; the airframe, area, prior and time cap are unchanged.
+    """
+    sc = json.loads(LONG_SCENARIO.read_text())
+    sc["name"] = "arduplane-long-stub"
+    sc["acor"]["iterations"] = LONG_ITERATIONS
+    sc.setdefault("planning", {}).update(waypoint_distance_min_rmin=7.0, waypoint_distance_max_rmin=10.0)
+    out = tmp_path / "arduplane-long-stub.json"
+    out.write_text(json.dumps(sc))
+    return out
+
+
+def test_fly_more_than_3600_s_of_search_on_the_stub_arduplanes_without_no_space(tmp_path: Path) -> None:
+    """As ``test_arduplane_long.py``, minus what depends on the machine's speed.
+
+    At speed-up 40 the GCS must plan and upload a segment (missions of up to ~550
+    items) every ~0.5 s of wall time; on a loaded machine it falls behind and the
+    vehicles hold at their last loiter (the run then truthfully ends ``degraded``).
+    That changes neither the vehicle time flown (the time cap is in vehicle time)
+    nor what the capacity assertions check, so the verdict is not asserted here:
+    ``test_arduplane_long.py`` asserts it on real ArduPlane at speed-up 16.
+    """
+    path = long_variant(tmp_path)
+    scenario = json.loads(path.read_text())
+    origin = origin_for(scenario)
+    run_dir = tmp_path / "run"
+    capacity = PROFILE.mission_capacity
+    with stub_fleet(scenario, origin, LONG_SPEEDUP, seed=3) as f:
+        # the window bounded by the stub's capacity, as a user who knows the autopilot's 655 would
+        r = run_cli(["fly", str(path), "--vehicles", ",".join(f.urls), *origin_flag(origin),
+                     "--max-mission-items", str(capacity), "--run-dir", str(run_dir)],
+                    timeout_s=900)  # hang guard only
+    summary = json.loads((run_dir / "summary.json").read_text())
+    tail = r.tail
+    assert not r.timed_out, f"no end after 900 s wall ({summary['flight_time_s']:.0f} s of flight): {tail}"
+    assert summary["flight_time_s"] >= 3600.0, tail
+    assert summary["end_reason"].startswith("time cap reached"), tail
+    for name in NAMES:
+        no_space, largest, modes = mission_answers(run_dir / "tlogs" / f"{name}.tlog")
+        assert no_space == 0, f"{name}: {no_space} NO_SPACE answers in flight (largest upload {largest} items)"
+        assert 0 < largest <= capacity, f"{name}: an upload of {largest} items (the stub holds {capacity})"
+        assert summary["mission_items_max"][name] <= capacity, name
+        assert modes[:1] == [AUTO] and RTL not in modes, f"{name}: modes in flight {modes}"
+    # without the window the followers' missions would have outgrown the capacity
+    assert sum(summary["mission_window_rolls"].values()) >= 1, summary["mission_window_rolls"]
