@@ -150,13 +150,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
         from web.cli import serve_demo
 
         return serve_demo(scenario, run_dir, args.speedup, args.optimizer, args.seed, loss=args.loss,
-                          cut_vehicle=args.cut_vehicle, cut_at_s=args.cut_at_s, cut_duration_s=args.cut_duration_s)
+                          cut_vehicle=args.cut_vehicle, cut_at_s=args.cut_at_s, cut_duration_s=args.cut_duration_s,
+                          stub_profile=args.stub_profile)
     printer = ProgressPrinter()
     opts = RunOptions(optimizer=args.optimizer, seed=args.seed, max_mission_items=args.max_mission_items,
                       upload_failure_limit=args.upload_failure_limit, link_loss_limit_s=args.link_loss_limit_s)
     dopts = DemoOptions(speedup=args.speedup, loss=args.loss, seed=args.seed, cut_vehicle=args.cut_vehicle,
-                        cut_at_wall_s=args.cut_at_s, cut_duration_s=args.cut_duration_s)
-    print(f"mts-gcs demo: {scenario.name}, 3 simulated ArduPlanes at speed-up {args.speedup:g}, run dir {run_dir}",
+                        cut_at_wall_s=args.cut_at_s, cut_duration_s=args.cut_duration_s,
+                        stub_profile=args.stub_profile)
+    print(f"mts-gcs demo: {scenario.name}, 3 simulated ArduPlanes ({args.stub_profile} profile) at speed-up "
+          f"{args.speedup:g}, run dir {run_dir}",
           file=sys.stderr)
     try:
         return _run_search(lambda: demo(scenario, run_dir, opts, dopts, on_event=printer,
@@ -237,6 +240,10 @@ def build_parser() -> argparse.ArgumentParser:
     dm.add_argument("--cut-vehicle", type=int, choices=[0, 1, 2], help="cut this vehicle's link once")
     dm.add_argument("--cut-at-s", type=argtypes.positive_float, default=3.0, help="wall seconds before the cut")
     dm.add_argument("--cut-duration-s", type=argtypes.positive_float, default=5.0)
+    dm.add_argument("--stub-profile", choices=["arduplane", "kind"], default="arduplane",
+                    help="what the simulated autopilots behave like: ArduPlane (normalised downloads, home as "
+                         "item 0, 655-item capacity, 1 Hz until asked, own boot clocks; booted long ago) or the "
+                         "kind stub (default arduplane)")  # fmt: skip
     _add_run_limits(dm)
     dm.set_defaults(func=cmd_demo)
 

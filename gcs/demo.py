@@ -10,6 +10,13 @@ exist (``mts-gcs sitl`` or a real autopilot).
 The simulated followers get the scenario's follower speed range and a 55 deg
 bank limit: with Eq. 16 the outer follower flies up to 1.6 V in turns, which
 needs more bank than the leader's 33 deg (see README).
+
+The simulated fleet behaves like ArduPlane by default (``--stub-profile
+arduplane``, :data:`DEMO_ARDUPLANE`): normalised downloads with the home as
+item 0, the 655-item capacity, 1 Hz streams until the GCS asks for rates and
+an own boot clock per vehicle.  Its boot-stage delays (no fix for 9 s, prearm
+refusals, boot ``NO_SPACE``) are off: an aircraft airborne at the scenario's
+start has long since booted.  ``--stub-profile kind`` keeps the kind stub.
 """
 
 from __future__ import annotations
@@ -31,10 +38,30 @@ from gcs.runner import RunEvent, RunOptions, RunRecord, SearchRun
 from planner.problem import MissionContext
 from planner.scenario import Scenario
 from planner.search import VEHICLES, initial_fleet_state
+from sitl_stub.arduplane import ArduPlaneBehaviour
 from sitl_stub.server import SitlFleet, SitlOptions
 from sitl_stub.vehicle import AirframeParams, StartState
 
 DEFAULT_ORIGIN = GeoOrigin(-35.363262, 149.165237, 584.0)
+
+#: ArduPlane's behaviours for a fleet already airborne at the scenario start: booted long ago, so the
+#: boot stages (fix delay, prearm refusals, boot NO_SPACE) are over; everything else is ArduPlane's
+DEMO_ARDUPLANE = ArduPlaneBehaviour(fix_delay_s=0.0, arm_ready_s=0.0, boot_no_space_s=0.0)
+#: ``--stub-profile`` values: what the simulated autopilots behave like
+STUB_PROFILES = ("arduplane", "kind")
+
+
+def stub_behaviour(profile: str) -> ArduPlaneBehaviour | None:
+    """``SitlOptions.arduplane`` of a ``--stub-profile`` name (``None``: the kind stub).
+
+    Examples
+    --------
+    >>> stub_behaviour("arduplane") == DEMO_ARDUPLANE, stub_behaviour("kind")
+    (True, None)
+    """
+    if profile not in STUB_PROFILES:
+        raise ValueError(f"stub_profile: expected one of {', '.join(STUB_PROFILES)}, got {profile!r}")
+    return DEMO_ARDUPLANE if profile == "arduplane" else None
 
 
 @dataclass(frozen=True)
@@ -48,6 +75,10 @@ class DemoOptions:
     cut_duration_s: float = 5.0
     rate_hz: float | None = None
     lookahead_wall_s: float = 8.0  # at least this many wall seconds of flight uploaded ahead (sim_run_options)
+    stub_profile: str = "arduplane"  # what the simulated autopilots behave like (STUB_PROFILES)
+
+    def __post_init__(self) -> None:
+        stub_behaviour(self.stub_profile)  # refuses an unknown name
 
 
 class ProgressPrinter:
@@ -194,6 +225,7 @@ async def demo(
         params=airframe_for(scenario),
         slow_until_auto=True,
         transfer=SIM_AUTOPILOT_TRANSFER,
+        arduplane=stub_behaviour(demo_options.stub_profile),
     )
     options = sim_run_options(options, demo_options.speedup, demo_options.lookahead_wall_s)
     async with SitlFleet(3, base_port=0, options=sopt) as fleet:

@@ -121,7 +121,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
 def serve_demo(scenario: Any, run_dir: Path, speedup: float, optimizer: str, seed: int, loss: float = 0.0,
                host: str = "127.0.0.1", port: int = 8000, cut_vehicle: int | None = None, cut_at_s: float = 3.0,
-               cut_duration_s: float = 5.0) -> int:
+               cut_duration_s: float = 5.0, stub_profile: str = "arduplane") -> int:
     """``mts-gcs demo`` with the panel: serve it, start the run, print the URL and the result.
 
     The panel stays up after the run until Ctrl-C when standard input is a terminal; otherwise the
@@ -137,7 +137,7 @@ def serve_demo(scenario: Any, run_dir: Path, speedup: float, optimizer: str, see
         raise _cli_error(f"--optimizer: the closed-loop run with the panel takes {' or '.join(RUN_OPTIMIZERS)}, "
                          f"got {optimizer!r}")
     cut = LinkCut(cut_vehicle, cut_at_s, cut_duration_s) if cut_vehicle is not None else None  # flags checked
-    fleet = SitlFleetProvider(speedup=speedup, seed=seed, loss=loss, cut=cut)
+    fleet = SitlFleetProvider(speedup=speedup, seed=seed, loss=loss, cut=cut, stub_profile=stub_profile)
     settings = Settings(host=host, port=port, runs_dir=run_dir.parent)
     try:
         sock = _bind(host, port)

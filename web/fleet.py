@@ -28,6 +28,7 @@ from gcs.demo import (
     cut_link_after_auto,
     fleet_starts,
     sim_run_options,
+    stub_behaviour,
 )
 from gcs.geodesy import GeoOrigin
 from gcs.link import LinkUrl
@@ -117,12 +118,16 @@ class SitlFleetProvider:
         Position report rate; default ``max(10, 1.2 * speedup)`` as ``mts-gcs demo``.
     cut : LinkCut, optional
         Cut one vehicle's link once, in the first run that flies (``mts-gcs demo --cut-vehicle``).
+    stub_profile : str
+        What the simulated autopilots behave like (``gcs.demo.STUB_PROFILES``): ``"kind"`` (default,
+        ``mts-gcs serve --sitl``) or ``"arduplane"`` (``mts-gcs demo``'s default, :data:`gcs.demo.DEMO_ARDUPLANE`).
     """
 
     kind = "sitl"
 
     def __init__(self, speedup: float = 20.0, seed: int = 1, loss: float = 0.0, latency_ms: float = 0.0,
-                 rate_hz: float | None = None, cut: LinkCut | None = None) -> None:
+                 rate_hz: float | None = None, cut: LinkCut | None = None, stub_profile: str = "kind") -> None:
+        stub_behaviour(stub_profile)  # refuses an unknown name
         if not speedup > 0:
             raise ValueError(f"speedup: expected a positive number, got {speedup!r}")
         if not 0.0 <= loss < 1.0:
@@ -133,6 +138,7 @@ class SitlFleetProvider:
         self.latency_ms = latency_ms
         self.rate_hz = rate_hz
         self.cut = cut
+        self.stub_profile = stub_profile
         self.cut_done = False
         self.origin = DEFAULT_ORIGIN
         self.fleet: SitlFleet | None = None
@@ -159,6 +165,7 @@ class SitlFleetProvider:
             starts=fleet_starts(scenario, 120.0),
             params=airframe_for(scenario),
             transfer=SIM_AUTOPILOT_TRANSFER,
+            arduplane=stub_behaviour(self.stub_profile),
         )
         fleet = SitlFleet(N_VEHICLES, base_port=0, options=opts)
         await fleet.start()
@@ -178,7 +185,7 @@ class SitlFleetProvider:
     def describe(self) -> dict[str, Any]:
         cut = self.cut
         return {"kind": self.kind, "vehicles": N_VEHICLES, "speedup": self.speedup, "loss": self.loss,
-                "scenario": self.scenario_name,
+                "scenario": self.scenario_name, "stub_profile": self.stub_profile,
                 "link_cut": None if cut is None else {"vehicle": VEHICLES[cut.vehicle], "at_wall_s": cut.at_wall_s,
                                                       "duration_s": cut.duration_s, "done": self.cut_done}}
 
