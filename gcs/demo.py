@@ -247,7 +247,11 @@ def format_result(summary: dict[str, Any]) -> str:
         found = ("DEGRADED (" + "; ".join(summary.get("verdict_reasons", [])) + f"; {summary['end_reason']}"
                  + (f"; found by {det['vehicle']}" if summary["found"] and det else "") + ")")
     elif summary["found"] and det:
-        found = f"FOUND by {det['vehicle']} at t={det['t_s']:.0f} s"
+        # search_time_s: since AUTO, on the GCS's time base; t_s is the detecting vehicle's own boot clock
+        # (ArduPlane's, or the stub's ArduPlane profile's, starts whenever that vehicle booted)
+        after = det.get("search_time_s")
+        found = (f"FOUND by {det['vehicle']} after {after:.0f} s of search" if after is not None
+                 else f"FOUND by {det['vehicle']} at t={det['t_s']:.0f} s (its boot clock)")
     elif summary["end_reason"].endswith("segments flown"):
         found = f"completed ({summary['end_reason']}; no hidden target)"
     else:

@@ -314,3 +314,58 @@ def test_fly_more_than_3600_s_of_search_on_the_stub_arduplanes_without_no_space(
         assert modes[:1] == [AUTO] and RTL not in modes, f"{name}: modes in flight {modes}"
     # without the window the followers' missions would have outgrown the capacity
     assert sum(summary["mission_window_rolls"].values()) >= 1, summary["mission_window_rolls"]
+
+
+# --------------------------------------------------------------------------- mts-gcs demo's stub profile
+
+
+def test_demo_flies_the_arduplane_profile_by_default_with_its_boot_stages_over(monkeypatch) -> None:
+    import gcs.demo
+    from gcs.cli import build_parser
+    from gcs.demo import DEMO_ARDUPLANE, DemoOptions, stub_behaviour
+    from gcs.runner import RunOptions
+    from gcs.scenario_io import load_scenario
+    from web.fleet import SitlFleetProvider
+
+    seen: list[SitlOptions] = []
+
+    class Refuse(Exception):
+        pass
+
+    class Fleet(SitlFleet):
+        async def __aenter__(self) -> SitlFleet:
+            seen.append(self.options)
+            raise Refuse  # what demo() would start is all this test needs
+
+    monkeypatch.setattr(gcs.demo, "SitlFleet", Fleet)
+    sc = load_scenario(REPO / "scenarios" / "scenario-2.json")
+    for dopts in (DemoOptions(), DemoOptions(stub_profile="kind")):
+        with pytest.raises(Refuse):
+            asyncio.run(gcs.demo.demo(sc, Path("unused"), RunOptions(), dopts))
+    assert seen[0].arduplane == DEMO_ARDUPLANE and seen[1].arduplane is None
+    # airborne at the scenario start: booted long ago, the rest is ArduPlane's
+    ap = DEMO_ARDUPLANE
+    assert (ap.fix_delay_s, ap.arm_ready_s, ap.boot_no_space_s) == (0.0, 0.0, 0.0)
+    assert ap.normalise_download and ap.mission_capacity == 655 and ap.default_interval_s == 1.0
+    assert ap.boot_offsets_s is None and ap.boot_offset_max_s > 0  # own boot clock per vehicle
+    # the command line: arduplane unless asked, an unknown profile refused by argparse
+    parser = build_parser()
+    assert parser.parse_args(["demo", "--headless"]).stub_profile == "arduplane"
+    assert parser.parse_args(["demo", "--stub-profile", "kind"]).stub_profile == "kind"
+    with pytest.raises(SystemExit):
+        parser.parse_args(["demo", "--stub-profile", "px4"])
+    with pytest.raises(ValueError, match="stub_profile"):
+        stub_behaviour("px4")
+    # the panel's simulated fleet takes the same profile (mts-gcs demo without --headless)
+    provider = SitlFleetProvider(stub_profile="arduplane")
+
+    async def start() -> list[Any]:
+        await provider.prepare(sc, fresh=True)
+        try:
+            assert provider.fleet is not None
+            return [e.arduplane for e in provider.fleet.endpoints]
+        finally:
+            await provider.close()
+
+    assert all(a is not None for a in asyncio.run(start()))
+    assert provider.describe()["stub_profile"] == "arduplane"
