@@ -64,10 +64,11 @@ AUTO = 10
 RTL = 11
 #: the profile with every ArduPlane number (boot NO_SPACE 2 s, prearm 20 s, fix 9 s, 1 Hz, capacity 655)
 PROFILE = ArduPlaneBehaviour()
-#: stub speed-ups: the fly test like the SITL test's x8 and twice that; the long flight as fast as the
-#: planner keeps up on this machine (a slower one only holds at the loiter, which d) does not assert)
+#: stub speed-ups: the fly test at twice the SITL test's x8 (its 300 s look-ahead covers 20 of its 24
+#: segments, so it never waits on the planner); the long flight fast enough to fit the file in ~3 min
+#: wall (a loaded machine then falls behind and the vehicles hold at a loiter, which d) does not assert)
 SPEEDUP = 16.0
-LONG_SPEEDUP = 40.0
+LONG_SPEEDUP = 50.0
 LONG_ITERATIONS = 15
 
 
@@ -112,14 +113,19 @@ class StubFleet:
 
 @contextlib.contextmanager
 def stub_fleet(scenario: dict[str, Any], origin: tuple[float, float, float], speedup: float,
-               seed: int) -> Iterator[StubFleet]:
-    """Three grounded stub ArduPlanes at the SITL tests' homes, the full ArduPlane profile on; always stopped."""
+               seed: int, slow_until_auto: bool = False) -> Iterator[StubFleet]:
+    """Three grounded stub ArduPlanes at the SITL tests' homes, the full ArduPlane profile on; always stopped.
+
+    ``slow_until_auto``: simulated time at real time until every vehicle is in AUTO, so a GCS
+    started right after the fleet meets the boot stages (9 s without a fix, 20 s of prearm
+    refusals) as it meets them on ArduPlane SITL, which boots when its client connects.
+    """
     homes = formation_homes(scenario, origin, behind_m=BEHIND_M)
     xy = to_local(np.array([h[0] for h in homes]), np.array([h[1] for h in homes]), origin)
     heading = math.radians(scenario["start"]["heading_deg"])
     starts = tuple(StartState(x_m=float(x), y_m=float(y), heading_rad=heading) for x, y in xy)
     opts = SitlOptions(speedup=speedup, origin=GeoOrigin(*origin), starts=starts, seed=seed,
-                       params=arduplane_airframe(scenario), arduplane=PROFILE)
+                       params=arduplane_airframe(scenario), arduplane=PROFILE, slow_until_auto=slow_until_auto)
     loop = asyncio.new_event_loop()
     thread = threading.Thread(target=loop.run_forever, name="stub-fleet", daemon=True)
     thread.start()
@@ -155,6 +161,21 @@ def mission_answers(tlog: Path) -> tuple[int, int, list[int]]:
     return no_space, largest, modes
 
 
+def boot_stages_seen(tlog: Path) -> tuple[int, int]:
+    """Positions at lat = lon = 0 (before the fix) and refused arm commands (``COMMAND_ACK`` FAILED) in a tlog."""
+    m = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    zeros = refusals = 0
+    try:
+        while (msg := m.recv_match(type=["GLOBAL_POSITION_INT", "COMMAND_ACK"])) is not None:
+            if msg.get_type() == "GLOBAL_POSITION_INT":
+                zeros += msg.lat == 0 and msg.lon == 0
+            elif msg.command == 400 and msg.result == 4:  # COMPONENT_ARM_DISARM, MAV_RESULT_FAILED
+                refusals += 1
+    finally:
+        m.close()
+    return zeros, refusals
+
+
 # --------------------------------------------------------------------------- fixtures
 
 
@@ -170,7 +191,7 @@ def origin(scenario: dict[str, Any]) -> tuple[float, float, float]:
 
 @pytest.fixture(scope="module")
 def fleet(scenario: dict[str, Any], origin: tuple[float, float, float]) -> Iterator[StubFleet]:
-    # started right before the first test: the upload meets the boot NO_SPACE and the fix delay
+    # on the ground with every boot stage on; the plan takes longer than they last (as wait_ready on SITL)
     with stub_fleet(scenario, origin, SPEEDUP, seed=9) as f:
         yield f
 
@@ -257,6 +278,11 @@ def test_fly_arduplane_scenario_on_the_stub_completes_20_segments_and_summary_ag
     form = summary["formation_from_telemetry"]
     sep_s, sep_t = form["min_follower_separation_m"], ind["min_follower_separation_m"]
     assert math.isclose(sep_s, sep_t, rel_tol=0.02), f"min separation: summary {sep_s:.1f} m, tlog {sep_t:.1f} m"
+    print(f"\nstub fly: {summary['segments']} segments, {summary['flight_time_s']:.0f} s flight, "
+          f"{summary['wall_time_s']:.1f} s wall; flown summary/tlog "
+          + ", ".join(f"{n} {summary['flown_distance_m'][n]:.0f}/{ind['flown_distance_m'][n]:.0f} m" for n in NAMES)
+          + f"; min separation {sep_s:.1f}/{sep_t:.1f} m; distance error p95 "
+          f"{form['distance_error_m']['p95']:.1f}/{ind['formation_distance_error_m']['p95']:.1f} m")
     # error figures are small numbers: they agree within 2 % of d_LF
     for stat in ("mean", "p95"):
         e_s, e_t = form["distance_error_m"][stat], ind["formation_distance_error_m"][stat]
@@ -284,7 +310,7 @@ def long_variant(tmp_path: Path) -> Path:
 def test_fly_more_than_3600_s_of_search_on_the_stub_arduplanes_without_no_space(tmp_path: Path) -> None:
     """As ``test_arduplane_long.py``, minus what depends on the machine's speed.
 
-    At speed-up 40 the GCS must plan and upload a segment (missions of up to ~550
+    At speed-up 50 the GCS must plan and upload a segment (missions of up to ~550
     items) every ~0.5 s of wall time; on a loaded machine it falls behind and the
     vehicles hold at their last loiter (the run then truthfully ends ``degraded``).
     That changes neither the vehicle time flown (the time cap is in vehicle time)
@@ -296,7 +322,7 @@ def test_fly_more_than_3600_s_of_search_on_the_stub_arduplanes_without_no_space(
     origin = origin_for(scenario)
     run_dir = tmp_path / "run"
     capacity = PROFILE.mission_capacity
-    with stub_fleet(scenario, origin, LONG_SPEEDUP, seed=3) as f:
+    with stub_fleet(scenario, origin, LONG_SPEEDUP, seed=3, slow_until_auto=True) as f:
         # the window bounded by the stub's capacity, as a user who knows the autopilot's 655 would
         r = run_cli(["fly", str(path), "--vehicles", ",".join(f.urls), *origin_flag(origin),
                      "--max-mission-items", str(capacity), "--run-dir", str(run_dir)],
@@ -314,6 +340,11 @@ def test_fly_more_than_3600_s_of_search_on_the_stub_arduplanes_without_no_space(
         assert modes[:1] == [AUTO] and RTL not in modes, f"{name}: modes in flight {modes}"
     # without the window the followers' missions would have outgrown the capacity
     assert sum(summary["mission_window_rolls"].values()) >= 1, summary["mission_window_rolls"]
+    print(f"\nstub long: {summary['segments']} segments, {summary['flight_time_s']:.0f} s flight, "
+          f"{summary['wall_time_s']:.1f} s wall, verdict {summary.get('verdict')}, items max "
+          f"{summary['mission_items_max']}, rolls {summary['mission_window_rolls']}, "
+          f"held {summary['loitered_before_end']}; boot stages seen (zero positions, arm refusals) "
+          f"{[boot_stages_seen(run_dir / 'tlogs' / f'{n}.tlog') for n in NAMES]}")
 
 
 # --------------------------------------------------------------------------- mts-gcs demo's stub profile
