@@ -33,7 +33,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from planner.lawnmower import plan_lawnmower
-    from planner.search import plan_mission
+    from planner.search import NoFeasibleStart, plan_mission
 
     scenario = load_scenario(args.scenario)
     out = Path(args.out)
@@ -61,7 +61,11 @@ def cmd_plan(args: argparse.Namespace) -> int:
         plan = plan_lawnmower(scenario, rng, seed=args.seed)
         bar.update(len(plan.segments))
     else:
-        plan = plan_mission(scenario, args.optimizer, rng, seed=args.seed, on_segment=on_segment)
+        try:
+            plan = plan_mission(scenario, args.optimizer, rng, seed=args.seed, on_segment=on_segment)
+        except NoFeasibleStart as exc:
+            bar.close()
+            raise CliError(str(exc)) from None
     bar.close()
     wall = time.perf_counter() - t0
     write_plan(plan, out)

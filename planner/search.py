@@ -53,6 +53,15 @@ MAX_ALTERNATIVES = 8  # other feasible candidates of a segment considered by a b
 MAX_REPLANS = 3  # next-segment optimisations a backtrack may spend
 
 
+class NoFeasibleStart(ValueError):
+    """The start admits no feasible first segment (optimiser, relaxed re-plan and fan all failed).
+
+    A ``ValueError`` because it is a property of the scenario (e.g. a start at
+    the area's edge heading out, or a corridor too narrow for the initial
+    formation): the caller reports it as bad input, there is no plan to write.
+    """
+
+
 @dataclass(frozen=True)
 class Detection:
     t_s: float
@@ -175,6 +184,8 @@ def plan_mission(
                 if detection is not None:
                     break
         if opt is None:
+            if not segments:
+                raise NoFeasibleStart(_no_start_message(scenario))
             stop_reason = f"no feasible segment from t={state.t_s:.0f} s"
             break
         step = _make_step(ctx, state, belief, opt, opt.best, index, target, stop.time_cap_s)
@@ -198,6 +209,18 @@ def plan_mission(
         else:
             stop_reason = "time cap reached"
     return assemble_plan(scenario, optimizer, seed, ctx, belief0, belief, segments, detection, stop_reason)
+
+
+def _no_start_message(scenario: Scenario) -> str:
+    """One line naming why no plan exists (what :class:`NoFeasibleStart` carries)."""
+    st, a = scenario.start, scenario.area
+    edge = min(st.x_m, a.width_m - st.x_m, st.y_m, a.height_m - st.y_m)
+    return (
+        f"start: no feasible first segment from ({st.x_m:g}, {st.y_m:g}) m heading {st.heading_deg:g} deg "
+        f"at azimuth {scenario.formation.initial_azimuth_deg:g} deg ({edge:.0f} m from the area's edge): "
+        "every candidate, the relaxed re-plan and the fan leave the area, hit an obstacle or break the "
+        "formation; move the start inwards or turn its heading"
+    )
 
 
 @dataclass(frozen=True)
