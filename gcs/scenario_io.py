@@ -23,7 +23,7 @@ class ScenarioError(ValueError):
 def _format_validation_error(err: ValidationError) -> str:
     lines = []
     for e in err.errors():
-        tags = ("gaussian_mixture", "grid")
+        tags = ("gaussian_mixture", "grid", "distance_rings", "sum")
         loc = ".".join(str(p) for p in e["loc"] if not (isinstance(p, str) and p in tags))
         msg = e["msg"].removeprefix("Value error, ")
         inp = e.get("input")

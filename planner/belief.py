@@ -32,7 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from planner.scenario import GaussianMixturePrior, GridPrior, Scenario
+from planner.priors import any_prior_cells, gaussian_mixture_cells
+from planner.scenario import GaussianMixturePrior, Scenario
 
 FloatArray = NDArray[np.float64]
 
@@ -50,27 +51,13 @@ def gaussian_mixture_prior(prior: GaussianMixturePrior, nx: int, ny: int) -> Flo
     >>> int(np.argmax(p[0])), round(float(p.sum()), 12)
     (1, 1.0)
     """
-    i = np.arange(1, nx + 1, dtype=np.float64)[None, :]
-    j = np.arange(1, ny + 1, dtype=np.float64)[:, None]
-    total = np.zeros((ny, nx))
-    for comp in prior.components:
-        total += comp.d * np.exp(-((i - comp.a) ** 2 + (j - comp.b) ** 2) / comp.c)
-    s = float(total.sum())
-    if not s > 0 or not math.isfinite(s):
-        raise ValueError("prior.components: the Gaussian mixture has no mass on the grid")
-    return np.asarray(total / s, dtype=np.float64)
+    return gaussian_mixture_cells(prior, nx, ny)
 
 
 def prior_cells(scenario: Scenario) -> FloatArray:
-    """The scenario's prior as an ``(ny, nx)`` array that sums to 1 (Eq. 1)."""
+    """The scenario's prior as an ``(ny, nx)`` array that sums to 1 (Eq. 1); see :mod:`planner.priors`."""
     a = scenario.area
-    if isinstance(scenario.prior, GaussianMixturePrior):
-        return gaussian_mixture_prior(scenario.prior, a.nx, a.ny)
-    assert isinstance(scenario.prior, GridPrior)
-    if scenario.prior.values is None:
-        raise ValueError("prior.path: the grid file must be loaded (values) before planning")
-    cells = np.asarray(scenario.prior.values, dtype=np.float64)
-    return np.asarray(cells / cells.sum(), dtype=np.float64)
+    return any_prior_cells(scenario.prior, a.width_m, a.height_m, a.nx, a.ny)
 
 
 def default_subsamples(cell_size_m: float, sensor_radius_m: float) -> int:

@@ -81,7 +81,97 @@ class GridPrior(_Model):
         return self
 
 
-Prior = Annotated[GaussianMixturePrior | GridPrior, Field(discriminator="kind")]
+class RingRadii(_Model):
+    """ISRID distance rings: 25/50/75/95 % of finds lie within these distances of the IPP."""
+
+    r25_m: Annotated[float, Field(gt=0)]
+    r50_m: Annotated[float, Field(gt=0)]
+    r75_m: Annotated[float, Field(gt=0)]
+    r95_m: Annotated[float, Field(gt=0)]
+
+    @model_validator(mode="after")
+    def _increasing(self) -> RingRadii:
+        r = (self.r25_m, self.r50_m, self.r75_m, self.r95_m)
+        if not all(a < b for a, b in zip(r, r[1:], strict=False)):
+            got = ", ".join(f"{v:g}" for v in r)
+            raise ValueError(f"rings must increase: r25_m < r50_m < r75_m < r95_m (got {got})")
+        return self
+
+
+class LogNormalDistance(_Model):
+    """Distance from the IPP as a lognormal: ``ln(distance / 1 km) ~ N(mu, sigma^2)``."""
+
+    mu_ln_km: float
+    sigma_ln_km: Annotated[float, Field(gt=0, le=5)]
+
+
+class DistanceRingsPrior(_Model):
+    """A lost-person prior as SAR crews state it: IPP plus distance rings (or a lognormal distance).
+
+    ``ipp_x_m``/``ipp_y_m`` are in the area's frame.  The distance from the IPP
+    follows ``rings`` (area-uniform within each band; the last 5 % spread
+    between r95 and ``r95 + (r95 - r50)``) or ``lognormal``.  ``sector_weights``
+    (optional, n >= 2) weight n equal sectors of bearing for a direction of
+    travel: sector k is centred on ``k * 360 / n`` deg, bearings measured like
+    ``start.heading_deg`` (from +x, east, counter-clockwise).  Mass outside
+    the area is dropped before normalising (the planner searches the area).
+    """
+
+    kind: Literal["distance_rings"]
+    ipp_x_m: float
+    ipp_y_m: float
+    rings: RingRadii | None = None
+    lognormal: LogNormalDistance | None = None
+    sector_weights: Annotated[list[float], Field(min_length=2, max_length=360)] | None = None
+
+    @model_validator(mode="after")
+    def _one_distance(self) -> DistanceRingsPrior:
+        if (self.rings is None) == (self.lognormal is None):
+            raise ValueError("give exactly one of 'rings' (r25_m..r95_m) or 'lognormal' (mu_ln_km, sigma_ln_km)")
+        if not (math.isfinite(self.ipp_x_m) and math.isfinite(self.ipp_y_m)):
+            raise ValueError("ipp_x_m, ipp_y_m: must be finite numbers")
+        w = self.sector_weights
+        if w is not None:
+            if any(not math.isfinite(v) or v < 0 for v in w):
+                raise ValueError("sector_weights: every weight must be finite and >= 0")
+            if sum(w) <= 0:
+                raise ValueError("sector_weights: at least one weight must be > 0")
+        return self
+
+
+BasePrior = Annotated[GaussianMixturePrior | GridPrior | DistanceRingsPrior, Field(discriminator="kind")]
+
+
+class PriorTerm(_Model):
+    """One weighted term of a :class:`SumPrior` (each term is normalised to 1 first)."""
+
+    weight: Annotated[float, Field(gt=0)]
+    prior: BasePrior
+
+    @field_validator("weight")
+    @classmethod
+    def _finite(cls, v: float) -> float:
+        if not math.isfinite(v):
+            raise ValueError("weight must be a finite number")
+        return v
+
+
+class SumPrior(_Model):
+    """Weighted sum of priors: ``sum_k w_k p_k / sum_k w_k`` with each ``p_k`` summing to 1."""
+
+    kind: Literal["sum"]
+    terms: Annotated[list[PriorTerm], Field(min_length=1, max_length=32)]
+
+
+Prior = Annotated[GaussianMixturePrior | GridPrior | DistanceRingsPrior | SumPrior, Field(discriminator="kind")]
+
+
+def prior_terms(prior: GaussianMixturePrior | GridPrior | DistanceRingsPrior | SumPrior,
+                ) -> list[tuple[str, GaussianMixturePrior | GridPrior | DistanceRingsPrior]]:
+    """``(field location, base prior)`` of every base prior in ``prior`` (one unless a sum)."""
+    if isinstance(prior, SumPrior):
+        return [(f"prior.terms[{k}].prior", t.prior) for k, t in enumerate(prior.terms)]
+    return [("prior", prior)]
 
 
 class Obstacle(_Model):
@@ -240,15 +330,25 @@ class Scenario(_Model):
             raise ValueError(
                 "formation.initial_azimuth_deg must lie within [azimuth_min_deg, azimuth_max_deg]"
             )
-        if isinstance(self.prior, GridPrior) and self.prior.values is not None:
-            rows = self.prior.values
-            if len(rows) != self.area.ny or any(len(r) != self.area.nx for r in rows):
-                shape = (len(rows), {len(r) for r in rows})
-                raise ValueError(
-                    f"prior.values: grid shape {shape} does not match area (ny={self.area.ny} rows "
-                    f"of nx={self.area.nx} values)"
-                )
         a = self.area
+        for loc, pr in prior_terms(self.prior):
+            if isinstance(pr, GridPrior) and pr.values is not None:
+                rows = pr.values
+                if len(rows) != self.area.ny or any(len(r) != self.area.nx for r in rows):
+                    shape = (len(rows), {len(r) for r in rows})
+                    raise ValueError(
+                        f"{loc}.values: grid shape {shape} does not match area (ny={self.area.ny} rows "
+                        f"of nx={self.area.nx} values)"
+                    )
+            if isinstance(pr, GridPrior) and pr.values is None and loc != "prior":
+                raise ValueError(f"{loc}.path: a grid inside a sum must give 'values' (paths are not loaded there)")
+            if isinstance(pr, DistanceRingsPrior) and not (
+                0 <= pr.ipp_x_m <= a.width_m and 0 <= pr.ipp_y_m <= a.height_m
+            ):
+                raise ValueError(
+                    f"{loc}.ipp_x_m/ipp_y_m: the IPP ({pr.ipp_x_m:g}, {pr.ipp_y_m:g}) must lie inside the "
+                    f"search area [0, {a.width_m:g}] x [0, {a.height_m:g}] m"
+                )
         if not (0 <= self.start.x_m <= a.width_m and 0 <= self.start.y_m <= a.height_m):
             raise ValueError("start: the leader's start must lie inside the search area")
         p = Point(self.start.x_m, self.start.y_m)
