@@ -69,6 +69,7 @@ from planner.formation import (
 )
 from planner.geodesic import FreeSpace, GeodesicField, point_along, weighted_kmeans
 from planner.obstacles import ObstacleField
+from planner.potential import softmin_distance_m
 from planner.rollout import Rollout, rollout
 from planner.scenario import Scenario
 
@@ -76,6 +77,7 @@ FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 N_VAR = 4
+SOFTMIN_SPREAD = 0.5  # the tail's L is at most this x the leader's mean distance to the mass
 
 
 @dataclass(frozen=True, eq=False)
@@ -104,6 +106,7 @@ class MissionContext:
     geodesic_sources: int = 4  # k of the belief's weighted k-means (Dijkstra sources per segment)
     lookahead_rmin: float = 1.0  # with obstacles the tail is measured from end + this x Rmin ahead
     outside_weight: float = 1.0  # metres of tail per metre that look-ahead point lies outside free space
+    cost_to_go_length_m: float = math.inf  # L of the soft-min distance (planner.potential); inf: mean distance
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, azimuth_tolerance_deg: float = 2.0) -> MissionContext:
@@ -134,6 +137,7 @@ class MissionContext:
             waypoint_min_m=pl.waypoint_distance_min_rmin * rmin, waypoint_max_m=wmax,
             cost_to_go_weight=pl.cost_to_go_weight, follower=follower, obstacles=obstacles,
             escape_m=2.0 * rmin, free_space=free_space,
+            cost_to_go_length_m=pl.cost_to_go_length_m if pl.cost_to_go_length_m is not None else math.inf,
         )
 
     @property
@@ -280,6 +284,7 @@ class SegmentProblem:
         self._detours: FloatArray | None = None
         self._geodesic_all: GeodesicField | None = None
         self._paths: dict[int, FloatArray] = {}
+        self._length_m: float | None = None
         self._cell_label = np.zeros(self._cell_b.size, dtype=np.int64)
         if geodesic is None and ctx.free_space is not None and self._cell_b.size:
             centres, mass, labels = weighted_kmeans(self._cell_xy, self._cell_b, ctx.geodesic_sources)
@@ -593,6 +598,34 @@ class SegmentProblem:
         rows = np.arange(tr.count.size)
         return self.cost_to_go_from(tr.leader[rows, tr.count - 1, :3], observed)
 
+    @property
+    def potential_length_m(self) -> float:
+        """This segment's L: ``min(cost_to_go_length_m, SOFTMIN_SPREAD x mean distance from the leader)``.
+
+        On a ring of radius R the centre stops being a minimum of ``D_L`` only
+        for L below about R / 2 (``planner.potential``); the leader's mean
+        distance to the remaining mass is R there, and the cap keeps a far,
+        heavy mode preferred over a near, light one (scenario II).  At least
+        Rmin; ``inf`` (the mean-distance tail) when the cap is ``inf``.
+        """
+        cap = self.ctx.cost_to_go_length_m
+        if not math.isfinite(cap) or self._cell_b.size == 0:
+            return cap
+        if self._length_m is None:
+            mean = float(_mean_distance(self.state.leader[None, :2].copy(), self._cell_xy, self._cell_b)[0])
+            self._length_m = max(min(cap, SOFTMIN_SPREAD * mean), self.ctx.rmin_m)
+        return self._length_m
+
+    def _potential_cells(self) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
+        """Cells, masses and geodesic source labels for the soft-min (labels 0 without obstacles).
+
+        The cells are not binned: centroids of ``L / 4`` blocks lost finds on
+        ring priors and three of scenario II's seeds 1-10.
+        """
+        if self.ctx.free_space is not None:
+            return self._cell_xy, self._cell_b, self._cell_label
+        return self._cell_xy, self._cell_b, np.zeros_like(self._cell_label)
+
     def cost_to_go_from(self, end_pose: FloatArray, observed: FloatArray) -> FloatArray:
         """:meth:`cost_to_go` from the leader's end poses ``(n, 3)`` and the observed mass ``(n,)``."""
         if self._cell_b.size == 0:
@@ -603,12 +636,25 @@ class SegmentProblem:
         if ell > 0:
             heading = end_pose[:, 2]
             end = end + ell * np.stack([np.cos(heading), np.sin(heading)], axis=1)
-        mean_d = _mean_distance(np.ascontiguousarray(end), self._cell_xy, self._cell_b) + ell
         if geo is not None:
             far = np.hypot(*(end - self.state.leader[:2]).T).max(initial=0.0) > self.reach_m
             if far:  # e.g. a lawnmower lane: the skipped sources would be wrong out there
                 geo = self.geodesic_everywhere()
             assert geo is not None
-            mean_d = mean_d + geo.detour_m(end) + self.ctx.outside_weight * geo.space.outside_m(end)
+        length = self.potential_length_m
+        if math.isfinite(length):
+            # soft-min distance (planner.potential): drawn to where the mass is, not to its mean
+            if geo is not None:
+                extra = np.stack([geo.detour_to_m(j, end) for j in range(geo.sources.size)], axis=1)
+            else:
+                extra = np.zeros((end.shape[0], 1))
+            pxy, pb, plab = self._potential_cells()
+            mean_d = softmin_distance_m(end, pxy, pb, plab, extra, length) + ell
+            if geo is not None:
+                mean_d = mean_d + self.ctx.outside_weight * geo.space.outside_m(end)
+        else:
+            mean_d = _mean_distance(np.ascontiguousarray(end), self._cell_xy, self._cell_b) + ell
+            if geo is not None:
+                mean_d = mean_d + geo.detour_m(end) + self.ctx.outside_weight * geo.space.outside_m(end)
         remaining = np.maximum(self._mass - observed, 0.0)
         return np.asarray(remaining * mean_d / self.ctx.speed_m_s, dtype=np.float64)

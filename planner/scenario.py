@@ -277,6 +277,8 @@ class Planning(_Model):
     waypoint_distance_min_rmin: Annotated[float, Field(gt=0)] = 4.0
     waypoint_distance_max_rmin: Annotated[float, Field(gt=0)] = 6.0
     cost_to_go_weight: Annotated[float, Field(ge=0)] = 1.0
+    # L of the tail's soft-min distance (planner.potential); null: the belief-weighted mean distance
+    cost_to_go_length_m: Annotated[float, Field(gt=0)] | None = 5000.0
     sensor_samples_per_cell: Annotated[int, Field(ge=1, le=16)] | None = None
 
     @model_validator(mode="after")

@@ -256,8 +256,9 @@ def _tail_at(pb: SegmentProblem, poses: list[tuple[float, float, float]]) -> np.
     return pb.cost_to_go(tr, np.zeros(len(poses)))
 
 
-def test_tail_without_obstacles_is_the_straight_mean_distance_to_the_mass() -> None:
+def test_tail_without_obstacles_is_the_straight_mean_distance_to_the_mass_with_the_former_tail() -> None:
     pb = _problem_at("scenario-1", (2000.0, 2000.0, 0.8))
+    pb = SegmentProblem(replace(pb.ctx, cost_to_go_length_m=math.inf), pb.state, pb.belief)
     assert pb.ctx.free_space is None and pb.geodesic is None
     poses = [(2000.0, 2000.0, 0.0), (7000.0, 7000.0, 2.0), (15000.0, 3000.0, -1.0)]
     cells = pb.belief.cells()
@@ -266,6 +267,22 @@ def test_tail_without_obstacles_is_the_straight_mean_distance_to_the_mass() -> N
     for (x, y, _), t in zip(poses, _tail_at(pb, poses), strict=True):
         mean_d = (np.hypot(gx - x, gy - y) * cells).sum() / cells.sum()
         assert t == pytest.approx(pb.belief.mass * mean_d / pb.ctx.speed_m_s, rel=1e-6)
+
+
+def test_tail_without_obstacles_is_the_softmin_distance_to_the_mass() -> None:
+    pb = _problem_at("scenario-1", (2000.0, 2000.0, 0.8))
+    poses = [(2000.0, 2000.0, 0.0), (7000.0, 7000.0, 2.0), (15000.0, 3000.0, -1.0)]
+    cells = pb.belief.cells()
+    ny, nx = cells.shape
+    gx, gy = np.meshgrid((np.arange(nx) + 0.5) * 500.0, (np.arange(ny) + 0.5) * 500.0)
+    keep = cells > cells.max() * 1e-9
+    mean0 = (np.hypot(gx - 2000.0, gy - 2000.0) * cells).sum() / cells.sum()
+    length = max(min(pb.ctx.cost_to_go_length_m, 0.5 * mean0), pb.ctx.rmin_m)
+    assert pb.potential_length_m == pytest.approx(length, rel=1e-9)
+    for (x, y, _), t in zip(poses, _tail_at(pb, poses), strict=True):
+        d, b = np.hypot(gx - x, gy - y)[keep], cells[keep]
+        soft = -length * np.log((b * np.exp(-d / length)).sum() / b.sum())
+        assert t == pytest.approx(pb.belief.mass * soft / pb.ctx.speed_m_s, rel=1e-6)
 
 
 def test_tail_prefers_an_end_pose_lined_up_with_the_corridor() -> None:
