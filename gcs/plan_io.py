@@ -42,6 +42,10 @@ class SegmentRecord(BaseModel):
     converged_iteration: int
     n_evaluations: int
     remaining_mass_end: float
+    origin: str = "optimizer"  # optimizer | relaxed | fan | lawnmower / baseline names
+    backtrack: bool = False
+    stall_recovery_goal_m: tuple[float, float] | None = None
+    tolerances: dict[str, float] | None = None
 
 
 class DetectionRecord(BaseModel):
@@ -76,6 +80,7 @@ class PlanFile(BaseModel):
     mission_et_s: float
     duration_s: float
     remaining_mass: list[float]
+    stop_reason: str = ""  # target detected | time cap reached | N segments planned | no feasible segment ...
 
 
 def plan_to_dict(plan: MissionPlan) -> dict[str, Any]:
@@ -95,6 +100,9 @@ def plan_to_dict(plan: MissionPlan) -> dict[str, Any]:
             "J_quartiles_per_iteration": quart, "iterations_used": s.iterations_used,
             "converged_iteration": s.converged_iteration, "n_evaluations": s.n_evaluations,
             "remaining_mass_end": s.remaining_mass_end,
+            "origin": s.origin, "backtrack": s.backtrack,
+            "stall_recovery_goal_m": None if s.stall_recovery_goal_m is None else list(s.stall_recovery_goal_m),
+            "tolerances": s.tolerances,
         })
     fb = plan.final_belief
     det = plan.detection
@@ -115,6 +123,7 @@ def plan_to_dict(plan: MissionPlan) -> dict[str, Any]:
         "mission_et_s": plan.mission_et_s,
         "duration_s": plan.duration_s,
         "remaining_mass": np.round(plan.remaining_mass, 8).tolist(),
+        "stop_reason": plan.stop_reason,
     }
 
 

@@ -740,6 +740,7 @@ def _fly(st: _Setup, legs: list[_Leg], seed: int | None, unreached: int) -> Miss
             final_heading_rad=float(wrap_angle_rad(lg.goal[2])), azimuth_deg=float(lg.psi_cmd_deg),
             J=j_, ET=et, CB=cb, tail=tail, best_J_per_iteration=(), J_per_iteration=(), iterations_used=0,
             converged_iteration=0, n_evaluations=0, trajectories=trajs, remaining_mass_end=belief.mass,
+            origin="lawnmower",
         ))
         prev = end
     if detection is not None:

@@ -251,7 +251,7 @@ class SegmentProblem:
 
     def __init__(
         self, ctx: MissionContext, state: FleetState, belief: BeliefGrid, relaxed: bool = False,
-        geodesic: GeodesicField | None = None,
+        geodesic: GeodesicField | None = None, goal_m: tuple[float, float] | None = None,
     ) -> None:
         if relaxed:
             # Fallback when no feasible segment exists (typically the followers'
@@ -264,8 +264,11 @@ class SegmentProblem:
                 azimuth_tolerance_deg=2.5 * ctx.azimuth_tolerance_deg,
             )
         self.ctx = ctx
+        self.relaxed = relaxed
         self.state = state
         self.belief = belief
+        self.goal_m = goal_m  # stall recovery: the tail is the distance to this point (planner.stall)
+        self._goal_field: GeodesicField | None = None
         self._mass = belief.mass
         self.lower = ctx.lower
         self.upper = ctx.upper
@@ -616,6 +619,17 @@ class SegmentProblem:
             self._length_m = max(min(cap, SOFTMIN_SPREAD * mean), self.ctx.rmin_m)
         return self._length_m
 
+    def _goal_distance_m(self, end: FloatArray) -> FloatArray:
+        """Distance from the points ``end`` ``(n, 2)`` to :attr:`goal_m`, around the obstacles if any."""
+        assert self.goal_m is not None
+        goal = np.asarray(self.goal_m, dtype=np.float64)
+        d = np.hypot(end[:, 0] - goal[0], end[:, 1] - goal[1])
+        if self.ctx.free_space is None:
+            return np.asarray(d, dtype=np.float64)
+        if self._goal_field is None:
+            self._goal_field = GeodesicField.build(self.ctx.free_space, goal[None, :], np.ones(1))
+        return np.asarray(d + self._goal_field.detour_to_m(0, end), dtype=np.float64)
+
     def _potential_cells(self) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
         """Cells, masses and geodesic source labels for the soft-min (labels 0 without obstacles).
 
@@ -642,7 +656,11 @@ class SegmentProblem:
                 geo = self.geodesic_everywhere()
             assert geo is not None
         length = self.potential_length_m
-        if math.isfinite(length):
+        if self.goal_m is not None:
+            mean_d = self._goal_distance_m(end) + ell
+            if geo is not None:
+                mean_d = mean_d + self.ctx.outside_weight * geo.space.outside_m(end)
+        elif math.isfinite(length):
             # soft-min distance (planner.potential): drawn to where the mass is, not to its mean
             if geo is not None:
                 extra = np.stack([geo.detour_to_m(j, end) for j in range(geo.sources.size)], axis=1)

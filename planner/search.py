@@ -45,6 +45,7 @@ from planner.optim import ACOR, PSO, MaxIterations, minimize
 from planner.optim.base import Algorithm, NoFeasibleSolution, OptimizeResult
 from planner.problem import N_VAR, EvalResult, FleetState, MissionContext, SegmentProblem
 from planner.scenario import Scenario
+from planner.stall import StallDetector, StallRecovery
 
 FloatArray = NDArray[np.float64]
 OptimizerName = Literal["acor", "pso"]
@@ -90,6 +91,10 @@ class SegmentPlan:
     n_evaluations: int
     trajectories: dict[str, FloatArray]
     remaining_mass_end: float
+    origin: str = "optimizer"  # "optimizer", "relaxed" (re-plan, wider tolerances), "fan" (last resort)
+    backtrack: bool = False  # re-chosen among its optimiser's other candidates after a dead end
+    stall_recovery_goal_m: tuple[float, float] | None = None  # planned toward this point (planner.stall)
+    tolerances: dict[str, float] | None = None  # azimuth_deg, distance_m, waypoint_min_m used
 
 
 @dataclass(frozen=True)
@@ -170,17 +175,26 @@ def plan_mission(
     last: _Choice | None = None  # how the latest segment was chosen (for one backtrack)
     backtracked: set[int] = set()
     emitted = 0
+    pl = scenario.planning
+    stall = StallRecovery(StallDetector(max(pl.stall_window_segments, 1), pl.stall_min_drop_fraction),
+                          arrive_m=ctx.waypoint_max_m)
+    stall.segment_done(belief0.mass)
     while len(segments) < max_segments and state.t_s < stop.time_cap_s:
         index = len(segments)
-        opt = _optimise(ctx, state, belief, optimizer, rng)
+        goal = None
+        if pl.stall_window_segments > 0:
+            goal = stall.goal_for_next_segment(belief, (float(state.leader[0]), float(state.leader[1])))
+        opt = _optimise(ctx, state, belief, optimizer, rng, goal)
         if opt is None and last is not None and index not in backtracked:
             # dead end: re-choose the previous segment among its optimiser's other feasible candidates
             backtracked.add(index)
             redo = _backtrack(ctx, last, optimizer, rng, target, stop.time_cap_s)
             if redo is not None:
                 alt, opt, last = redo
-                segments[-1] = alt.segment
+                segments[-1] = replace(alt.segment, backtrack=True)
                 belief, detection, state = alt.belief, alt.detection, alt.next_state
+                if stall.detector.history:
+                    stall.detector.history[-1] = belief.mass
                 if detection is not None:
                     break
         if opt is None:
@@ -192,6 +206,7 @@ def plan_mission(
         last = _Choice(state, belief, opt, opt.best, index)
         seg, belief, detection, state = step.segment, step.belief, step.detection, step.next_state
         segments.append(seg)
+        stall.segment_done(belief.mass)
         # a segment is reported once the next one is found (a backtrack may still replace it)
         while on_segment is not None and emitted < len(segments) - 1:
             on_segment(segments[emitted])
@@ -408,6 +423,7 @@ class _Optimised:
     problem: SegmentProblem
     result: OptimizeResult
     recorder: _Recorder
+    origin: str = "optimizer"  # or "relaxed" / "fan": which stage of _optimise found it
 
     @property
     def best(self) -> FloatArray:
@@ -415,19 +431,25 @@ class _Optimised:
 
 
 def _optimise(
-    ctx: MissionContext, state: FleetState, belief: BeliefGrid, optimizer: str, rng: np.random.Generator
+    ctx: MissionContext, state: FleetState, belief: BeliefGrid, optimizer: str, rng: np.random.Generator,
+    goal_m: tuple[float, float] | None = None,
 ) -> _Optimised | None:
-    """Lines 2-23 of Algorithm 1: the optimiser, then the relaxed problem, then the fan; or ``None``."""
+    """Lines 2-23 of Algorithm 1: the optimiser, then the relaxed problem, then the fan; or ``None``.
+
+    With ``goal_m`` (stall recovery) the tail is the distance to that point.
+    """
     scenario = ctx.scenario
-    problem = SegmentProblem(ctx, state, belief)
+    problem = SegmentProblem(ctx, state, belief, goal_m=goal_m)
     rec = _Recorder(problem)
     algo, iters = make_algorithm(optimizer, scenario, rng)
+    origin = "optimizer"
     try:
         res = minimize(rec, algo, MaxIterations(iters))
     except NoFeasibleSolution:
-        problem = SegmentProblem(ctx, state, belief, relaxed=True, geodesic=problem.geodesic)
+        problem = SegmentProblem(ctx, state, belief, relaxed=True, geodesic=problem.geodesic, goal_m=goal_m)
         rec = _Recorder(problem)
         algo, iters = make_algorithm(optimizer, scenario, rng)
+        origin = "relaxed"
         try:
             res = minimize(rec, algo, MaxIterations(iters))
         except NoFeasibleSolution:
@@ -435,7 +457,8 @@ def _optimise(
             if best is None:
                 return None
             res = OptimizeResult(best[0], best[1], (best[1],), (np.array([best[1]]),), 0, best[2])
-    return _Optimised(problem, res, rec)
+            origin = "fan"
+    return _Optimised(problem, res, rec, origin)
 
 
 def plan_segment(
@@ -448,6 +471,7 @@ def plan_segment(
     target: tuple[float, float] | None = None,
     time_cap_s: float = math.inf,
     require_continuation: bool = False,
+    goal_m: tuple[float, float] | None = None,
 ) -> SegmentStep | None:
     """Lines 2-24 of Algorithm 1 for one segment; ``None`` when no feasible segment exists.
 
@@ -463,8 +487,11 @@ def plan_segment(
     the optimiser's other feasible candidates that has one (at most
     ``MAX_ALTERNATIVES`` are tried, by increasing J); if none has, the winner
     is kept.
+
+    ``goal_m`` plans a stall recovery toward that point (see
+    :class:`planner.stall.StallDetector` and :func:`planner.stall.heaviest_cluster`).
     """
-    opt = _optimise(ctx, state, belief, optimizer, rng)
+    opt = _optimise(ctx, state, belief, optimizer, rng, goal_m)
     if opt is None:
         return None
     step = _make_step(ctx, state, belief, opt, opt.best, index, target, time_cap_s)
@@ -531,6 +558,9 @@ def _make_step(
         n_evaluations=res.n_evaluations,
         trajectories=trajs,
         remaining_mass_end=belief.mass,
+        origin=opt.origin,
+        stall_recovery_goal_m=problem.goal_m,
+        tolerances=segment_tolerances(problem),
     )
     last = n - 1
     fol = np.stack([tr.followers[0, 0, last], tr.followers[0, 1, last]])
@@ -541,6 +571,13 @@ def _make_step(
         float(np.degrees(tr.azimuth_rad[0, last])),
     )
     return SegmentStep(seg, belief, detection, nxt)
+
+
+def segment_tolerances(problem: SegmentProblem) -> dict[str, float]:
+    """The formation tolerances and shortest waypoint a segment was planned with (wider when relaxed)."""
+    c = problem.ctx
+    return {"azimuth_deg": c.azimuth_tolerance_deg, "distance_m": c.distance_tolerance_m,
+            "waypoint_min_m": c.waypoint_min_m}
 
 
 def concat_trajectories(segments: list[SegmentPlan]) -> dict[str, FloatArray]:
