@@ -32,6 +32,7 @@ class CliError(Exception):
 def cmd_plan(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from planner.baselines import BASELINES, plan_baseline
     from planner.lawnmower import plan_lawnmower
     from planner.search import NoFeasibleStart, plan_mission
 
@@ -59,6 +60,13 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
     if args.optimizer == "lawnmower":
         plan = plan_lawnmower(scenario, rng, seed=args.seed)
+        bar.update(len(plan.segments))
+    elif args.optimizer in BASELINES:
+        try:
+            plan = plan_baseline(scenario, args.optimizer, seed=args.seed)
+        except ValueError as exc:
+            bar.close()
+            raise CliError(str(exc)) from None
         bar.update(len(plan.segments))
     else:
         try:
@@ -201,7 +209,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plan", help="plan a minimum-time search mission")
     pl.add_argument("scenario", help="scenario JSON file")
     pl.add_argument("--seed", type=argtypes.seed, default=1)
-    pl.add_argument("--optimizer", choices=["acor", "pso", "lawnmower"], default="acor")
+    pl.add_argument("--optimizer", choices=["acor", "pso", "lawnmower", "expanding-square", "sector"],
+                    default="acor")
     pl.add_argument("--out", default="plan.json", help="plan file to write (default plan.json)")
     pl.add_argument("--figures", metavar="DIR", help="write PNG figures into DIR")
     pl.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -677,7 +677,10 @@ def _rows(t_s: NDArray[np.floating[Any]], states: FloatArray, speed: FloatArray 
     return out
 
 
-def _fly(st: _Setup, legs: list[_Leg], seed: int | None, unreached: int) -> MissionPlan:
+def _fly(st: _Setup, legs: list[_Leg], seed: int | None, unreached: int, name: str = "lawnmower",
+         done_reason: str = "all lanes flown") -> MissionPlan:
+    """Fly ``legs`` (contiguous Dubins legs of radius ``st.radius_m``) as plan ``name`` (also used by
+    :mod:`planner.baselines`); ``done_reason`` is the stop reason when every leg is flown."""
     ctx = st.ctx
     scenario = ctx.scenario
     dt, v = ctx.dt_s, st.speed_m_s
@@ -740,7 +743,7 @@ def _fly(st: _Setup, legs: list[_Leg], seed: int | None, unreached: int) -> Miss
             final_heading_rad=float(wrap_angle_rad(lg.goal[2])), azimuth_deg=float(lg.psi_cmd_deg),
             J=j_, ET=et, CB=cb, tail=tail, best_J_per_iteration=(), J_per_iteration=(), iterations_used=0,
             converged_iteration=0, n_evaluations=0, trajectories=trajs, remaining_mass_end=belief.mass,
-            origin="lawnmower",
+            origin=name,
         ))
         prev = end
     if detection is not None:
@@ -750,8 +753,8 @@ def _fly(st: _Setup, legs: list[_Leg], seed: int | None, unreached: int) -> Miss
     elif unreached:
         reason = f"all reachable lanes flown ({unreached} lanes unreachable)"
     else:
-        reason = "all lanes flown"
-    return assemble_plan(scenario, "lawnmower", seed, ctx, belief0, belief, segments, detection, reason)
+        reason = done_reason
+    return assemble_plan(scenario, name, seed, ctx, belief0, belief, segments, detection, reason)
 
 
 def _segment_costs(
