@@ -9,7 +9,8 @@ patterns, not vehicle models.  The parallel sweep is
 nearest the start and flies outwards greedily).
 
 * **Datum**: the IPP of a ``distance_rings`` prior (of the heaviest ring term
-  of a sum), else the centre of the prior's heaviest cell.
+  of a sum), else the centre of the prior's heaviest cell (of the heaviest cells' centroid on a tie,
+  e.g. a uniform prior).
 * **Expanding square** (IAMSAR SS): from the datum, legs of (S, S: flown as one diagonal, shorter
   than the turns), 2S, 2S, 3S,
   ... with 90 deg left turns, track spacing ``S`` = the lawnmower's lane
@@ -67,8 +68,12 @@ def datum_m(scenario: Scenario) -> tuple[float, float]:
         best = max(rings, key=lambda wr: wr[0])[1]
         return best.ipp_x_m, best.ipp_y_m
     cells = prior_cells(scenario)
-    j, i = np.unravel_index(int(np.argmax(cells)), cells.shape)
     a = scenario.area
+    top = cells >= cells.max() * (1.0 - 1e-9)
+    if int(top.sum()) > 1:  # no single heaviest cell (e.g. a uniform prior): the centroid of the heaviest ones
+        gx, gy = np.meshgrid((np.arange(a.nx) + 0.5) * a.width_m / a.nx, (np.arange(a.ny) + 0.5) * a.height_m / a.ny)
+        return float(gx[top].mean()), float(gy[top].mean())
+    j, i = np.unravel_index(int(np.argmax(cells)), cells.shape)
     return (float(i) + 0.5) * a.width_m / a.nx, (float(j) + 0.5) * a.height_m / a.ny
 
 

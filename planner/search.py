@@ -45,7 +45,7 @@ from planner.optim import ACOR, PSO, MaxIterations, minimize
 from planner.optim.base import Algorithm, NoFeasibleSolution, OptimizeResult
 from planner.problem import N_VAR, EvalResult, FleetState, MissionContext, SegmentProblem
 from planner.scenario import Scenario
-from planner.stall import StallDetector, StallRecovery
+from planner.stall import stall_recovery_for
 
 FloatArray = NDArray[np.float64]
 OptimizerName = Literal["acor", "pso"]
@@ -175,14 +175,13 @@ def plan_mission(
     last: _Choice | None = None  # how the latest segment was chosen (for one backtrack)
     backtracked: set[int] = set()
     emitted = 0
-    pl = scenario.planning
-    stall = StallRecovery(StallDetector(max(pl.stall_window_segments, 1), pl.stall_min_drop_fraction),
-                          arrive_m=ctx.waypoint_max_m)
-    stall.segment_done(belief0.mass)
+    stall = stall_recovery_for(scenario, ctx.waypoint_max_m)
+    if stall is not None:
+        stall.segment_done(belief0.mass)
     while len(segments) < max_segments and state.t_s < stop.time_cap_s:
         index = len(segments)
         goal = None
-        if pl.stall_window_segments > 0:
+        if stall is not None:
             goal = stall.goal_for_next_segment(belief, (float(state.leader[0]), float(state.leader[1])))
         opt = _optimise(ctx, state, belief, optimizer, rng, goal)
         if opt is None and last is not None and index not in backtracked:
@@ -193,7 +192,7 @@ def plan_mission(
                 alt, opt, last = redo
                 segments[-1] = replace(alt.segment, backtrack=True)
                 belief, detection, state = alt.belief, alt.detection, alt.next_state
-                if stall.detector.history:
+                if stall is not None and stall.detector.history:
                     stall.detector.history[-1] = belief.mass
                 if detection is not None:
                     break
@@ -206,7 +205,8 @@ def plan_mission(
         last = _Choice(state, belief, opt, opt.best, index)
         seg, belief, detection, state = step.segment, step.belief, step.detection, step.next_state
         segments.append(seg)
-        stall.segment_done(belief.mass)
+        if stall is not None:
+            stall.segment_done(belief.mass)
         # a segment is reported once the next one is found (a backtrack may still replace it)
         while on_segment is not None and emitted < len(segments) - 1:
             on_segment(segments[emitted])

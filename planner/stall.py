@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from planner.belief import BeliefGrid
 from planner.geodesic import weighted_kmeans
+from planner.scenario import Scenario
 
 FloatArray = NDArray[np.float64]
 STALL_WINDOW_SEGMENTS = 3
@@ -135,3 +136,20 @@ class StallRecovery:
             self.goal_m = heaviest_cluster(belief)
             self._used = 1 if self.goal_m is not None else 0
         return self.goal_m
+
+
+def stall_recovery_for(scenario: Scenario, arrive_m: float) -> StallRecovery | None:
+    """The scenario's stall recovery (``planning.stall_*``), ``None`` when switched off (window 0).
+
+    What a closed loop should do (as :func:`planner.search.plan_mission` does)::
+
+        rec = stall_recovery_for(scenario, ctx.waypoint_max_m)
+        rec.segment_done(belief0.mass)                 # once, before the first segment
+        goal = rec.goal_for_next_segment(belief, (x, y)) if rec else None
+        step = plan_segment(..., goal_m=goal)
+        rec.segment_done(step.belief.mass)             # after every segment
+    """
+    pl = scenario.planning
+    if pl.stall_window_segments <= 0:
+        return None
+    return StallRecovery(StallDetector(pl.stall_window_segments, pl.stall_min_drop_fraction), arrive_m=arrive_m)

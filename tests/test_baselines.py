@@ -89,3 +89,9 @@ def test_cli_plans_a_baseline_into_the_same_plan_json(tmp_path: Path) -> None:
     assert d["optimizer"] == "sector" and d["stop_reason"] == "target detected"
     assert json.loads(out.read_text())["detection"]["t_s"] == pytest.approx(220.0, abs=30.0)
     assert math.isfinite(d["duration_s"])
+
+
+def test_the_datum_of_a_uniform_prior_is_the_area_centre_not_a_corner() -> None:
+    d = ring_scenario(0.0, 5000.0).model_dump()
+    uniform = Scenario.model_validate({**d, "prior": {"kind": "grid", "values": [[1.0] * 48] * 48}})
+    assert datum_m(uniform) == pytest.approx((12000.0, 12000.0))
