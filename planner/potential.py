@@ -14,8 +14,10 @@ i.e. ``-L`` times the log of the discounted-mass potential
 ``D_L -> mean distance`` as ``L -> inf`` (the former tail, kept reachable with
 ``planning.cost_to_go_length_m = null``) and ``D_L -> distance to the nearest
 mass`` as ``L -> 0``; at a ring's empty centre it is a local maximum, so every
-descent leads out onto the ring.  ``d(q, c)`` is the straight distance plus the
-detour of ``c``'s geodesic source at ``q`` when there are obstacles.
+descent leads out onto the ring.  ``d(q, c)`` is the straight distance; with
+obstacles the planner adds the same mass-weighted detour as the mean tail
+outside the soft-min (per-source detours inside it, ``extra_m``, lost scenario
+II's corridor approach in the closed loop).
 
 Examples
 --------

@@ -609,9 +609,16 @@ class SegmentProblem:
         for L below about R / 2 (``planner.potential``); the leader's mean
         distance to the remaining mass is R there, and the cap keeps a far,
         heavy mode preferred over a near, light one (scenario II).  At least
-        Rmin; ``inf`` (the mean-distance tail) when the cap is ``inf``.
+        Rmin; ``inf`` (the mean-distance tail) when the cap is ``inf`` or when
+        there are obstacles: with per-source geodesic detours inside the
+        soft-min, 2 of scenario II's seeds 1-10 wandered or the closed-loop
+        seed 4 stalled before the corridor, with the mass-weighted detour added
+        outside it seeds 3 and 8 did; so the soft-min is used in open areas only
+        (with obstacles the stall detector is what remains).
         """
         cap = self.ctx.cost_to_go_length_m
+        if self.ctx.free_space is not None:
+            return math.inf  # with obstacles: the former tail (the soft-min lost scenario II's corridor)
         if not math.isfinite(cap) or self._cell_b.size == 0:
             return cap
         if self._length_m is None:
@@ -631,14 +638,12 @@ class SegmentProblem:
         return np.asarray(d + self._goal_field.detour_to_m(0, end), dtype=np.float64)
 
     def _potential_cells(self) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
-        """Cells, masses and geodesic source labels for the soft-min (labels 0 without obstacles).
+        """Cells, masses and geodesic source labels for the soft-min.
 
         The cells are not binned: centroids of ``L / 4`` blocks lost finds on
         ring priors and three of scenario II's seeds 1-10.
         """
-        if self.ctx.free_space is not None:
-            return self._cell_xy, self._cell_b, self._cell_label
-        return self._cell_xy, self._cell_b, np.zeros_like(self._cell_label)
+        return self._cell_xy, self._cell_b, self._cell_label
 
     def cost_to_go_from(self, end_pose: FloatArray, observed: FloatArray) -> FloatArray:
         """:meth:`cost_to_go` from the leader's end poses ``(n, 3)`` and the observed mass ``(n,)``."""
@@ -662,14 +667,10 @@ class SegmentProblem:
                 mean_d = mean_d + self.ctx.outside_weight * geo.space.outside_m(end)
         elif math.isfinite(length):
             # soft-min distance (planner.potential): drawn to where the mass is, not to its mean
-            if geo is not None:
-                extra = np.stack([geo.detour_to_m(j, end) for j in range(geo.sources.size)], axis=1)
-            else:
-                extra = np.zeros((end.shape[0], 1))
-            pxy, pb, plab = self._potential_cells()
-            mean_d = softmin_distance_m(end, pxy, pb, plab, extra, length) + ell
-            if geo is not None:
-                mean_d = mean_d + self.ctx.outside_weight * geo.space.outside_m(end)
+            # soft-min distance (planner.potential), open areas only (see potential_length_m)
+            pxy, pb, _ = self._potential_cells()
+            extra = np.zeros((end.shape[0], 1))
+            mean_d = softmin_distance_m(end, pxy, pb, np.zeros(pb.size, dtype=np.int64), extra, length) + ell
         else:
             mean_d = _mean_distance(np.ascontiguousarray(end), self._cell_xy, self._cell_b) + ell
             if geo is not None:

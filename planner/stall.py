@@ -45,6 +45,7 @@ class StallDetector:
     window_segments: int = STALL_WINDOW_SEGMENTS
     min_drop_fraction: float = STALL_MIN_DROP_FRACTION
     history: list[float] = field(default_factory=list)
+    armed: bool = False  # the mass has dropped by more than the fraction since the first record
 
     def __post_init__(self) -> None:
         if self.window_segments < 1:
@@ -55,12 +56,20 @@ class StallDetector:
     def update(self, remaining_mass: float) -> bool:
         """Record the mass after a segment; ``True`` when the loop is stalled."""
         self.history.append(float(remaining_mass))
+        first = self.history[0]
+        self.armed = self.armed or first - float(remaining_mass) > self.min_drop_fraction * first
         return self.stalled
 
     @property
     def stalled(self) -> bool:
+        """Armed once the mass has dropped by more than the fraction since the first record.
+
+        A transit to distant mass (scenario II's first segments) is not a stall.
+        """
         n = self.window_segments
         if len(self.history) <= n:
+            return False
+        if not self.armed:
             return False
         before, now = self.history[-1 - n], self.history[-1]
         return before > 0 and before - now <= self.min_drop_fraction * before
@@ -103,12 +112,12 @@ class StallRecovery:
     Examples
     --------
     >>> rec = StallRecovery(StallDetector(window_segments=1, min_drop_fraction=0.1), arrive_m=100.0)
-    >>> rec.segment_done(1.0)
+    >>> rec.segment_done(1.0); rec.segment_done(0.5)
     >>> cells = np.zeros((4, 4)); cells[3, 3] = 1.0
     >>> b = BeliefGrid.from_cells(cells, 400, 400, 1)
     >>> rec.goal_for_next_segment(b, (50.0, 50.0)) is None
     True
-    >>> rec.segment_done(0.99)
+    >>> rec.segment_done(0.49)
     >>> rec.goal_for_next_segment(b, (50.0, 50.0))
     (350.0, 350.0)
     """

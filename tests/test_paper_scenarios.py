@@ -132,13 +132,8 @@ def test_scenario2_every_seed_stays_clear_of_obstacles_and_keeps_the_formation(p
 
 
 def test_a_dead_end_is_left_by_rechoosing_the_previous_segment(plans2) -> None:
-    """Seed 6: plan_segment alone runs into a dead end in front of the corridor; plan_mission backtracks.
-
-    The dead end was found with the mean-distance tail (``cost_to_go_length_m = null``); with the
-    soft-min tail seed 6 does not meet it, so the mechanism is tested on the former tail.
-    """
-    base = plans2[6].scenario
-    sc = base.model_copy(update={"planning": base.planning.model_copy(update={"cost_to_go_length_m": None})})
+    """Seed 6: plan_segment alone runs into a dead end in front of the corridor; plan_mission backtracks."""
+    sc = plans2[6].scenario
     ctx = MissionContext.from_scenario(sc)
     rng = np.random.default_rng(6)
     state, belief = initial_fleet_state(ctx, sc), BeliefGrid.from_scenario(sc)
@@ -148,7 +143,7 @@ def test_a_dead_end_is_left_by_rechoosing_the_previous_segment(plans2) -> None:
         state, belief = step.next_state, step.belief
         assert len(steps) < 4
     assert len(steps) >= 1 and state.leader[0] < 9000  # stuck west of the ridge
-    full = plan_mission(sc, "acor", np.random.default_rng(6), 6)
+    full = plans2[6]
     assert full.detection is not None
     n = len(steps)
     for a, b in zip(steps[:-1], full.segments[: n - 1], strict=True):

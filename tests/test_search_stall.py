@@ -107,3 +107,10 @@ def test_plan_json_records_the_stop_reason_and_each_segments_origin(tmp_path: Pa
         assert seg["stall_recovery_goal_m"] is None
         assert set(seg["tolerances"]) == {"azimuth_deg", "distance_m", "waypoint_min_m"}
     assert json.loads(out.read_text())["segments"][0]["tolerances"]["azimuth_deg"] == pytest.approx(2.0)
+
+
+def test_stall_detector_is_not_armed_during_a_transit_to_distant_mass() -> None:
+    det = StallDetector(window_segments=3, min_drop_fraction=0.02)
+    assert not any(det.update(m) for m in [1.0] * 8)  # nothing searched yet: flying to the mass
+    assert not det.update(0.9)
+    assert [det.update(m) for m in (0.9, 0.9, 0.9)] == [False, False, True]  # 3 segments without a drop
