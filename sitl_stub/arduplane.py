@@ -57,10 +57,12 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.protocol.items import MissionItemInt, MissionType
 from gcs.protocol.messages import float32
-from sitl_stub.vehicle import CommandResult, Severity, VehicleState
+from sitl_stub.dynamics import ARDUPLANE_ROLL, ARDUPLANE_SPEED_TIME_CONSTANT_S
+from sitl_stub.vehicle import AirframeParams, CommandResult, Severity, VehicleState
 
 __all__ = [
     "ArduPlaneBehaviour",
+    "arduplane_dynamics",
     "boot_offsets_s",
     "global_position_int_before_fix",
     "gps_raw_int",
@@ -418,3 +420,13 @@ def global_position_int_before_fix(state: VehicleState, time_boot_ms: int) -> An
         time_boot_ms=time_boot_ms, lat=0, lon=0, alt=rel_mm, relative_alt=rel_mm, vx=0, vy=0, vz=0,
         hdg=round(math.degrees(state.yaw_rad) * 100.0) % 36000,
     )  # fmt: skip
+
+
+def arduplane_dynamics(params: AirframeParams) -> AirframeParams:
+    """``params`` with ArduPlane SITL's speed and roll response (:mod:`sitl_stub.dynamics`).
+
+    Why: TECS answers a ``DO_CHANGE_SPEED`` over ~6 s and the bank lags its
+    demand; a stub that does either at once hides the timing errors a
+    formation keeper must correct.  Speeds, bank limit and wind are kept.
+    """
+    return replace(params, speed_time_constant_s=ARDUPLANE_SPEED_TIME_CONSTANT_S, roll=ARDUPLANE_ROLL)

@@ -167,8 +167,11 @@ def heartbeat(state: VehicleState) -> MavMessage:
 
 def global_position_int(state: VehicleState) -> MavMessage:
     """``GLOBAL_POSITION_INT`` (degE7, millimetres, cm/s north/east/down, cdeg)."""
-    vx_n = state.speed_m_s * math.sin(state.heading_rad)
-    vy_e = state.speed_m_s * math.cos(state.heading_rad)
+    if math.isfinite(state.ground_vx_east_m_s):  # ground velocity (air velocity + wind)
+        vx_n, vy_e = state.ground_vy_north_m_s, state.ground_vx_east_m_s
+    else:
+        vx_n = state.speed_m_s * math.sin(state.heading_rad)
+        vy_e = state.speed_m_s * math.cos(state.heading_rad)
     hdg_cdeg = round(math.degrees(state.yaw_rad) * 100.0) % 36000
     return mavlink2.MAVLink_global_position_int_message(
         time_boot_ms=_time_boot_ms(state.time_s),

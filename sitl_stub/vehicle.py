@@ -16,7 +16,12 @@ turn-rate command ``u`` comes from L1 guidance (:mod:`sitl_stub.guidance`).
 Airspeed follows the commanded speed with a first-order lag inside
 ``[min_speed_m_s, max_speed_m_s]``; altitude (metres above home) follows the
 commanded altitude with a first-order lag whose rate is clipped to the climb
-and sink limits.  There is no wind, no terrain and no landing.
+and sink limits.  With ``AirframeParams.wind`` (:class:`sitl_stub.dynamics.WindField`)
+the aircraft flies in a moving air mass: the state above is its air
+velocity, its ground velocity adds the wind, and L1 steers on the ground
+course and ground speed (as ArduPlane's does).  With ``AirframeParams.roll``
+the bank follows the commanded one with a lag and a rate limit
+(:func:`sitl_stub.dynamics.roll_step`).  There is no terrain and no landing.
 
 On the ground the aircraft sits still until it is armed in ``AUTO`` (or
 ``TAKEOFF``); it then rolls straight ahead, accelerating towards the
@@ -108,6 +113,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.geodesy import GeoOrigin, LocalFrame
 from gcs.protocol.items import MissionItemInt, MissionType
+from sitl_stub.dynamics import RollParams, WindField, roll_step
 from sitl_stub.guidance import (
     G_M_S2,
     XY,
@@ -317,6 +323,12 @@ class AirframeParams:
         L1 guidance tuning.
     mission_end : MissionEndAction
         Behaviour at the end of the mission.
+    roll : RollParams
+        Roll response (default: instant, the kinematic model; ArduPlane's:
+        :data:`sitl_stub.dynamics.ARDUPLANE_ROLL`).
+    wind : WindField
+        The air mass the aircraft flies in (default: calm); the same field for
+        the whole fleet when the fleet shares these parameters.
     """
 
     cruise_speed_m_s: float = 57.0
@@ -334,6 +346,8 @@ class AirframeParams:
     sensor_radius_m: float = 250.0
     l1: L1Params = field(default_factory=L1Params)
     mission_end: MissionEndAction = MissionEndAction.RTL
+    roll: RollParams = field(default_factory=RollParams)
+    wind: WindField = field(default_factory=WindField)
 
     def __post_init__(self) -> None:
         positive = (
@@ -425,6 +439,8 @@ class VehicleState:
     mission_seq: int
     mission_count: int
     mission_state: int
+    ground_vx_east_m_s: float = math.nan  # NaN: no wind, the air velocity along heading_rad
+    ground_vy_north_m_s: float = math.nan
 
 
 # --------------------------------------------------------------------------- mission validation
@@ -623,6 +639,8 @@ class FixedWingSim:
         self._altitude = float(start.altitude_m)
         self._climb = 0.0
         self._turn_rate = 0.0
+        self._bank = 0.0
+        self._wind: tuple[float, float] = (0.0, 0.0)
         self._speed_cmd = self._p.cruise_speed_m_s
         self._airborne = start.airborne
         self._armed = start.airborne
@@ -741,6 +759,7 @@ class FixedWingSim:
         lat, lon = self._frame.to_wgs84(self._x, self._y)
         speed = self._speed
         roll = -math.atan(speed * self._turn_rate / G_M_S2) if self._airborne else 0.0
+        gvx, gvy = self.ground_velocity_m_s()
         pitch = math.asin(max(-1.0, min(1.0, self._climb / speed))) if speed > 0.0 and self._airborne else 0.0
         return VehicleState(
             time_s=self.time_s,
@@ -763,7 +782,14 @@ class FixedWingSim:
             mission_seq=self._current_seq,
             mission_count=len(self._mission),
             mission_state=self._mission_state(),
+            ground_vx_east_m_s=gvx,
+            ground_vy_north_m_s=gvy,
         )
+
+    def ground_velocity_m_s(self) -> tuple[float, float]:
+        """Ground velocity (east, north): air velocity plus the wind while airborne."""
+        wx, wy = self._wind if self._airborne else (0.0, 0.0)
+        return self._speed * math.cos(self._heading) + wx, self._speed * math.sin(self._heading) + wy
 
     def _mission_state(self) -> int:
         if len(self._mission) <= 1:
@@ -1255,8 +1281,19 @@ class FixedWingSim:
         speed_cmd = min(max(self._speed_cmd, p.min_speed_m_s), p.max_speed_m_s)
         self._speed += (speed_cmd - self._speed) * (1.0 - math.exp(-h / p.speed_time_constant_s))
         self._speed = min(max(self._speed, p.min_speed_m_s), p.max_speed_m_s)
-        limit = max_turn_rate_rad_s(self._speed, p.max_bank_rad)
-        rate, captured = self._guidance(leg, limit)
+        if not p.wind.calm:
+            self._wind = p.wind.velocity_m_s(self.time_s)
+        # L1 steers the ground course at ground speed; its lateral acceleration becomes a bank
+        if p.wind.calm:
+            course, gs = self._heading, self._speed
+        else:
+            gvx, gvy = self.ground_velocity_m_s()
+            course, gs = math.atan2(gvy, gvx), max(math.hypot(gvx, gvy), 1.0)
+        limit = max_turn_rate_rad_s(self._speed, p.max_bank_rad) * self._speed / gs
+        rate_g, captured = self._guidance(leg, limit, course, gs)
+        rate = rate_g * gs / self._speed
+        if p.roll.roll_time_constant_s > 0.0:
+            self._bank, rate = roll_step(self._bank, rate, self._speed, p.max_bank_rad, p.roll, h)
         error = leg.altitude_m - self._altitude
         self._climb = min(max(error / p.altitude_time_constant_s, -p.max_sink_rate_m_s), p.max_climb_rate_m_s)
         self._altitude += self._climb * h
@@ -1265,19 +1302,19 @@ class FixedWingSim:
         self._sense(x0, y0)
         self._check_leg(leg, captured, h)
 
-    def _guidance(self, leg: _Leg, limit: float) -> tuple[float, bool]:
+    def _guidance(self, leg: _Leg, limit: float, course_rad: float, ground_speed_m_s: float) -> tuple[float, bool]:
         pos = (self._x, self._y)
         if leg.kind == _LegKind.WAYPOINT:
-            cmd = l1_waypoint(pos, self._heading, self._speed, leg.prev, leg.target, limit, self._p.l1)
+            cmd = l1_waypoint(pos, course_rad, ground_speed_m_s, leg.prev, leg.target, limit, self._p.l1)
             return cmd.turn_rate_rad_s, cmd.captured
         if leg.kind == _LegKind.LOITER:
             radius = max(leg.radius_m, min_turn_radius_m(self._speed, self._p.max_bank_rad))
             cmd = l1_loiter(
-                pos, self._heading, self._speed, leg.target, radius, leg.direction, limit, self._p.l1
+                pos, course_rad, ground_speed_m_s, leg.target, radius, leg.direction, limit, self._p.l1
             )
             return cmd.turn_rate_rad_s, cmd.captured
         if leg.kind == _LegKind.CIRCLE:
-            rate = leg.direction * self._speed / max(leg.radius_m, 1.0)
+            rate = leg.direction * ground_speed_m_s / max(leg.radius_m, 1.0)
             return min(max(rate, -limit), limit), True
         return 0.0, True
 
@@ -1291,6 +1328,9 @@ class FixedWingSim:
         else:
             self._x += v * math.cos(chi) * h
             self._y += v * math.sin(chi) * h
+        if self._airborne:
+            self._x += self._wind[0] * h
+            self._y += self._wind[1] * h
         self._heading = wrap_pi(chi + rate * h)
         self._turn_rate = rate
 
