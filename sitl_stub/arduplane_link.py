@@ -216,6 +216,10 @@ class ArduPlaneLink:
             return gps_raw_int(boot, self.behaviour, self.fixed, boot.time_s)
         if mid == _M.MAVLINK_MSG_ID_ATTITUDE:
             return telemetry.attitude(boot)
+        if mid == _M.MAVLINK_MSG_ID_VFR_HUD:
+            return telemetry.vfr_hud(boot)
+        if mid == _M.MAVLINK_MSG_ID_WIND:
+            return telemetry.wind(boot)
         if mid == _M.MAVLINK_MSG_ID_SYS_STATUS:
             return telemetry.sys_status(boot, prearm_ok=prearm_ok, drop_rate_comm_pct=100.0 * loss)
         return telemetry.mission_current(boot)

@@ -549,6 +549,8 @@ class VehicleEndpoint:
             state = state or self.sim.state()
             msgs.append(telemetry.global_position_int(state))
             msgs.append(telemetry.attitude(state))
+            msgs.append(telemetry.vfr_hud(state))
+            msgs.append(telemetry.wind(state))
             period = 1.0 / self._opt.rate_hz
             self._next_position = max(self._next_position + period, now_s + 0.5 * period)
         if self._repeats:

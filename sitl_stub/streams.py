@@ -52,6 +52,8 @@ STREAMED: tuple[int, ...] = (
     _M.MAVLINK_MSG_ID_ATTITUDE,
     _M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
     _M.MAVLINK_MSG_ID_MISSION_CURRENT,
+    _M.MAVLINK_MSG_ID_VFR_HUD,
+    _M.MAVLINK_MSG_ID_WIND,
 )
 #: ArduPilot's stream groups (``GCS_MAVLINK::all_stream_entries``), restricted to what the stub sends.
 STREAM_GROUPS: dict[int, tuple[int, ...]] = {
@@ -62,6 +64,8 @@ STREAM_GROUPS: dict[int, tuple[int, ...]] = {
     ),
     _M.MAV_DATA_STREAM_POSITION: (_M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,),
     _M.MAV_DATA_STREAM_EXTRA1: (_M.MAVLINK_MSG_ID_ATTITUDE,),
+    _M.MAV_DATA_STREAM_EXTRA2: (_M.MAVLINK_MSG_ID_VFR_HUD,),
+    _M.MAV_DATA_STREAM_EXTRA3: (_M.MAVLINK_MSG_ID_WIND,),
 }
 _HEARTBEAT = _M.MAVLINK_MSG_ID_HEARTBEAT
 

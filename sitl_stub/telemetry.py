@@ -80,6 +80,8 @@ __all__ = [
     "DetectionReport",
     "MavMessage",
     "attitude",
+    "vfr_hud",
+    "wind",
     "autopilot_version",
     "command_ack",
     "decode_detections",
@@ -184,6 +186,34 @@ def global_position_int(state: VehicleState) -> MavMessage:
         vz=round(-state.climb_rate_m_s * 100.0),
         hdg=hdg_cdeg,
     )
+
+
+def _ground_velocity(state: VehicleState) -> tuple[float, float]:
+    if math.isfinite(state.ground_vx_east_m_s):
+        return state.ground_vx_east_m_s, state.ground_vy_north_m_s
+    return state.speed_m_s * math.cos(state.heading_rad), state.speed_m_s * math.sin(state.heading_rad)
+
+
+def vfr_hud(state: VehicleState) -> MavMessage:
+    """``VFR_HUD``: airspeed (the simulated one) and ground speed (air velocity + wind)."""
+    gx, gy = _ground_velocity(state)
+    return mavlink2.MAVLink_vfr_hud_message(
+        airspeed=state.speed_m_s,
+        groundspeed=math.hypot(gx, gy),
+        heading=round(math.degrees(state.yaw_rad)) % 360,
+        throttle=50 if state.airborne else 0,
+        alt=state.altitude_amsl_m,
+        climb=state.climb_rate_m_s,
+    )
+
+
+def wind(state: VehicleState) -> MavMessage:
+    """``WIND`` (ArduPilot): direction the wind blows *from* (deg), speed, as ArduPlane's estimate."""
+    gx, gy = _ground_velocity(state)
+    wx = gx - state.speed_m_s * math.cos(state.heading_rad) if state.airborne else 0.0
+    wy = gy - state.speed_m_s * math.sin(state.heading_rad) if state.airborne else 0.0
+    return mavlink2.MAVLink_wind_message(
+        direction=math.degrees(math.atan2(-wx, -wy)) % 360.0, speed=math.hypot(wx, wy), speed_z=0.0)
 
 
 def attitude(state: VehicleState) -> MavMessage:

@@ -145,3 +145,12 @@ def test_cli_refuses_a_negative_wind_with_one_line_and_exit_2(capsys: pytest.Cap
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert "--wind-m-s" in err[-1] and "Traceback" not in "".join(err)
+
+
+def test_vfr_hud_and_wind_report_airspeed_ground_speed_and_the_wind_like_arduplane() -> None:
+    sim = _flying_east(AirframeParams(wind=WindField(6.0, 90.0)))  # head wind from the east
+    _run(sim, 120.0)
+    hud, w = telemetry.vfr_hud(sim.state()), telemetry.wind(sim.state())
+    assert hud.airspeed == pytest.approx(57.0, abs=0.1)
+    assert hud.groundspeed == pytest.approx(51.0, abs=0.3)
+    assert w.speed == pytest.approx(6.0, abs=0.05) and w.direction == pytest.approx(90.0, abs=1.0)
