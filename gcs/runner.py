@@ -19,10 +19,14 @@
    :meth:`SearchRun.lookahead_s`) that a vehicle normally never reaches its
    final loiter; if it does, it holds on a clear circle ahead
    (:func:`planner.holding.hold_centre_m`) and rejoins its plan with
-   ``MISSION_SET_CURRENT`` after the next upload;
+   ``MISSION_SET_CURRENT`` after the next upload.  What a vehicle holds stays within
+   ``max_mission_items`` (and a capacity learned from ``NO_SPACE``): past it the mission is
+   re-based as a rolling window (:mod:`gcs.mission_window`, :mod:`gcs.runner_uploads`);
 4. ends on the first detection report (every vehicle told to ``LOITER``), on
    the scenario's time cap, on Ctrl-C / cancellation (vehicles told to loiter,
-   ``found = false``) or when no feasible segment exists.
+   ``found = false``) or when no feasible segment exists; ``record.verdict``
+   (:mod:`gcs.verdict`) says ``degraded`` if a vehicle held, kept failing
+   uploads or lost its link too long.
 
 A vehicle whose link is lost is reported; the others keep flying.  A failed
 upload (after its retries) is reported and retried with the next segment;
@@ -50,7 +54,6 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.fleet_upload import RetryPolicy, UploadProgress, upload_vehicle
 from gcs.geodesy import LocalFrame
 from gcs.link import LinkError, LinkState, MavLink
 from gcs.mission_build import (
@@ -59,12 +62,16 @@ from gcs.mission_build import (
     build_fence,
     build_segment_items,
     build_vehicle_mission,
+    follower_mission_options,
     last_commanded_speed,
 )
+from gcs.mission_window import SeqMap
 from gcs.protocol import TransferConfig
 from gcs.protocol.items import MissionItemInt
+from gcs.runner_uploads import WindowedUploads
 from gcs.telemetry import DEFAULT_RATES_HZ, PositionFilter, PositionReport, VehicleTelemetry, step_points
 from gcs.transfer import set_current
+from gcs.verdict import VehicleHealth, run_verdict
 from planner.belief import BeliefGrid
 from planner.holding import hold_centre_m
 from planner.problem import FleetState, MissionContext
@@ -100,6 +107,9 @@ class RunOptions:
     lookahead_cycles: float = 3.0  # ... and this many times the recent plan+upload wall time, in vehicle time
     formation_gain_1_s: float = 0.05
     formation_period_s: float = 0.1
+    max_mission_items: int = 300  # a vehicle never holds more (ArduPlane SITL: 655; real boards vary)
+    upload_failure_limit: int = 3  # this many consecutive failed uploads of a vehicle -> run degraded
+    link_loss_limit_s: float = 30.0  # a link lost longer than this (wall seconds) -> run degraded
 
 
 @dataclass
@@ -222,6 +232,17 @@ class VehicleRuntime:
     last_speed_cmd: float = 0.0
     speed_commands: int = 0
     telemetry: VehicleTelemetry | None = None  # set by SearchRun (needs the run's frame)
+    onboard: list[MissionItemInt] = field(default_factory=list)  # the list the vehicle holds
+    seqmap: SeqMap = field(default_factory=SeqMap)  # vehicle seq <-> index along the plan (re-bases)
+    plan_seq: int = 0  # MISSION_CURRENT as index along the plan (never goes back)
+    capacity_learned: int | None = None  # from a NO_SPACE refusal after a smaller list was accepted
+    max_accepted: int = 0  # longest list the vehicle accepted
+    max_items_onboard: int = 0
+    rolls: int = 0  # window re-bases done
+    consecutive_upload_failures: int = 0
+    max_consecutive_upload_failures: int = 0
+    link_lost_since: float | None = None  # perf_counter when the link was lost
+    link_lost_max_s: float = 0.0  # longest loss (wall seconds)
 
 
 @dataclass(frozen=True)
@@ -253,6 +274,8 @@ class RunRecord:
     search_end_s: float | None = None  # leader's boot time when the search ended (detection, cap, abort)
     search_start_rx_s: float | None = None  # GCS receive clock (link clock) when AUTO was engaged
     search_end_rx_s: float | None = None  # GCS receive clock when the search ended
+    verdict: str = ""  # found | completed | degraded | not_found | aborted | cancelled | failed (gcs.verdict)
+    verdict_reasons: list[str] = field(default_factory=list)
 
 
 # ---------------------------------------------------------------------- planning worker
@@ -361,7 +384,7 @@ def _loiter_at(template: MissionItemInt, seq: int, frame: LocalFrame, x_m: float
     return replace(template, seq=seq, x=int(round(float(lat) * 1e7)), y=int(round(float(lon) * 1e7)))
 
 
-class SearchRun:
+class SearchRun(WindowedUploads):
     """One closed-loop search (see the module docstring)."""
 
     def __init__(
@@ -428,13 +451,19 @@ class SearchRun:
                 self._telemetry(v).filter.system_time(int(msg.time_unix_usec), int(msg.time_boot_ms))
             elif t == "MISSION_CURRENT":
                 seq = int(msg.seq)
-                if v.current_history and seq < v.current_seq and v.uploaded_len > 0:
+                # progress along the plan: a re-base of the window changes the seq, not this index
+                absolute = v.seqmap.absolute(seq)
+                if v.current_history and absolute < v.plan_seq and v.uploaded_len > 0:
                     v.current_regressions += 1
-                    self._emit("error", f"{v.name}: MISSION_CURRENT went back from {v.current_seq} to {seq}",
-                               v.name, previous=v.current_seq, seq=seq)
+                    self._emit("error", f"{v.name}: MISSION_CURRENT went back from {v.current_seq} to {seq} "
+                               f"(plan item {v.plan_seq} -> {absolute})", v.name, previous=v.current_seq, seq=seq)
                 if seq != v.current_seq or not v.current_history:
                     v.current_history.append((time.perf_counter() - self._t0, seq))
+                    # the DO_CHANGE_SPEED items before the new NAV item just replaced the formation
+                    # keeper's speed command: have it sent again with the next position report
+                    v.last_speed_cmd = 0.0
                 v.current_seq = seq
+                v.plan_seq = absolute
                 if (
                     v.uploaded_len > 0
                     and seq == v.uploaded_len - 1
@@ -553,14 +582,22 @@ class SearchRun:
     def _state_listener(self, v: VehicleRuntime) -> Callable[[LinkState, LinkState], None]:
         def on_state(old: LinkState, new: LinkState) -> None:
             if new == LinkState.LOST:
+                v.link_lost_since = time.perf_counter()
                 self._emit("link_lost", f"{v.name}: link lost (no heartbeat for {v.link.lost_after_s:g} s)",
                            v.name)
             elif new == LinkState.UP and old == LinkState.LOST:
+                self._close_link_loss(v)
                 v.needs_resync = True
                 self._emit("link_regained", f"{v.name}: link regained", v.name)
                 self.request_rates_soon(v, "link regained")  # a rebooted or reconnected autopilot forgot them
 
         return on_state
+
+    @staticmethod
+    def _close_link_loss(v: VehicleRuntime) -> None:
+        if v.link_lost_since is not None:
+            v.link_lost_max_s = max(v.link_lost_max_s, time.perf_counter() - v.link_lost_since)
+            v.link_lost_since = None
 
     def plan_time_s(self) -> float:
         """The leader's progress along the plan (plan time of its nearest planned point)."""
@@ -639,9 +676,10 @@ class SearchRun:
     def _append_segment(self, seg: SegmentPlan) -> None:
         # every vehicle, followers included, keeps its planned speed changes as DO_CHANGE_SPEED items
         # (feed-forward that survives a lost link); the formation keeper corrects on top of them
-        opts = self.opts.mission
         self._segment_end_heading[seg.index] = float(seg.trajectories["leader"][-1, 3])
         for v in self.vehicles:
+            # followers carry a sparser speed profile: the formation keeper commands their speed anyway
+            opts = self.opts.mission if v is self.vehicles[0] else follower_mission_options(self.opts.mission)
             samples = seg.trajectories[v.name]
             v.progress.extend(samples)
             if not v.mission:
@@ -662,7 +700,7 @@ class SearchRun:
                 new = _nav_first(build_segment_items(samples[1:], self.frame, opts, start_seq=len(body),
                                                      last_commanded_speed_m_s=last_commanded_speed(body)))
                 hx, hy = self._hold_point(v, samples[-1], seg.index)
-                v.segment_first_seq[seg.index] = len(body)
+                v.segment_first_seq[seg.index] = v.seqmap.base + len(body)  # index along the plan
                 v.mission = [*body, *new, _loiter_at(loiter, len(body) + len(new), self.frame, hx, hy)]
             self.record.missions[v.name].append(list(v.mission))
 
@@ -711,31 +749,8 @@ class SearchRun:
             return float(end[1]), float(end[2])
         return centre
 
-    async def _upload(self, v: VehicleRuntime, label: str, fence: list[MissionItemInt] | None = None) -> bool:
-        """Upload ``v.mission`` (and ``fence``) with :func:`gcs.fleet_upload.upload_vehicle`: retries with
-        exponential backoff (ArduPlane's NO_SPACE at boot, timeouts, loss), a lost final ACK settled by
-        download; the reason is reported when it fails."""
-        retry = RetryPolicy(max_attempts=self.opts.upload_attempts, initial_backoff_s=self.opts.upload_backoff_s)
-
-        def progress(p: UploadProgress) -> None:
-            self.upload_progress[v.name] = p.fraction
-
-        res = await upload_vehicle(
-            v.link, v.mission, fence, name=v.name, upload_config=self.opts.transfer, retry=retry, verify=False,
-            heartbeat_timeout_s=self.opts.upload_heartbeat_wait_s, on_progress=progress,
-        )
-        v.upload_retries += res.upload_retries
-        if res.ok:
-            self._emit("uploaded", f"{v.name}: {label} uploaded ({len(v.mission)} items; {res.summary()})", v.name,
-                       items=len(v.mission), retries=res.upload_retries)
-            return True
-        v.upload_failures += 1
-        self._emit("upload_failed", f"{v.name}: {label} failed ({res.summary()}); will retry with the next segment",
-                   v.name, reason=res.status.value)
-        return False
-
     async def _upload_all(self, k: int) -> None:
-        """Upload every vehicle's (cumulative) mission.
+        """Upload every vehicle's mission (appended, or re-based within its capacity).
 
         The vehicles keep their current item across the upload (ArduPilot keeps its
         index), so a vehicle that had reached its old final loiter, or that missed
@@ -747,16 +762,18 @@ class SearchRun:
         async def one(v: VehicleRuntime) -> None:
             fence = self.record.fences.get(v.name) if v.uploaded_len == 0 else None
             holding = v.uploaded_len > 0 and v.current_seq >= v.uploaded_len - 1  # at its old final loiter
+            hold_at = v.seqmap.absolute(v.uploaded_len - 1)
             ok = await self._upload(v, f"mission to segment {k}" + (" and fence" if fence else ""), fence)
+            v.uploaded_len = len(v.onboard)
             if not ok:
                 return
             if holding and self.phase == "flying":
-                await self._rejoin(v, v.uploaded_len - 1)
+                await self._rejoin(v, v.seqmap.to_seq(hold_at))
             if v.needs_resync:
                 self._emit("state", f"{v.name}: mission re-sent after the link came back (item {v.current_seq})",
                            v.name)
                 v.needs_resync = False
-            v.uploaded_len = len(v.mission)
+            v.uploaded_len = len(v.onboard)
 
         await asyncio.gather(*(one(v) for v in self.vehicles))
 
@@ -947,8 +964,22 @@ class SearchRun:
             for task in list(self._rate_tasks):
                 task.cancel()
             self.record.wall_time_s = time.perf_counter() - self._t0
+            self._set_verdict()
             self.phase = "done"
         return self.record
+
+    def _set_verdict(self) -> None:
+        """``record.verdict``: found / completed / degraded ... (:func:`gcs.verdict.run_verdict`)."""
+        for v in self.vehicles:
+            self._close_link_loss(v)
+        health = [VehicleHealth(v.name, v.loitered_early, v.max_consecutive_upload_failures, v.link_lost_max_s)
+                  for v in self.vehicles]
+        self.record.verdict, self.record.verdict_reasons = run_verdict(
+            found=self.record.found, end_reason=self.record.end_reason, has_target=self.scenario.target is not None,
+            vehicles=health, upload_failure_limit=self.opts.upload_failure_limit,
+            link_loss_limit_s=self.opts.link_loss_limit_s)
+        if self.record.verdict_reasons:
+            self._emit("error", "run degraded: " + "; ".join(self.record.verdict_reasons))
 
     async def _plan(self, loop: asyncio.AbstractEventLoop, pool: concurrent.futures.Executor,
                     state: FleetState, belief: BeliefGrid, k: int) -> SegmentStep | None:
@@ -988,6 +1019,8 @@ class SearchRun:
             last = planned[-1]
             if k > self.opts.lookahead_segments and last.segment.t_end_s >= self.opts.lookahead_s:
                 break
+            if max(len(v.mission) for v in self.vehicles) > self.opts.max_mission_items // 2:
+                break  # the first upload must fit (and leave room) under max_mission_items
             if last.segment.t_end_s >= self.scenario.stop.time_cap_s or (
                 self.scenario.stop.mode == "segments" and len(planned) >= self.scenario.stop.segments
             ):
@@ -1070,7 +1103,8 @@ class SearchRun:
             seg = planned[k].segment
             if k + 1 >= len(planned):  # flying the last segment
                 self._final_segment = True
-                await self._wait_leader(seg.t_end_s, len(self.vehicles[0].mission) - 1)
+                lead = self.vehicles[0]
+                await self._wait_leader(seg.t_end_s, lead.seqmap.base + len(lead.mission) - 1)
                 if self._no_more_reason:
                     self.record.end_reason = self._no_more_reason
                 elif self.time_cap_passed() and self.plan_time_s() < seg.t_end_s - 1.0:
@@ -1115,7 +1149,7 @@ class SearchRun:
         lead = self.vehicles[0]
 
         def done() -> bool:
-            return (self.plan_time_s() >= t_end_s - 1.0 or (seq is not None and lead.current_seq >= seq)
+            return (self.plan_time_s() >= t_end_s - 1.0 or (seq is not None and lead.plan_seq >= seq)
                     or self.time_cap_passed())
 
         await self._wait_until(done)
