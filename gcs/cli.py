@@ -153,7 +153,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
                           cut_vehicle=args.cut_vehicle, cut_at_s=args.cut_at_s, cut_duration_s=args.cut_duration_s)
     printer = ProgressPrinter()
     opts = RunOptions(optimizer=args.optimizer, seed=args.seed, max_mission_items=args.max_mission_items,
-                      upload_failure_limit=args.upload_failure_limit, link_loss_limit_s=args.link_loss_limit_s)
+                      upload_failure_limit=args.upload_failure_limit, link_loss_limit_s=args.link_loss_limit_s,
+                      formation_law=args.formation_law)
     dopts = DemoOptions(speedup=args.speedup, loss=args.loss, seed=args.seed, cut_vehicle=args.cut_vehicle,
                         cut_at_wall_s=args.cut_at_s, cut_duration_s=args.cut_duration_s)
     print(f"mts-gcs demo: {scenario.name}, 3 simulated ArduPlanes at speed-up {args.speedup:g}, run dir {run_dir}",
@@ -177,7 +178,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     printer = ProgressPrinter()
     opts = RunOptions(optimizer=args.optimizer, seed=args.seed, fence=args.fence,
                       max_mission_items=args.max_mission_items, upload_failure_limit=args.upload_failure_limit,
-                      link_loss_limit_s=args.link_loss_limit_s)
+                      link_loss_limit_s=args.link_loss_limit_s, formation_law=args.formation_law)
     try:
         return _run_search(lambda: fly(scenario, urls, args.origin, run_dir, opts, on_event=printer,
                                        on_run=lambda r: setattr(printer, "run", r)), run_dir)
@@ -193,6 +194,9 @@ def _add_run_limits(p: argparse.ArgumentParser) -> None:
                    help="consecutive failed uploads of a vehicle that make the run degraded (default 3)")
     p.add_argument("--link-loss-limit-s", type=argtypes.positive_float, default=30.0,
                    help="a link lost longer than this (wall s) makes the run degraded (default 30)")
+    p.add_argument("--formation-law", choices=("slot", "lag"), default="slot",
+                   help="follower speed law: slot (PID on the slot error with wind feed-forward, default) "
+                        "or lag (the old proportional law)")
 
 
 def cmd_schema(args: argparse.Namespace) -> int:

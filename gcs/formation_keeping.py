@@ -162,6 +162,10 @@ class SlotKeeper:
         self.commands_sent = 0
         self.unrecoverable_episodes = 0
 
+    def force_resend(self) -> None:
+        """Send the next command whatever it is (the vehicle's speed was changed behind our back)."""
+        self._sent_m_s = None
+
     @property
     def last_sent_m_s(self) -> float | None:
         """The last airspeed handed out to send (``None`` before the first)."""

@@ -207,6 +207,7 @@ def compute_summary(record: RunRecord) -> dict[str, Any]:
         "time_base": _time_base(record),
         "telemetry": _telemetry_summary(record),
         "formation_from_telemetry": form,
+        "formation_keeping": record.formation_keeping,
         "obstacle_or_geofence_incursions": incursions,
         "upload_retries": {n: record.vehicles[n].upload_retries for n in VEHICLES},
         "upload_failures": {n: record.vehicles[n].upload_failures for n in VEHICLES},

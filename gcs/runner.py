@@ -105,7 +105,8 @@ class RunOptions:
     lookahead_segments: int = 2  # at least this many segments planned and uploaded ahead ...
     lookahead_s: float = 300.0  # ... and at least this much plan time ahead (survives a lost link) ...
     lookahead_cycles: float = 3.0  # ... and this many times the recent plan+upload wall time, in vehicle time
-    formation_gain_1_s: float = 0.05
+    formation_law: str = "slot"  # slot: gcs.formation_loop (PID on the slot error, wind feed-forward); lag: old
+    formation_gain_1_s: float = 0.05  # the "lag" law's gain
     formation_period_s: float = 0.1
     max_mission_items: int = 300  # a vehicle never holds more (ArduPlane SITL: 655; real boards vary)
     upload_failure_limit: int = 3  # this many consecutive failed uploads of a vehicle -> run degraded
@@ -276,6 +277,7 @@ class RunRecord:
     search_end_rx_s: float | None = None  # GCS receive clock when the search ended
     verdict: str = ""  # found | completed | degraded | not_found | aborted | cancelled | failed (gcs.verdict)
     verdict_reasons: list[str] = field(default_factory=list)
+    formation_keeping: dict[str, Any] = field(default_factory=dict)  # law and per-follower figures
 
 
 # ---------------------------------------------------------------------- planning worker
@@ -610,7 +612,18 @@ class SearchRun(WindowedUploads):
         time of the nearest planned point), the follower is commanded
         ``v_plan(tau_F) + K * v_plan * (tau_L - tau_F)`` (``MAV_CMD_DO_CHANGE_SPEED``,
         clipped to the follower speed range), so a follower that lags speeds up.
+        That is the ``lag`` law; the default ``slot`` law is :class:`gcs.formation_loop.FormationLoop`.
         """
+        if self.opts.formation_law == "slot":
+            from gcs.formation_loop import FormationLoop
+
+            keeping = FormationLoop(self)
+            try:
+                await keeping.run_forever()
+            finally:
+                self.record.formation_keeping = {"law": "slot", "followers": keeping.summary()}
+            return
+        self.record.formation_keeping = {"law": "lag"}
         lo, hi = self.scenario.uav.speed_range_m_s
         k = self.opts.formation_gain_1_s
         seen = [0, 0, 0]

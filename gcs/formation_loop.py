@@ -1,0 +1,198 @@
+"""The closed loop around :class:`gcs.formation_keeping.SlotKeeper`: reports in, DO_CHANGE_SPEED out.
+
+Why separate from the runner: the controller is pure and unit-tested; this
+module only gathers its inputs from a running :class:`gcs.runner.SearchRun`
+(plan progress, reports, ``VFR_HUD`` and ``WIND``) and sends its commands, so
+the runner's ``_formation_keeper`` stays a one-line call and the old keeping
+law stays available next to it for comparison.
+
+Per follower, on each new position report (vehicle time of that follower):
+
+* the slot's plan time is the leader's progress ``tau_L``, carried forward by
+  the receive-time difference between the two latest reports (the leader's
+  and the follower's reports are not simultaneous; at 22 m/s 0.1 s is 2 m);
+* the along-track error is :func:`gcs.formation_keeping.along_track_error_m`;
+* the wind along the track: with ArduPilot's ``WIND`` estimate, its component
+  along the follower's *planned* heading ``speed_time_constant_s`` ahead (the
+  speed needs that long to change, so the feed-forward anticipates the turn),
+  plus a slow estimate of ``groundspeed - airspeed - wind_along_now`` from
+  ``VFR_HUD`` (airspeed calibration: ArduPlane's airspeeds are equivalent,
+  not true); with ``VFR_HUD`` only, ``groundspeed - airspeed``; else 0 (the
+  integral then takes the wind out, more slowly).
+
+Bounded: one keeper per follower, O(1) work per report, messages read only
+through the link's listener (no queue that could grow).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from gcs.formation_keeping import KeepingParams, SlotKeeper, along_track_error_m
+
+if TYPE_CHECKING:
+    from gcs.runner import SearchRun, VehicleRuntime
+
+__all__ = ["FormationLoop", "WindEstimate"]
+
+#: Older than this (vehicle seconds), a WIND or VFR_HUD value is not used.
+STALE_S = 5.0
+
+
+@dataclass
+class WindEstimate:
+    """What a follower last told about the air: ``WIND`` vector and ``VFR_HUD`` speeds (NaN: never)."""
+
+    wind_east_m_s: float = math.nan
+    wind_north_m_s: float = math.nan
+    wind_at_s: float = -math.inf
+    airspeed_m_s: float = math.nan
+    groundspeed_m_s: float = math.nan
+    hud_at_s: float = -math.inf
+    bias_m_s: float = 0.0  # low-passed groundspeed - airspeed - wind_along(now)
+
+    def on_message(self, msg: Any, now_s: float) -> None:
+        t = msg.get_type()
+        if t == "WIND":
+            speed, direction = float(msg.speed), math.radians(float(msg.direction))
+            if math.isfinite(speed) and math.isfinite(direction) and 0.0 <= speed < 100.0:
+                self.wind_east_m_s = -speed * math.sin(direction)
+                self.wind_north_m_s = -speed * math.cos(direction)
+                self.wind_at_s = now_s
+        elif t == "VFR_HUD":
+            air, ground = float(msg.airspeed), float(msg.groundspeed)
+            if math.isfinite(air) and math.isfinite(ground) and 0.0 <= air < 200.0 and 0.0 <= ground < 200.0:
+                self.airspeed_m_s, self.groundspeed_m_s, self.hud_at_s = air, ground, now_s
+
+    def along_m_s(self, now_s: float, course_now_rad: float, course_ahead_rad: float, dt_s: float) -> float:
+        """Wind (tail > 0) to feed forward for the planned course ``course_ahead_rad``."""
+        hud = now_s - self.hud_at_s <= STALE_S
+        if now_s - self.wind_at_s <= STALE_S:
+            w_now = self.wind_east_m_s * math.cos(course_now_rad) + self.wind_north_m_s * math.sin(course_now_rad)
+            if hud and dt_s > 0.0:
+                raw = self.groundspeed_m_s - self.airspeed_m_s - w_now
+                self.bias_m_s += (raw - self.bias_m_s) * (1.0 - math.exp(-dt_s / 20.0))
+            w_ahead = self.wind_east_m_s * math.cos(course_ahead_rad) + self.wind_north_m_s * math.sin(course_ahead_rad)
+            return w_ahead + self.bias_m_s
+        if hud:
+            return self.groundspeed_m_s - self.airspeed_m_s
+        return 0.0
+
+
+class FormationLoop:
+    """Formation keeping of a :class:`SearchRun`'s followers (see the module docstring).
+
+    Parameters
+    ----------
+    run : SearchRun
+        The run; its followers are ``run.vehicles[1:]``.
+    params : KeepingParams, optional
+        Default: the scenario's follower speed range as the airspeed limits.
+    use_wind : bool
+        Feed the along-track wind forward (``WIND``/``VFR_HUD``); off, only the
+        PID acts (to measure what the feed-forward brings).
+    anticipate_s : float
+        How far ahead along the plan the wind's component is taken (the
+        airframe's speed lag: ArduPlane SITL ~6 s).
+    """
+
+    def __init__(self, run: SearchRun, params: KeepingParams | None = None, use_wind: bool = True,
+                 anticipate_s: float = 6.0) -> None:
+        lo, hi = run.scenario.uav.speed_range_m_s
+        self.run = run
+        self.params = params if params is not None else KeepingParams(airspeed_min_m_s=lo, airspeed_max_m_s=hi)
+        self.use_wind = use_wind
+        self.anticipate_s = anticipate_s
+        followers = run.vehicles[1:]
+        self.keepers = {v.name: SlotKeeper(self.params) for v in followers}
+        self.air = {v.name: WindEstimate() for v in followers}
+        self._seen = {v.name: 0 for v in followers}
+        self._last_s = {v.name: math.nan for v in followers}
+        self.max_abs_error_m = {v.name: 0.0 for v in followers}
+        self._removers = [v.link.add_listener(self._listener(v)) for v in followers]
+
+    def _listener(self, v: VehicleRuntime) -> Any:
+        air = self.air[v.name]
+
+        def on_msg(msg: Any) -> None:
+            if msg.get_type() in ("WIND", "VFR_HUD"):
+                tr = v.track
+                air.on_message(msg, tr.t_s[-1] if tr.t_s else 0.0)
+        return on_msg
+
+    def close(self) -> None:
+        for remove in self._removers:
+            remove()
+        self._removers = []
+
+    def summary(self) -> dict[str, dict[str, float | int]]:
+        """Per follower: commands sent, unrecoverable episodes, largest |slot error| (m)."""
+        return {n: {"speed_commands": k.commands_sent, "unrecoverable_episodes": k.unrecoverable_episodes,
+                    "max_abs_along_track_error_m": round(self.max_abs_error_m[n], 1)}
+                for n, k in self.keepers.items()}
+
+    async def run_forever(self) -> None:
+        try:
+            while True:
+                await asyncio.sleep(self.run.opts.formation_period_s)
+                self.step()
+        finally:
+            self.close()
+
+    def step(self) -> None:
+        """Handle the followers' reports that came since the last step."""
+        lead = self.run.vehicles[0]
+        if not lead.track.t_s or lead.progress.rows.shape[0] == 0:
+            return
+        for v in self.run.vehicles[1:]:
+            n = len(v.track.t_s)
+            if n == self._seen[v.name] or not v.link.is_up or v.link.target_system is None:
+                continue
+            self._seen[v.name] = n
+            if v.progress.rows.shape[0] == 0:
+                continue
+            self._follower(v, lead)
+
+    def _follower(self, v: VehicleRuntime, lead: VehicleRuntime) -> None:
+        tr, keeper = v.track, self.keepers[v.name]
+        if v.last_speed_cmd == 0.0:  # the runner: a mission DO_CHANGE_SPEED replaced our command
+            keeper.force_resend()
+        now_s = tr.t_s[-1]
+        last = self._last_s[v.name]
+        if math.isfinite(last) and now_s < last:  # the follower rebooted: its clock restarted
+            self.keepers[v.name] = keeper = SlotKeeper(self.params)
+        dt = now_s - last if math.isfinite(last) and now_s >= last else 0.0
+        self._last_s[v.name] = now_s
+        ahead_s = min(max((tr.rx_s[-1] - lead.track.rx_s[-1]) * self.run.vehicle_time_rate(), 0.0), 1.0)
+        tau_slot = lead.progress.tau_s + ahead_s
+        tau_f = v.progress.tau_s
+        rows = v.progress.rows
+        error = along_track_error_m(tau_slot, tau_f, v.progress.planned_speed(tau_f))
+        v_slot = v.progress.planned_speed(tau_slot)
+        wind = 0.0
+        if self.use_wind:
+            course_now = tr.heading_rad[-1]
+            i = min(int(np.searchsorted(rows[:, 0], tau_slot + self.anticipate_s)), rows.shape[0] - 1)
+            course_ahead = float(rows[i, 3])  # nearest row: headings wrap, no interpolation across +-pi
+            wind = self.air[v.name].along_m_s(now_s, course_now, course_ahead, dt)
+        out = keeper.update(now_s, error, v_slot, wind)
+        self.max_abs_error_m[v.name] = max(self.max_abs_error_m[v.name], abs(error))
+        if out.unrecoverable_started:
+            self.run._emit("formation", f"{v.name}: {error:+.0f} m from its slot at the airspeed limit; speed "
+                           "alone cannot bring it back", v.name, error_m=round(error, 1), unrecoverable=True)
+        elif out.unrecoverable_cleared:
+            self.run._emit("formation", f"{v.name}: back within {0.5 * self.params.unrecoverable_error_m:.0f} m "
+                           "of its slot", v.name, error_m=round(error, 1), unrecoverable=False)
+        if out.send_airspeed_m_s is None:
+            return
+        v.last_speed_cmd = out.send_airspeed_m_s
+        v.speed_commands += 1
+        v.link.send(mavlink2.MAVLink_command_long_message(
+            v.link.target_system, v.link.target_component, mavlink2.MAV_CMD_DO_CHANGE_SPEED, 0,
+            0.0, out.send_airspeed_m_s, -1.0, 0.0, 0.0, 0.0, 0.0))
