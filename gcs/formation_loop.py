@@ -43,6 +43,9 @@ __all__ = ["FormationLoop", "WindEstimate"]
 
 #: Older than this (vehicle seconds), a WIND or VFR_HUD value is not used.
 STALE_S = 5.0
+#: History kept per follower for the summary: one sample per this many vehicle seconds, at most MAX_HISTORY.
+HISTORY_EVERY_S = 2.0
+MAX_HISTORY = 4000
 
 
 @dataclass
@@ -115,6 +118,7 @@ class FormationLoop:
         self._seen = {v.name: 0 for v in followers}
         self._last_s = {v.name: math.nan for v in followers}
         self.max_abs_error_m = {v.name: 0.0 for v in followers}
+        self.history: dict[str, list[tuple[float, float, float, float]]] = {v.name: [] for v in followers}
         self._removers = [v.link.add_listener(self._listener(v)) for v in followers]
 
     def _listener(self, v: VehicleRuntime) -> Any:
@@ -131,11 +135,17 @@ class FormationLoop:
             remove()
         self._removers = []
 
-    def summary(self) -> dict[str, dict[str, float | int]]:
+    def summary(self) -> dict[str, dict[str, Any]]:
         """Per follower: commands sent, unrecoverable episodes, largest |slot error| (m)."""
-        return {n: {"speed_commands": k.commands_sent, "unrecoverable_episodes": k.unrecoverable_episodes,
-                    "max_abs_along_track_error_m": round(self.max_abs_error_m[n], 1)}
-                for n, k in self.keepers.items()}
+        out: dict[str, dict[str, Any]] = {}
+        for n, k in self.keepers.items():
+            h = np.array(self.history[n]).reshape(-1, 4)
+            out[n] = {"speed_commands": k.commands_sent, "unrecoverable_episodes": k.unrecoverable_episodes,
+                      "max_abs_along_track_error_m": round(self.max_abs_error_m[n], 1),
+                      "along_track_error_p95_m": (round(float(np.percentile(np.abs(h[:, 1]), 95)), 1)
+                                                  if len(h) else None),
+                      "history_t_s_error_m_airspeed_m_s_wind_m_s": [[round(x, 2) for x in r] for r in self.history[n]]}
+        return out
 
     async def run_forever(self) -> None:
         try:
@@ -174,7 +184,9 @@ class FormationLoop:
         tau_f = v.progress.tau_s
         rows = v.progress.rows
         error = along_track_error_m(tau_slot, tau_f, v.progress.planned_speed(tau_f))
-        v_slot = v.progress.planned_speed(tau_slot)
+        # the planned speed profile steps at turn entries; the airframe needs ~anticipate_s to follow,
+        # so the feed-forward is the speed planned that far ahead (a lag fed an advanced input tracks)
+        v_slot = v.progress.planned_speed(tau_slot + self.anticipate_s)
         wind = 0.0
         if self.use_wind:
             course_now = tr.heading_rad[-1]
@@ -183,6 +195,9 @@ class FormationLoop:
             wind = self.air[v.name].along_m_s(now_s, course_now, course_ahead, dt)
         out = keeper.update(now_s, error, v_slot, wind)
         self.max_abs_error_m[v.name] = max(self.max_abs_error_m[v.name], abs(error))
+        hist = self.history[v.name]
+        if len(hist) < MAX_HISTORY and (not hist or now_s - hist[-1][0] >= HISTORY_EVERY_S):
+            hist.append((now_s, error, out.command_m_s, wind))
         if out.unrecoverable_started:
             self.run._emit("formation", f"{v.name}: {error:+.0f} m from its slot at the airspeed limit; speed "
                            "alone cannot bring it back", v.name, error_m=round(error, 1), unrecoverable=True)
