@@ -38,11 +38,15 @@ Tuning (the error dynamics with a first-order speed lag ``tau``)::
 
     tau e'' + (1 + kd) e' + kp e = 0
 
-with ``tau`` = 4 s (ArduPlane SITL's TECS, see :mod:`sitl_stub.dynamics`),
-``kp`` = 0.2 1/s and ``kd`` = 1.5 this is overdamped with time constants of
-about 2 s and 11 s; ``ki`` is small and only removes a steady offset (an
-unmodelled wind, a biased airspeed sensor): a 5 m/s head-wind step the keeper
-was not told about costs at most ~22 m of slot error (tests).
+with ``tau`` = 6 s (ArduPlane SITL's TECS, see :mod:`sitl_stub.dynamics`),
+``kp`` = 0.1 1/s and ``kd`` = 1.0 the poles are about -0.07 and -0.26 1/s
+(damping ~1); ``ki`` is small and only removes a steady offset (an unmodelled
+wind, a biased airspeed sensor): a 5 m/s head-wind step the keeper was not
+told about costs ~41 m of slot error (tests), hence the wind feed-forward in
+:mod:`gcs.formation_loop`.  Tuned on the stub with ArduPlane-like dynamics in
+closed loop (``benchmarks/formation_keeping.py``): higher gains (0.2, 1.5)
+chase the plan-progress noise in turns and flew a little worse (slot error
+p95 45-48 m against 41-42 m, no wind).
 """
 
 from __future__ import annotations
@@ -81,9 +85,9 @@ class KeepingParams:
 
     airspeed_min_m_s: float
     airspeed_max_m_s: float
-    kp_1_s: float = 0.2
-    kd: float = 1.5
-    ki_1_s2: float = 0.002
+    kp_1_s: float = 0.1
+    kd: float = 1.0
+    ki_1_s2: float = 0.001
     rate_limit_m_s2: float = 2.0
     send_threshold_m_s: float = 0.5
     rate_time_constant_s: float = 1.0

@@ -39,7 +39,7 @@ from gcs.formation_keeping import KeepingParams, SlotKeeper, along_track_error_m
 if TYPE_CHECKING:
     from gcs.runner import SearchRun, VehicleRuntime
 
-__all__ = ["FormationLoop", "WindEstimate"]
+__all__ = ["FormationLoop", "SlotInputs", "WindEstimate", "slot_inputs"]
 
 #: Older than this (vehicle seconds), a WIND or VFR_HUD value is not used.
 STALE_S = 5.0
@@ -88,6 +88,30 @@ class WindEstimate:
         return 0.0
 
 
+@dataclass(frozen=True)
+class SlotInputs:
+    """What the keeper needs from the plan: slot error, speed feed-forward, planned course ahead."""
+
+    error_m: float
+    planned_speed_m_s: float
+    course_ahead_rad: float
+
+
+def slot_inputs(tau_slot_s: float, tau_follower_s: float, rows: Any, anticipate_s: float) -> SlotInputs:
+    """From a follower's planned rows ``[t, x, y, heading, speed]`` (:class:`gcs.runner.PlanProgress`).
+
+    The planned speed profile steps at turn entries; the airframe needs about
+    ``anticipate_s`` to follow, so the feed-forward (speed and wind course) is
+    taken that far ahead: a first-order lag fed an advanced input tracks it.
+    """
+    t = rows[:, 0]
+    speed_f = float(np.interp(tau_follower_s, t, rows[:, 4]))
+    ahead = tau_slot_s + anticipate_s
+    i = min(int(np.searchsorted(t, ahead)), rows.shape[0] - 1)  # nearest row: headings wrap, no interpolation
+    return SlotInputs(along_track_error_m(tau_slot_s, tau_follower_s, speed_f), float(np.interp(ahead, t, rows[:, 4])),
+                      float(rows[i, 3]))
+
+
 class FormationLoop:
     """Formation keeping of a :class:`SearchRun`'s followers (see the module docstring).
 
@@ -98,14 +122,17 @@ class FormationLoop:
     params : KeepingParams, optional
         Default: the scenario's follower speed range as the airspeed limits.
     use_wind : bool
-        Feed the along-track wind forward (``WIND``/``VFR_HUD``); off, only the
-        PID acts (to measure what the feed-forward brings).
+        Feed the along-track wind forward (``WIND``/``VFR_HUD``).  Off by
+        default: measured on the stub in 5 m/s wind it made the distance error
+        worse (virtual-time test: 16.5 % against 11.0 % p95; runner: 46 %
+        against 18 % for the old law), a cause not found yet; the PID with its
+        integral then takes the wind out alone.
     anticipate_s : float
         How far ahead along the plan the wind's component is taken (the
         airframe's speed lag: ArduPlane SITL ~6 s).
     """
 
-    def __init__(self, run: SearchRun, params: KeepingParams | None = None, use_wind: bool = True,
+    def __init__(self, run: SearchRun, params: KeepingParams | None = None, use_wind: bool = False,
                  anticipate_s: float = 6.0) -> None:
         lo, hi = run.scenario.uav.speed_range_m_s
         self.run = run
@@ -181,19 +208,10 @@ class FormationLoop:
         self._last_s[v.name] = now_s
         ahead_s = min(max((tr.rx_s[-1] - lead.track.rx_s[-1]) * self.run.vehicle_time_rate(), 0.0), 1.0)
         tau_slot = lead.progress.tau_s + ahead_s
-        tau_f = v.progress.tau_s
-        rows = v.progress.rows
-        error = along_track_error_m(tau_slot, tau_f, v.progress.planned_speed(tau_f))
-        # the planned speed profile steps at turn entries; the airframe needs ~anticipate_s to follow,
-        # so the feed-forward is the speed planned that far ahead (a lag fed an advanced input tracks)
-        v_slot = v.progress.planned_speed(tau_slot + self.anticipate_s)
-        wind = 0.0
-        if self.use_wind:
-            course_now = tr.heading_rad[-1]
-            i = min(int(np.searchsorted(rows[:, 0], tau_slot + self.anticipate_s)), rows.shape[0] - 1)
-            course_ahead = float(rows[i, 3])  # nearest row: headings wrap, no interpolation across +-pi
-            wind = self.air[v.name].along_m_s(now_s, course_now, course_ahead, dt)
-        out = keeper.update(now_s, error, v_slot, wind)
+        inp = slot_inputs(tau_slot, v.progress.tau_s, v.progress.rows, self.anticipate_s)
+        error = inp.error_m
+        wind = self.air[v.name].along_m_s(now_s, tr.heading_rad[-1], inp.course_ahead_rad, dt) if self.use_wind else 0.0
+        out = keeper.update(now_s, error, inp.planned_speed_m_s, wind)
         self.max_abs_error_m[v.name] = max(self.max_abs_error_m[v.name], abs(error))
         hist = self.history[v.name]
         if len(hist) < MAX_HISTORY and (not hist or now_s - hist[-1][0] >= HISTORY_EVERY_S):

@@ -11,7 +11,7 @@ from gcs.formation_keeping import KeepingParams, SlotKeeper, along_track_error_m
 P = KeepingParams(airspeed_min_m_s=13.0, airspeed_max_m_s=28.0)
 
 
-def fly(keeper: SlotKeeper, e0_m: float, t_end_s: float, *, tau_s: float = 4.0, slot_speed_m_s: float = 22.0,
+def fly(keeper: SlotKeeper, e0_m: float, t_end_s: float, *, tau_s: float = 6.0, slot_speed_m_s: float = 22.0,
         wind_along_m_s: float = 0.0, dt_s: float = 0.1, known_wind: bool = False,
         speed_limits: tuple[float, float] = (13.0, 28.0), t0_s: float = 0.0) -> tuple[list[float], list, float]:
     """Follower on a first-order airspeed lag chasing a slot at constant ground speed; returns errors, outputs."""
@@ -32,15 +32,15 @@ def fly(keeper: SlotKeeper, e0_m: float, t_end_s: float, *, tau_s: float = 4.0, 
     return errors, outs, cmd
 
 
-def test_keeper_brings_a_lagging_follower_to_its_slot_without_overshoot_beyond_ten_percent() -> None:
-    errors, _, _ = fly(SlotKeeper(P), 100.0, 200.0)
-    assert abs(errors[-1]) < 2.0
-    assert min(errors) > -10.0  # overdamped by design: at most 10 % of the initial error on the other side
+def test_keeper_brings_a_lagging_follower_to_its_slot_with_little_overshoot() -> None:
+    errors, _, _ = fly(SlotKeeper(P), 100.0, 300.0)  # ArduPlane's 6 s speed lag
+    assert abs(errors[-1]) < 2.5
+    assert min(errors) > -12.0  # nearly overdamped: at most 12 % of the initial error on the other side
 
 
 def test_keeper_removes_a_steady_headwind_it_was_not_told_about() -> None:
     errors, _, cmd = fly(SlotKeeper(P), 0.0, 400.0, wind_along_m_s=-5.0)
-    assert max(errors) < 30.0  # the step costs some metres ...
+    assert max(errors) < 45.0  # the step costs some metres (5 m/s for ~6 s of speed lag, and more) ...
     assert abs(errors[-1]) < 3.0  # ... and the integral takes them back
     assert cmd == pytest.approx(27.0, abs=0.6)  # 22 m/s over ground needs 27 m/s of airspeed
 
@@ -66,7 +66,7 @@ def test_keeper_does_not_wind_up_while_saturated() -> None:
         k.update(i * 0.1, 500.0, 22.0)
     errors, _, _ = fly(k, 30.0, 120.0, t0_s=300.0)
     assert min(errors) > -15.0
-    assert abs(errors[-1]) < 3.0
+    assert abs(errors[-1]) < 5.0
 
 
 def test_keeper_sends_only_meaningful_changes() -> None:
