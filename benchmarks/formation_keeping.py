@@ -15,7 +15,7 @@ formation forms after take-off):
 
 The stub: :func:`sitl_stub.arduplane.arduplane_dynamics` (6 s speed lag, roll
 lag) and a wind from ``--wind-from-deg`` (default 270, a westerly) at each of
-``--winds`` m/s.  ArduPlane SITL (``--arduplane``, needs ``MTS_ARDUPLANE`` or
+``--winds`` m/s, positions at 10 Hz of vehicle time.  ArduPlane SITL (``--arduplane``, needs ``MTS_ARDUPLANE`` or
 the shared binary): ``SIM_WIND_SPD``/``SIM_WIND_DIR``, base port
 ``--base-port`` (12760, SITL -I from it).  Writes JSON and a PNG of distance
 error and slot error over time per run.
@@ -81,7 +81,8 @@ def run_stub(scenario_path: Path, scenario: dict[str, Any], origin: tuple[float,
         cruise_speed_m_s=u["speed_m_s"], min_speed_m_s=10.0 * 1.07, max_speed_m_s=30.0 * 1.07, max_bank_deg=65.0,
         waypoint_radius_m=60.0, loiter_radius_m=80.0, sensor_radius_m=u["sensor_radius_m"],
         wind=WindField(speed_m_s=wind_m_s, from_deg=wind_from_deg)))
-    opts = SitlOptions(speedup=speedup, origin=GeoOrigin(*origin), starts=starts, params=params,
+    # 10 Hz positions in vehicle time (what the GCS asks ArduPlane for; the kind stub streams at a wall rate)
+    opts = SitlOptions(speedup=speedup, origin=GeoOrigin(*origin), starts=starts, params=params, rate_hz=10.0 * speedup,
                        legacy_mission_request=True, boot_no_space_s=2.0, arm_ready_s=2.0)
     loop = asyncio.new_event_loop()
     th = threading.Thread(target=loop.run_forever, daemon=True)
@@ -97,6 +98,15 @@ def run_stub(scenario_path: Path, scenario: dict[str, Any], origin: tuple[float,
         th.join(5)
 
 
+class _Fleet(ArduPlaneFleet):
+    """The harness's fleet with this benchmark's SITL instance numbers (-I 40..): two SITLs with the
+    same -I on one machine disturb each other, and other benchmarks use the low ones."""
+
+    @property
+    def instance_base(self) -> int:
+        return 40
+
+
 def run_arduplane(scenario_path: Path, scenario: dict[str, Any], origin: tuple[float, float, float],
                   speedup: float, run_dir: Path, law: str, wind_m_s: float, wind_from_deg: float,
                   base_port: int, timeout_s: float) -> tuple[int, float]:
@@ -104,7 +114,7 @@ def run_arduplane(scenario_path: Path, scenario: dict[str, Any], origin: tuple[f
     if binary is None:
         raise SystemExit("ArduPlane SITL not found: set MTS_ARDUPLANE=/path/to/arduplane")
     params = {"SIM_WIND_SPD": wind_m_s, "SIM_WIND_DIR": wind_from_deg} if wind_m_s else {}
-    fleet = ArduPlaneFleet(binary, formation_homes(scenario, origin, behind_m=BEHIND_M), speedup, params,
+    fleet = _Fleet(binary, formation_homes(scenario, origin, behind_m=BEHIND_M), speedup, params,
                            base_port=base_port)
     try:
         fleet.start()
@@ -147,8 +157,8 @@ def main() -> int:
     scenario = json.loads(args.scenario.read_text())
     origin = origin_for(scenario)
     d_lf = scenario.get("formation", {}).get("distance_m", 2 * scenario["uav"]["sensor_radius_m"])
-    winds = [float(w) for w in args.winds.split(",")]
-    ap_winds = [float(w) for w in (args.arduplane_winds or args.winds).split(",")]
+    winds = [float(w) for w in args.winds.split(",") if w.strip()]
+    ap_winds = [float(w) for w in (args.arduplane_winds or args.winds).split(",") if w.strip()]
     laws = args.laws.split(",")
     commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True).stdout.strip()
     doc: dict[str, Any] = {"scenario": str(args.scenario), "git": commit, "wind_from_deg": args.wind_from_deg,

@@ -194,9 +194,9 @@ def _add_run_limits(p: argparse.ArgumentParser) -> None:
                    help="consecutive failed uploads of a vehicle that make the run degraded (default 3)")
     p.add_argument("--link-loss-limit-s", type=argtypes.positive_float, default=30.0,
                    help="a link lost longer than this (wall s) makes the run degraded (default 30)")
-    p.add_argument("--formation-law", choices=("slot", "lag"), default="slot",
-                   help="follower speed law: slot (PID on the slot error with wind feed-forward, default) "
-                        "or lag (the old proportional law)")
+    p.add_argument("--formation-law", choices=("lag", "slot"), default="lag",
+                   help="follower speed law: lag (proportional on the plan lag, default) or slot (PID on the "
+                        "slot error with speed-profile anticipation; needs >= 5 Hz positions in vehicle time)")
 
 
 def cmd_schema(args: argparse.Namespace) -> int:

@@ -105,7 +105,7 @@ class RunOptions:
     lookahead_segments: int = 2  # at least this many segments planned and uploaded ahead ...
     lookahead_s: float = 300.0  # ... and at least this much plan time ahead (survives a lost link) ...
     lookahead_cycles: float = 3.0  # ... and this many times the recent plan+upload wall time, in vehicle time
-    formation_law: str = "slot"  # slot: gcs.formation_loop (PID on the slot error, wind feed-forward); lag: old
+    formation_law: str = "lag"  # lag: proportional on the plan lag; slot: gcs.formation_loop (opt-in, see README)
     formation_gain_1_s: float = 0.05  # the "lag" law's gain
     formation_period_s: float = 0.1
     max_mission_items: int = 300  # a vehicle never holds more (ArduPlane SITL: 655; real boards vary)
@@ -612,7 +612,9 @@ class SearchRun(WindowedUploads):
         time of the nearest planned point), the follower is commanded
         ``v_plan(tau_F) + K * v_plan * (tau_L - tau_F)`` (``MAV_CMD_DO_CHANGE_SPEED``,
         clipped to the follower speed range), so a follower that lags speeds up.
-        That is the ``lag`` law; the default ``slot`` law is :class:`gcs.formation_loop.FormationLoop`.
+        That is the default ``lag`` law; ``formation_law="slot"`` runs
+        :class:`gcs.formation_loop.FormationLoop` instead (better on ArduPlane-like dynamics with
+        10 Hz positions; with positions seconds apart, e.g. the stub at speed-up 50, it is worse).
         """
         if self.opts.formation_law == "slot":
             from gcs.formation_loop import FormationLoop
