@@ -166,7 +166,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
                           stub_profile=args.stub_profile)
     printer = ProgressPrinter()
     opts = RunOptions(optimizer=args.optimizer, seed=args.seed, max_mission_items=args.max_mission_items,
-                      upload_failure_limit=args.upload_failure_limit, link_loss_limit_s=args.link_loss_limit_s)
+                      upload_failure_limit=args.upload_failure_limit, link_loss_limit_s=args.link_loss_limit_s,
+                      formation_law=args.formation_law)
     dopts = DemoOptions(speedup=args.speedup, loss=args.loss, seed=args.seed, cut_vehicle=args.cut_vehicle,
                         cut_at_wall_s=args.cut_at_s, cut_duration_s=args.cut_duration_s,
                         stub_profile=args.stub_profile)
@@ -192,7 +193,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     printer = ProgressPrinter()
     opts = RunOptions(optimizer=args.optimizer, seed=args.seed, fence=args.fence,
                       max_mission_items=args.max_mission_items, upload_failure_limit=args.upload_failure_limit,
-                      link_loss_limit_s=args.link_loss_limit_s)
+                      link_loss_limit_s=args.link_loss_limit_s, formation_law=args.formation_law)
     try:
         return _run_search(lambda: fly(scenario, urls, args.origin, run_dir, opts, on_event=printer,
                                        on_run=lambda r: setattr(printer, "run", r)), run_dir)
@@ -208,6 +209,9 @@ def _add_run_limits(p: argparse.ArgumentParser) -> None:
                    help="consecutive failed uploads of a vehicle that make the run degraded (default 3)")
     p.add_argument("--link-loss-limit-s", type=argtypes.positive_float, default=30.0,
                    help="a link lost longer than this (wall s) makes the run degraded (default 30)")
+    p.add_argument("--formation-law", choices=("lag", "slot"), default="lag",
+                   help="follower speed law: lag (proportional on the plan lag, default) or slot (PID on the "
+                        "slot error with speed-profile anticipation; needs >= 5 Hz positions in vehicle time)")
 
 
 def cmd_schema(args: argparse.Namespace) -> int:
