@@ -15,11 +15,16 @@ as :mod:`tests.arduplane_sitl` reads them) and ``summary.json``:
   leader-to-follower offset (in the leader's heading frame, at the plan time
   of the leader's nearest planned point) placed on the leader's reported pose;
 * items on the vehicle (max): largest ``MISSION_COUNT`` the GCS sent, and
-  ``NO_SPACE`` answers; upload retries and failures from ``summary.json``.
+  ``NO_SPACE`` answers; upload retries and failures from ``summary.json``;
+* take-off: how far along the start heading from its home the vehicle was when
+  ArduPlane left ``NAV_TAKEOFF`` (``MISSION_CURRENT`` past it), and how far it
+  then flew back towards home (along that heading) in the next 60 s of vehicle
+  time: a first waypoint behind the climb-out point makes a loop.
 
 Usage: ``python benchmarks/arduplane_fly.py [--scenario scenarios/arduplane.json] [--speedup 8]
-[--stub-speedup 8] [--out benchmarks/results/arduplane_fly.json]``; needs ``MTS_ARDUPLANE`` (or the
-shared binary beside the repo).
+[--stub-speedup 8] [--behind-m 0] [--base-port B] [--no-stub] [--out benchmarks/results/arduplane_fly.json]``;
+needs ``MTS_ARDUPLANE`` (or the shared binary beside the repo).  ``--behind-m`` moves every home
+back along the start heading (the old work-around for the take-off loop).
 """
 
 from __future__ import annotations
@@ -54,9 +59,7 @@ from arduplane_sitl import (  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 NAMES = ("leader", "follower_1", "follower_2")
-#: homes this far behind the start slots: ArduPlane's take-off run ends near the first waypoint
-#: (from the slots themselves every aircraft turns back after take-off, see the tests)
-BEHIND_M = 400.0
+MAV_CMD_NAV_TAKEOFF = 22
 
 
 def fly(scenario_path: Path, urls: list[str], origin: tuple[float, float, float], run_dir: Path,
@@ -134,8 +137,47 @@ def _rates_and_items(tlog: Path) -> dict[str, Any]:
             "items_max": max(counts, default=0), "no_space_acks": no_space}
 
 
+def takeoff_figures(tlog: Path, home_xy: np.ndarray, heading_rad: float, origin: tuple[float, float, float],
+                    after_s: float = 60.0) -> dict[str, Any]:
+    """Along-heading distance from home where NAV_TAKEOFF ended, and the largest flight back after it.
+
+    The take-off item is the first item whose ``MISSION_ITEM_INT``/``MISSION_COUNT`` upload put a
+    NAV_TAKEOFF there (seq 1 in mts-gcs missions); it ended at the first ``MISSION_CURRENT`` with a
+    higher seq.  Vehicle time (``time_boot_ms``) bounds the ``after_s`` window.
+    """
+    m = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    u = np.array([math.cos(heading_rad), math.sin(heading_rad)])
+    rows: list[tuple[float, float, float]] = []  # boot_s, lat, lon
+    end_boot: float | None = None
+    last_boot = 0.0
+    try:
+        while True:
+            msg = m.recv_match(type=["GLOBAL_POSITION_INT", "MISSION_CURRENT"])
+            if msg is None:
+                break
+            if msg.get_srcSystem() >= 200:
+                continue
+            if msg.get_type() == "GLOBAL_POSITION_INT":
+                last_boot = msg.time_boot_ms / 1000.0
+                if msg.lat or msg.lon:
+                    rows.append((last_boot, msg.lat / 1e7, msg.lon / 1e7))
+            elif end_boot is None and msg.seq >= 2 and rows:
+                end_boot = last_boot
+    finally:
+        m.close()
+    if end_boot is None or not rows:
+        return {"takeoff_end_along_m": None, "flew_back_after_takeoff_m": None}
+    r = np.array(rows)
+    along = (to_local(r[:, 1], r[:, 2], origin) - home_xy) @ u
+    at = float(np.interp(end_boot, r[:, 0], along))
+    win = (r[:, 0] >= end_boot) & (r[:, 0] <= end_boot + after_s)
+    back = float(max(0.0, np.max(at - along[win]))) if win.any() else 0.0
+    return {"takeoff_end_along_m": at, "flew_back_after_takeoff_m": back}
+
+
 def figures(run_dir: Path, scenario: dict[str, Any], origin: tuple[float, float, float],
-            settle_s: float = 0.0) -> dict[str, Any]:
+            settle_s: float = 0.0, homes: list[tuple[float, float, float, float]] | None = None
+            ) -> dict[str, Any]:
     """Per-vehicle figures over the AUTO window, without its first ``settle_s`` of vehicle time."""
     d_lf = scenario.get("formation", {}).get("distance_m", 2 * scenario["uav"]["sensor_radius_m"])
     area = (scenario["area"]["width_m"], scenario["area"]["height_m"])
@@ -161,8 +203,13 @@ def figures(run_dir: Path, scenario: dict[str, Any], origin: tuple[float, float,
     # leader heading from its own motion on the grid
     dl = np.gradient(pos["leader"], axis=0) if len(grid) > 2 else np.zeros((len(grid), 2))
     hdg = np.arctan2(dl[:, 1], dl[:, 0])
-    for n in NAMES:
+    home_xy = (to_local(np.array([h[0] for h in homes]), np.array([h[1] for h in homes]), origin)
+               if homes else None)
+    for i, n in enumerate(NAMES):
         v: dict[str, Any] = _rates_and_items(run_dir / "tlogs" / f"{n}.tlog")
+        if home_xy is not None:
+            v.update(takeoff_figures(run_dir / "tlogs" / f"{n}.tlog", home_xy[i],
+                                     math.radians(scenario["start"]["heading_deg"]), origin))
         v["upload_retries"] = summary["upload_retries"][n]
         v["upload_failures"] = summary.get("upload_failures", {}).get(n)
         if n == "leader":
@@ -189,13 +236,12 @@ def figures(run_dir: Path, scenario: dict[str, Any], origin: tuple[float, float,
     return out
 
 
-def run_stub(scenario_path: Path, scenario: dict[str, Any], origin: tuple[float, float, float], speedup: float,
-             run_dir: Path, timeout_s: float) -> tuple[int, float]:
+def run_stub(scenario_path: Path, homes: list[tuple[float, float, float, float]], scenario: dict[str, Any],
+             origin: tuple[float, float, float], speedup: float, run_dir: Path, timeout_s: float) -> tuple[int, float]:
     from gcs.geodesy import GeoOrigin
     from sitl_stub.server import SitlFleet, SitlOptions
     from sitl_stub.vehicle import AirframeParams, StartState
 
-    homes = formation_homes(scenario, origin, behind_m=BEHIND_M)
     oxy = to_local(np.array([h[0] for h in homes]), np.array([h[1] for h in homes]), origin)
     h = math.radians(scenario["start"]["heading_deg"])
     starts = tuple(StartState(x_m=float(x), y_m=float(y), heading_rad=h) for x, y in oxy)
@@ -225,6 +271,10 @@ def main() -> int:
     ap.add_argument("--speedup", type=float, default=8.0, help="ArduPlane SITL speed-up")
     ap.add_argument("--stub-speedup", type=float, default=8.0)
     ap.add_argument("--timeout-s", type=float, default=3600.0)
+    ap.add_argument("--behind-m", type=float, default=0.0, help="homes this far behind the start slots")
+    ap.add_argument("--base-port", type=int, default=0, help="ArduPlane SERIAL0 of instance 0 (0: free)")
+    ap.add_argument("--no-stub", action="store_true", help="fly ArduPlane only")
+    ap.add_argument("--runs-dir", type=Path, default=None, help="keep the run directories here")
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "arduplane_fly.json")
     args = ap.parse_args()
     binary = find_binary()
@@ -234,38 +284,42 @@ def main() -> int:
     scenario = json.loads(args.scenario.read_text())
     origin = origin_for(scenario)
     doc: dict[str, Any] = {"scenario": str(args.scenario.relative_to(REPO)) if args.scenario.is_relative_to(REPO)
-                           else str(args.scenario), "origin": origin}
+                           else str(args.scenario), "origin": origin, "behind_m": args.behind_m}
+    homes = formation_homes(scenario, origin, behind_m=args.behind_m)
     commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True).stdout.strip()
     dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO,
                            capture_output=True, text=True).stdout.split()
     doc["git"] = {"commit": commit, "dirty_files": dirty[1::2]}
     with tempfile.TemporaryDirectory(prefix="arduplane-fly-") as tmp:
-        runs = Path(tmp)
-        with arduplane_fleet(formation_homes(scenario, origin, behind_m=BEHIND_M), speedup=args.speedup,
-                             binary=binary) as fleet:
+        runs = args.runs_dir or Path(tmp)
+        with arduplane_fleet(homes, speedup=args.speedup, binary=binary, base_port=args.base_port) as fleet:
             c0 = fleet.cpu_s()
             rc, wall = fly(args.scenario, fleet.urls, origin, runs / "arduplane", args.timeout_s)
             cpu = (fleet.cpu_s() - c0) / wall / fleet.n
         doc["arduplane"] = {"speedup": args.speedup, "exit": rc, "wall_s": wall, "sitl_cpu_per_instance": cpu,
-                            **figures(runs / "arduplane", scenario, origin),
+                            **figures(runs / "arduplane", scenario, origin, homes=homes),
                             "after_first_60_s": figures(runs / "arduplane", scenario, origin, 60.0)["vehicles"]}
-        rc, wall = run_stub(args.scenario, scenario, origin, args.stub_speedup, runs / "stub", args.timeout_s)
-        doc["stub"] = {"speedup": args.stub_speedup, "exit": rc, "wall_s": wall,
-                       **figures(runs / "stub", scenario, origin),
-                       "after_first_60_s": figures(runs / "stub", scenario, origin, 60.0)["vehicles"]}
+        if not args.no_stub:
+            rc, wall = run_stub(args.scenario, homes, scenario, origin, args.stub_speedup, runs / "stub",
+                                args.timeout_s)
+            doc["stub"] = {"speedup": args.stub_speedup, "exit": rc, "wall_s": wall,
+                           **figures(runs / "stub", scenario, origin, homes=homes),
+                           "after_first_60_s": figures(runs / "stub", scenario, origin, 60.0)["vehicles"]}
+    fleets = [fl for fl in ("arduplane", "stub") if fl in doc]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=2, default=float) + "\n")
     keys = ("position_rate_hz_vehicle_time", "cross_track_p95_m", "distance_error_p95_pct_of_dLF",
-            "time_within_10pct_of_dLF", "slot_error_p95_m", "items_max", "no_space_acks", "upload_retries")
+            "time_within_10pct_of_dLF", "slot_error_p95_m", "items_max", "no_space_acks", "upload_retries",
+            "takeoff_end_along_m", "flew_back_after_takeoff_m")
     print(f"{'vehicle':<12}{'fleet':<10}" + "".join(f"{k[:22]:>24}" for k in keys))
     for part, title in (("vehicles", "whole AUTO window"), ("after_first_60_s", "after the first 60 s")):
         print(title)
         for n in NAMES:
-            for fl in ("arduplane", "stub"):
+            for fl in fleets:
                 v = doc[fl][part][n]
                 cells = "".join(f"{'-' if v.get(k) is None else f'{v[k]:.3g}':>24}" for k in keys)
                 print(f"{n:<12}{fl:<10}{cells}")
-    for fl in ("arduplane", "stub"):
+    for fl in fleets:
         s = doc[fl]["summary"]
         print(f"{fl}: exit {doc[fl]['exit']}, {s['end_reason']}, {s['segments']} segments, "
               f"{s['flight_time_s']:.0f} s of flight in {doc[fl]['wall_s']:.0f} s wall")

@@ -41,7 +41,12 @@ Item conventions (ArduPilot)
   (altitude AMSL = the frame origin's altitude).  ArduPilot overwrites it with
   the real home on arming.
 * seq 1 is ``MAV_CMD_NAV_TAKEOFF`` (param1 = minimum pitch, 15 deg) at the first
-  trajectory point, relative altitude ``takeoff_altitude_m``.
+  trajectory point, relative altitude ``takeoff_altitude_m`` (by default 40 m, or the
+  cruise altitude when lower: the climb to cruise continues on the first legs).
+  The planned waypoints inside the take-off run (closer than ``takeoff_clearance_m``
+  to home along the first sample's heading) are left out: ArduPlane ends the take-off
+  straight ahead and flies to the next waypoint without cross-tracking, so one behind
+  it is flown back to (a loop; see :mod:`gcs.mission_takeoff`).
 * Waypoints are ``MAV_CMD_NAV_WAYPOINT`` in
   ``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT`` (x/y = lat/lon * 1e7, z = relative
   altitude), param2 = acceptance radius.
@@ -79,6 +84,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gcs.geodesy import LocalFrame
+from gcs.mission_takeoff import (
+    DEFAULT_TAKEOFF_ALTITUDE_M,
+    drop_takeoff_run,
+    estimated_takeoff_run_m,
+    resequenced,
+)
 from gcs.protocol.items import MissionItemInt, MissionType
 
 __all__ = [
@@ -222,9 +233,16 @@ class MissionOptions:
         Final loiter radius, positive clockwise, negative counter-clockwise;
         ``None`` lets the autopilot use its default (param3 = 0).
     takeoff_altitude_m : float or None
-        Takeoff altitude relative to home; ``None`` means ``altitude_m``.
+        Takeoff altitude relative to home; ``None`` means 40 m
+        (:data:`gcs.mission_takeoff.DEFAULT_TAKEOFF_ALTITUDE_M`), or ``altitude_m`` when lower.
+        NAV_TAKEOFF ends at this height; the aircraft climbs on to ``altitude_m`` on the first legs.
     takeoff_pitch_deg : float
         Minimum climb pitch for NAV_TAKEOFF (param1), degrees in [0, 45].
+    takeoff_clearance_m : float or None
+        Waypoints of a mission with NAV_TAKEOFF closer than this to home along the take-off heading
+        (the first sample's) are left out, so the first one flown lies beyond the take-off run;
+        ``None`` estimates the run from the take-off altitude
+        (:func:`gcs.mission_takeoff.estimated_takeoff_run_m`, measured on ArduPlane SITL); 0 keeps all.
     straight_rate_threshold_deg_s : float
         Turn rates below this count as straight flight (>= 0).
     turn_rate_tolerance_deg_s : float
@@ -247,6 +265,7 @@ class MissionOptions:
     loiter_radius_m: float | None = None
     takeoff_altitude_m: float | None = None
     takeoff_pitch_deg: float = 15.0
+    takeoff_clearance_m: float | None = None
     straight_rate_threshold_deg_s: float = 0.5
     turn_rate_tolerance_deg_s: float = 0.5
     command_initial_speed: bool = True
@@ -270,6 +289,8 @@ class MissionOptions:
             finite("loiter_radius_m", self.loiter_radius_m)
         if self.takeoff_altitude_m is not None and finite("takeoff_altitude_m", self.takeoff_altitude_m) <= 0:
             raise ValueError(f"takeoff_altitude_m: expected > 0 m, got {self.takeoff_altitude_m!r}")
+        if self.takeoff_clearance_m is not None and finite("takeoff_clearance_m", self.takeoff_clearance_m) < 0:
+            raise ValueError(f"takeoff_clearance_m: expected >= 0 m, got {self.takeoff_clearance_m!r}")
         if not 0 <= finite("takeoff_pitch_deg", self.takeoff_pitch_deg) <= 45:
             raise ValueError(f"takeoff_pitch_deg: expected in [0, 45] deg, got {self.takeoff_pitch_deg!r}")
         if finite("straight_rate_threshold_deg_s", self.straight_rate_threshold_deg_s) < 0:
@@ -283,8 +304,17 @@ class MissionOptions:
 
     @property
     def effective_takeoff_altitude_m(self) -> float:
-        """Takeoff altitude actually used (``altitude_m`` when not set)."""
-        return self.altitude_m if self.takeoff_altitude_m is None else self.takeoff_altitude_m
+        """Takeoff altitude actually used (40 m, or ``altitude_m`` when lower, when not set)."""
+        if self.takeoff_altitude_m is None:
+            return min(self.altitude_m, DEFAULT_TAKEOFF_ALTITUDE_M)
+        return self.takeoff_altitude_m
+
+    @property
+    def effective_takeoff_clearance_m(self) -> float:
+        """Take-off clearance actually used (the estimated run when not set)."""
+        if self.takeoff_clearance_m is None:
+            return estimated_takeoff_run_m(self.effective_takeoff_altitude_m)
+        return self.takeoff_clearance_m
 
 
 def follower_mission_options(
@@ -617,6 +647,9 @@ def build_vehicle_mission(
 ) -> list[MissionItemInt]:
     """Complete mission for one vehicle: home, takeoff, trajectory items, loiter.
 
+    With the take-off, the trajectory's waypoints inside the take-off run are left out
+    (``opts.takeoff_clearance_m``, see :mod:`gcs.mission_takeoff`).
+
     Parameters
     ----------
     samples, frame, opts
@@ -642,8 +675,14 @@ def build_vehicle_mission(
     >>> from gcs.geodesy import GeoOrigin
     >>> frame = LocalFrame(GeoOrigin(47.0, 8.0, 400.0))
     >>> samples = [[0, 0, 0, 0, 20], [1, 20, 0, 0, 20], [2, 40, 0, 0, 20]]
-    >>> [item.command for item in build_vehicle_mission(samples, frame, MissionOptions())]
+    >>> [item.command for item in build_vehicle_mission(samples, frame, MissionOptions(takeoff_clearance_m=0))]
     [16, 22, 178, 16, 16, 17]
+
+    The default clearance (200 m for the 40 m take-off) leaves out the waypoint at home; the
+    last one stays when none lies beyond the run:
+
+    >>> [item.command for item in build_vehicle_mission(samples, frame, MissionOptions())]
+    [16, 22, 178, 16, 17]
     """
     arr = validate_samples(samples)
     if home_m is None:
@@ -672,11 +711,15 @@ def build_vehicle_mission(
                 z=float(opts.effective_takeoff_altitude_m),
             )
         )
-    items.extend(
-        build_segment_items(
-            arr, frame, opts, start_seq=len(items), last_commanded_speed_m_s=last_commanded_speed_m_s
-        )
+    body = build_segment_items(
+        arr, frame, opts, start_seq=len(items), last_commanded_speed_m_s=last_commanded_speed_m_s
     )
+    if include_takeoff:
+        body = resequenced(
+            drop_takeoff_run(body, frame, home_xy, float(arr[0, 3]), opts.effective_takeoff_clearance_m),
+            len(items),
+        )
+    items.extend(body)
     if final_loiter:
         items.append(
             MissionItemInt(

@@ -47,6 +47,9 @@ from pymavlink import mavutil  # noqa: E402
 REPO = Path(__file__).resolve().parent.parent
 ENV_BINARY = "MTS_ARDUPLANE"
 ENV_REQUIRE = "MTS_REQUIRE_ARDUPLANE"
+#: optional base port (SERIAL0 of instance 0) for fleets started without one: lets several
+#: sessions on one machine keep to their own port (and SITL -I) ranges
+ENV_BASE_PORT = "MTS_ARDUPLANE_BASE_PORT"
 #: ArduPilot's default SITL home (CMAC): lat, lon, alt AMSL, yaw (compass deg)
 CMAC = (-35.363261, 149.165230, 584.0, 353.0)
 #: SYS_STATUS bit ArduPilot sets (health) once every pre-arm check passes
@@ -289,9 +292,14 @@ class ArduPlaneFleet:
 @contextlib.contextmanager
 def arduplane_fleet(homes: Sequence[tuple[float, float, float, float]], speedup: float = 8.0,
                     params: dict[str, float] | None = None, binary: Path | None = None,
-                    ready: bool = True) -> Iterator[ArduPlaneFleet]:
-    """Start a fleet, wait until it can fly (``ready``), yield it, always kill it."""
-    fleet = ArduPlaneFleet(binary or require_binary(), homes, speedup, dict(params or {}))
+                    ready: bool = True, base_port: int = 0) -> Iterator[ArduPlaneFleet]:
+    """Start a fleet, wait until it can fly (``ready``), yield it, always kill it.
+
+    ``base_port`` 0 takes ``$MTS_ARDUPLANE_BASE_PORT`` when set, else a free base port.
+    """
+    if not base_port and os.environ.get(ENV_BASE_PORT):
+        base_port = int(os.environ[ENV_BASE_PORT])
+    fleet = ArduPlaneFleet(binary or require_binary(), homes, speedup, dict(params or {}), base_port)
     try:
         fleet.start()
         if ready:

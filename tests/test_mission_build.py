@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -101,7 +102,8 @@ def distance_to_synthetic_path(p: NDArray[np.float64]) -> NDArray[np.float64]:
 @pytest.fixture(scope="module")
 def synthetic_mission() -> tuple[NDArray[np.float64], list[MissionItemInt]]:
     samples = make_trajectory(SYNTHETIC)
-    return samples, build_vehicle_mission(samples, FRAME, OPTS)
+    # clearance 0: these tests are about the placement rule; the take-off run has tests of its own
+    return samples, build_vehicle_mission(samples, FRAME, replace(OPTS, takeoff_clearance_m=0.0))
 
 
 def test_constants_match_pymavlink() -> None:
@@ -118,7 +120,7 @@ def test_mission_starts_with_home_then_takeoff_and_ends_with_loiter(synthetic_mi
     assert takeoff.command == MAV_CMD_NAV_TAKEOFF
     assert takeoff.param1 == pytest.approx(15.0)
     assert takeoff.frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
-    assert takeoff.z == pytest.approx(OPTS.altitude_m)
+    assert takeoff.z == pytest.approx(OPTS.effective_takeoff_altitude_m)
     assert last.command == MAV_CMD_NAV_LOITER_UNLIM
     np.testing.assert_allclose(local_xy([home, takeoff])[0], samples[0, 1:3], atol=0.02)
     np.testing.assert_allclose(local_xy([last])[0], samples[-1, 1:3], atol=0.02)
@@ -276,6 +278,8 @@ def test_bad_samples_raise_value_error_naming_the_field(samples: Any, message: s
         ({"speed_tolerance_m_s": 0.0}, "speed_tolerance_m_s"),
         ({"takeoff_altitude_m": -5.0}, "takeoff_altitude_m"),
         ({"takeoff_pitch_deg": 60.0}, "takeoff_pitch_deg"),
+        ({"takeoff_clearance_m": -1.0}, "takeoff_clearance_m"),
+        ({"takeoff_clearance_m": math.nan}, "takeoff_clearance_m"),
         ({"loiter_radius_m": math.inf}, "loiter_radius_m"),
         ({"turn_rate_tolerance_deg_s": 0.0}, "turn_rate_tolerance_deg_s"),
     ],
@@ -285,9 +289,10 @@ def test_mission_options_reject_bad_values_naming_the_field(kwargs: dict[str, An
         MissionOptions(**kwargs)
 
 
-def test_takeoff_altitude_defaults_to_cruise_altitude() -> None:
-    assert MissionOptions(altitude_m=150.0).effective_takeoff_altitude_m == 150.0
-    assert MissionOptions(altitude_m=150.0, takeoff_altitude_m=40.0).effective_takeoff_altitude_m == 40.0
+def test_takeoff_altitude_defaults_to_40_m_or_the_cruise_altitude_when_lower() -> None:
+    assert MissionOptions(altitude_m=150.0).effective_takeoff_altitude_m == 40.0
+    assert MissionOptions(altitude_m=30.0).effective_takeoff_altitude_m == 30.0
+    assert MissionOptions(altitude_m=150.0, takeoff_altitude_m=150.0).effective_takeoff_altitude_m == 150.0
 
 
 # --- plan.json -----------------------------------------------------------------------------------
