@@ -53,13 +53,13 @@ from arduplane_sitl import (  # noqa: E402
     formation_homes,
     origin_for,
     read_tlog,
+    takeoff_figures,
     tlog_figures,
     to_local,
 )
 from pymavlink import mavutil  # noqa: E402
 
 NAMES = ("leader", "follower_1", "follower_2")
-MAV_CMD_NAV_TAKEOFF = 22
 
 
 def fly(scenario_path: Path, urls: list[str], origin: tuple[float, float, float], run_dir: Path,
@@ -135,44 +135,6 @@ def _rates_and_items(tlog: Path) -> dict[str, Any]:
     return {"position_rate_hz_vehicle_time": (len(boots) - 1) / span_v if len(boots) > 1 else None,
             "position_rate_hz_wall": (len(walls) - 1) / span_w if len(walls) > 1 else None,
             "items_max": max(counts, default=0), "no_space_acks": no_space}
-
-
-def takeoff_figures(tlog: Path, home_xy: np.ndarray, heading_rad: float, origin: tuple[float, float, float],
-                    after_s: float = 60.0) -> dict[str, Any]:
-    """Along-heading distance from home where NAV_TAKEOFF ended, and the largest flight back after it.
-
-    The take-off item is the first item whose ``MISSION_ITEM_INT``/``MISSION_COUNT`` upload put a
-    NAV_TAKEOFF there (seq 1 in mts-gcs missions); it ended at the first ``MISSION_CURRENT`` with a
-    higher seq.  Vehicle time (``time_boot_ms``) bounds the ``after_s`` window.
-    """
-    m = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
-    u = np.array([math.cos(heading_rad), math.sin(heading_rad)])
-    rows: list[tuple[float, float, float]] = []  # boot_s, lat, lon
-    end_boot: float | None = None
-    last_boot = 0.0
-    try:
-        while True:
-            msg = m.recv_match(type=["GLOBAL_POSITION_INT", "MISSION_CURRENT"])
-            if msg is None:
-                break
-            if msg.get_srcSystem() >= 200:
-                continue
-            if msg.get_type() == "GLOBAL_POSITION_INT":
-                last_boot = msg.time_boot_ms / 1000.0
-                if msg.lat or msg.lon:
-                    rows.append((last_boot, msg.lat / 1e7, msg.lon / 1e7))
-            elif end_boot is None and msg.seq >= 2 and rows:
-                end_boot = last_boot
-    finally:
-        m.close()
-    if end_boot is None or not rows:
-        return {"takeoff_end_along_m": None, "flew_back_after_takeoff_m": None}
-    r = np.array(rows)
-    along = (to_local(r[:, 1], r[:, 2], origin) - home_xy) @ u
-    at = float(np.interp(end_boot, r[:, 0], along))
-    win = (r[:, 0] >= end_boot) & (r[:, 0] <= end_boot + after_s)
-    back = float(max(0.0, np.max(at - along[win]))) if win.any() else 0.0
-    return {"takeoff_end_along_m": at, "flew_back_after_takeoff_m": back}
 
 
 def figures(run_dir: Path, scenario: dict[str, Any], origin: tuple[float, float, float],

@@ -482,6 +482,45 @@ def tlog_figures(run_dir: Path, origin: tuple[float, float, float], area_m: tupl
     return out
 
 
+def takeoff_figures(tlog: Path, home_xy: np.ndarray, heading_rad: float, origin: tuple[float, float, float],
+                    after_s: float = 60.0) -> dict[str, Any]:
+    """Along-heading distance from home where NAV_TAKEOFF ended, and the largest flight back after it.
+
+    NAV_TAKEOFF is item 1 of an mts-gcs mission: it ended at the vehicle's first ``MISSION_CURRENT``
+    with a higher seq.  ``flew_back_after_takeoff_m`` is how far, along ``heading_rad``, the vehicle
+    then came back towards home within ``after_s`` of vehicle time (``time_boot_ms``): a loop to a
+    waypoint behind the climb-out point shows as hundreds of metres.
+    """
+    m = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    u = np.array([math.cos(heading_rad), math.sin(heading_rad)])
+    rows: list[tuple[float, float, float]] = []  # boot_s, lat, lon
+    end_boot: float | None = None
+    last_boot = 0.0
+    try:
+        while True:
+            msg = m.recv_match(type=["GLOBAL_POSITION_INT", "MISSION_CURRENT"])
+            if msg is None:
+                break
+            if msg.get_srcSystem() >= 200:
+                continue
+            if msg.get_type() == "GLOBAL_POSITION_INT":
+                last_boot = msg.time_boot_ms / 1000.0
+                if msg.lat or msg.lon:
+                    rows.append((last_boot, msg.lat / 1e7, msg.lon / 1e7))
+            elif end_boot is None and msg.seq >= 2 and rows:
+                end_boot = last_boot
+    finally:
+        m.close()
+    if end_boot is None or not rows:
+        return {"takeoff_end_along_m": None, "flew_back_after_takeoff_m": None}
+    r = np.array(rows)
+    along = (to_local(r[:, 1], r[:, 2], origin) - home_xy) @ u
+    at = float(np.interp(end_boot, r[:, 0], along))
+    win = (r[:, 0] >= end_boot) & (r[:, 0] <= end_boot + after_s)
+    back = float(max(0.0, np.max(at - along[win]))) if win.any() else 0.0
+    return {"takeoff_end_along_m": at, "flew_back_after_takeoff_m": back}
+
+
 # --------------------------------------------------------------------------- the CLI under test
 
 

@@ -5,7 +5,10 @@ time cap 3700 s) flown by ``mts-gcs fly`` on three ArduPlane SITL instances at
 speed-up 16: ~4-5 minutes wall on this 2-core machine, inside CI's budget.
 Every uploaded mission must fit ArduPlane's capacity (655 items in SITL): no
 ``MISSION_ACK(NO_SPACE)`` once flying, no vehicle left holding at its last
-loiter, every vehicle in AUTO to the end.  Skips/fails like
+loiter, every vehicle in AUTO to the end, and the verdict of a search ended by
+its time cap without a target: ``not_found`` with no degradation (exit 1, see
+:mod:`gcs.verdict`), never ``degraded``.  The homes are the formation's start
+slots (the take-off run is left out of the missions).  Skips/fails like
 ``test_arduplane_sitl.py`` (``MTS_ARDUPLANE``, ``MTS_REQUIRE_ARDUPLANE``).
 """
 
@@ -58,7 +61,7 @@ def test_fly_more_than_3600_s_of_search_on_arduplane_without_no_space(tmp_path: 
     scenario = json.loads(SCENARIO.read_text())
     origin = origin_for(scenario)
     run_dir = tmp_path / "run"
-    with arduplane_fleet(formation_homes(scenario, origin, behind_m=400.0), speedup=16.0) as fleet:
+    with arduplane_fleet(formation_homes(scenario, origin), speedup=16.0) as fleet:
         # ~4-5 min wall expected; the guard (SIGINT, run directory still written) only catches a hang
         r = run_cli(["fly", str(SCENARIO), "--vehicles", ",".join(fleet.urls),
                      "--origin", f"{origin[0]:.9f},{origin[1]:.9f},{origin[2]:g}", "--run-dir", str(run_dir)],
@@ -74,8 +77,9 @@ def test_fly_more_than_3600_s_of_search_on_arduplane_without_no_space(tmp_path: 
         assert summary["upload_failures"][name] == 0, f"{name}: {summary['upload_failures'][name]} failed uploads"
         assert not summary["loitered_before_end"][name], f"{name} held at its last loiter"
         assert modes[:1] == [AUTO] and RTL not in modes, f"{name}: modes in flight {modes}"
-    # ended by the time cap with the leader on its plan (not "... the leader was behind its plan");
-    # the exit status of a capped search without a target is not asserted (1 today)
+    # ended by the time cap with the leader on its plan (not "... the leader was behind its plan")
     assert summary["end_reason"] == "time cap reached", tail
-    assert summary.get("verdict", "completed") == "completed", summary.get("verdict")
+    # no target, ended by the time cap: not_found (exit 1), with nothing that makes it degraded (exit 3)
+    assert (summary["verdict"], summary["verdict_reasons"]) == ("not_found", []), summary["verdict_reasons"]
+    assert r.returncode == 1, tail
 

@@ -4,8 +4,9 @@ One fleet boots for the whole file (homes at the formation's start slots, boots
 staggered so each instance has its own ``time_boot_ms``, speed-up 8) and the
 tests run in file order on it: ``mts-gcs upload --fence`` (3/3 verified),
 ``mts-gcs download`` (equals the plan), then ``mts-gcs fly`` of
-``scenarios/arduplane.json`` (>= 20 segments, ``completed``, and summary.json
-agreeing with an independent recomputation from the tlogs by wall time).
+``scenarios/arduplane.json`` (>= 20 segments, ``completed``, every vehicle on
+from its take-off without turning back, and summary.json agreeing with an
+independent recomputation from the tlogs by wall time).
 
 Skipped with one line naming ``MTS_ARDUPLANE`` when no binary is found; a
 failure instead under ``MTS_REQUIRE_ARDUPLANE=1`` (``.ci/run``).  Timeouts are
@@ -24,6 +25,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from arduplane_sitl import (
     ArduPlaneFleet,
@@ -32,7 +34,9 @@ from arduplane_sitl import (
     origin_for,
     require_binary,
     run_cli,
+    takeoff_figures,
     tlog_figures,
+    to_local,
 )
 
 from gcs.geodesy import GeoOrigin, LocalFrame
@@ -44,9 +48,9 @@ REPO = Path(__file__).resolve().parent.parent
 SCENARIO = REPO / "scenarios" / "arduplane.json"
 NAMES = ("leader", "follower_1", "follower_2")
 SPEEDUP = 8.0
-#: homes this far behind the start slots, so the take-off run ends before the first waypoint: from the
-#: slots themselves each aircraft climbs out past it and turns back (a loop that wrecks the formation)
-BEHIND_M = 400.0
+#: how far a vehicle may come back towards home after its take-off (along the start heading): a
+#: waypoint behind ArduPlane's climb-out point made each one loop back ~370 m (homes at the slots)
+FLEW_BACK_MAX_M = 60.0
 MAV_CMD_DO_CHANGE_SPEED = 178
 
 
@@ -75,7 +79,7 @@ def origin(scenario: dict[str, Any]) -> tuple[float, float, float]:
 @pytest.fixture(scope="module")
 def fleet(scenario: dict[str, Any], origin: tuple[float, float, float]) -> Iterator[ArduPlaneFleet]:
     require_binary()
-    with arduplane_fleet(formation_homes(scenario, origin, behind_m=BEHIND_M), speedup=SPEEDUP) as f:
+    with arduplane_fleet(formation_homes(scenario, origin), speedup=SPEEDUP) as f:
         yield f
 
 
@@ -146,6 +150,13 @@ def test_fly_arduplane_scenario_completes_20_segments_and_summary_agrees_with_th
     assert r.returncode == 0, r.tail
     assert all(v == 0 for v in summary["obstacle_or_geofence_incursions"].values())
 
+    homes = fleet.homes
+    home_xy = to_local(np.array([h[0] for h in homes]), np.array([h[1] for h in homes]), origin)
+    for i, name in enumerate(NAMES):
+        tk = takeoff_figures(run_dir / "tlogs" / f"{name}.tlog", home_xy[i],
+                             math.radians(scenario["start"]["heading_deg"]), origin)
+        assert tk["takeoff_end_along_m"] is not None, f"{name}: never left NAV_TAKEOFF"
+        assert tk["flew_back_after_takeoff_m"] <= FLEW_BACK_MAX_M, f"{name} turned back after take-off: {tk}"
     d_lf = scenario.get("formation", {}).get("distance_m", 2 * scenario["uav"]["sensor_radius_m"])
     area = (scenario["area"]["width_m"], scenario["area"]["height_m"])
     ind = tlog_figures(run_dir, origin, area, d_lf)

@@ -98,7 +98,7 @@ def test_plan_json_follows_the_qgc_layout_with_home_outside_the_items(
     assert takeoff["type"] == "SimpleItem" and takeoff["autoContinue"] is True
     assert takeoff["frame"] == 3  # GLOBAL_RELATIVE_ALT, QGC's float frame
     assert takeoff["AltitudeMode"] == 1 and takeoff["AMSLAltAboveTerrain"] is None
-    assert takeoff["Altitude"] == takeoff["params"][6] == 120.0
+    assert takeoff["Altitude"] == takeoff["params"][6] == MissionOptions().effective_takeoff_altitude_m
     assert all(len(it["params"]) == 7 for it in m["items"])
     gf = data["geoFence"]
     assert gf["version"] == 2 and gf["circles"] == []
