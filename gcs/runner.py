@@ -1081,6 +1081,9 @@ class SearchRun(WindowedUploads):
                 last = planned[-1]
                 if last.segment.t_end_s >= cap or len(planned) >= max_segments:
                     no_more = True
+                    # the missions on board are complete: a follower ahead of its plan that reaches
+                    # its final loiter now has reached the end, not run out of segments
+                    self._final_segment = True
                     break
                 # plan the next segment on the reported belief + the predicted rest of what is uploaded
                 cycle_t0 = time.perf_counter()

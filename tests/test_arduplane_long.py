@@ -1,8 +1,12 @@
 """A search of more than 3600 s of vehicle time on real ArduPlane SITL without NO_SPACE (issue 9).
 
 ``scenarios/arduplane-long.json`` (arduplane.json's airframe over 30 km x 30 km,
-time cap 3700 s) flown by ``mts-gcs fly`` on three ArduPlane SITL instances at
-speed-up 16: ~4-5 minutes wall on this 2-core machine, inside CI's budget.
+time cap 4000 s of plan, ~35 s segments) flown by ``mts-gcs fly --max-mission-items 600``
+on three ArduPlane SITL instances at speed-up 12: ~6 minutes wall on this 2-core
+machine, inside CI's budget.  600, not the default 300: a follower's 300 s
+look-ahead is ~230 items, and the rolling window re-bases only when the rest of
+the mission fits in the slots already flown (rest <= capacity / 2), so with 300 a
+follower's window could not roll and it ended at its last loiter.
 Every uploaded mission must fit ArduPlane's capacity (655 items in SITL): no
 ``MISSION_ACK(NO_SPACE)`` once flying, no vehicle left holding at its last
 loiter, every vehicle in AUTO to the end, and the verdict of a search ended by
@@ -29,6 +33,9 @@ pytestmark = pytest.mark.timeout(3600)
 REPO = Path(__file__).resolve().parent.parent
 SCENARIO = REPO / "scenarios" / "arduplane-long.json"
 MAV_MISSION_NO_SPACE = 4
+SPEEDUP = 12.0
+#: the GCS's rolling-window limit for this flight (ArduPlane SITL holds 655)
+MAX_ITEMS = 600
 AUTO = 10
 RTL = 11
 
@@ -61,10 +68,11 @@ def test_fly_more_than_3600_s_of_search_on_arduplane_without_no_space(tmp_path: 
     scenario = json.loads(SCENARIO.read_text())
     origin = origin_for(scenario)
     run_dir = tmp_path / "run"
-    with arduplane_fleet(formation_homes(scenario, origin), speedup=16.0) as fleet:
-        # ~4-5 min wall expected; the guard (SIGINT, run directory still written) only catches a hang
+    with arduplane_fleet(formation_homes(scenario, origin), speedup=SPEEDUP) as fleet:
+        # ~6 min wall expected; the guard (SIGINT, run directory still written) only catches a hang
         r = run_cli(["fly", str(SCENARIO), "--vehicles", ",".join(fleet.urls),
-                     "--origin", f"{origin[0]:.9f},{origin[1]:.9f},{origin[2]:g}", "--run-dir", str(run_dir)],
+                     "--origin", f"{origin[0]:.9f},{origin[1]:.9f},{origin[2]:g}", "--run-dir", str(run_dir),
+                     "--max-mission-items", str(MAX_ITEMS)],
                     timeout_s=1500)
     tail = r.tail
     summary = json.loads((run_dir / "summary.json").read_text())
@@ -73,7 +81,7 @@ def test_fly_more_than_3600_s_of_search_on_arduplane_without_no_space(tmp_path: 
     for name in ("leader", "follower_1", "follower_2"):
         no_space, largest, modes = _mission_answers(run_dir / "tlogs" / f"{name}.tlog")
         assert no_space == 0, f"{name}: {no_space} NO_SPACE answers in flight (largest upload {largest} items)"
-        assert largest <= 655, f"{name}: an upload of {largest} items (ArduPlane SITL holds 655)"
+        assert largest <= MAX_ITEMS, f"{name}: an upload of {largest} items (limit {MAX_ITEMS}; ArduPlane SITL holds 655)"
         assert summary["upload_failures"][name] == 0, f"{name}: {summary['upload_failures'][name]} failed uploads"
         assert not summary["loitered_before_end"][name], f"{name} held at its last loiter"
         assert modes[:1] == [AUTO] and RTL not in modes, f"{name}: modes in flight {modes}"
