@@ -201,6 +201,7 @@ def figures(run_dir: Path, scenario: dict[str, Any], origin: tuple[float, float,
 def run_stub(scenario_path: Path, homes: list[tuple[float, float, float, float]], scenario: dict[str, Any],
              origin: tuple[float, float, float], speedup: float, run_dir: Path, timeout_s: float) -> tuple[int, float]:
     from gcs.geodesy import GeoOrigin
+    from sitl_stub.arduplane import ArduPlaneBehaviour
     from sitl_stub.server import SitlFleet, SitlOptions
     from sitl_stub.vehicle import AirframeParams, StartState
 
@@ -211,8 +212,10 @@ def run_stub(scenario_path: Path, homes: list[tuple[float, float, float, float]]
     params = AirframeParams(cruise_speed_m_s=u["speed_m_s"], min_speed_m_s=10.0 * 1.07,
                             max_speed_m_s=30.0 * 1.07, max_bank_deg=65.0, waypoint_radius_m=60.0,
                             loiter_radius_m=80.0, sensor_radius_m=u["sensor_radius_m"])
+    # the stub's ArduPlane profile: normalised downloads, 655-item capacity, no fix and zero positions
+    # for a while, own boot clocks, 1 Hz until a rate is asked for, prearm refusals, legacy requests
     opts = SitlOptions(speedup=speedup, origin=GeoOrigin(*origin), starts=starts, params=params,
-                       legacy_mission_request=True, boot_no_space_s=2.0, arm_ready_s=2.0)
+                       arduplane=ArduPlaneBehaviour())
     loop = asyncio.new_event_loop()
     th = threading.Thread(target=loop.run_forever, daemon=True)
     th.start()
