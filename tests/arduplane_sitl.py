@@ -47,6 +47,9 @@ from pymavlink import mavutil  # noqa: E402
 REPO = Path(__file__).resolve().parent.parent
 ENV_BINARY = "MTS_ARDUPLANE"
 ENV_REQUIRE = "MTS_REQUIRE_ARDUPLANE"
+#: optional base port (SERIAL0 of instance 0) for fleets started without one: lets several
+#: sessions on one machine keep to their own port (and SITL -I) ranges
+ENV_BASE_PORT = "MTS_ARDUPLANE_BASE_PORT"
 #: ArduPilot's default SITL home (CMAC): lat, lon, alt AMSL, yaw (compass deg)
 CMAC = (-35.363261, 149.165230, 584.0, 353.0)
 #: SYS_STATUS bit ArduPilot sets (health) once every pre-arm check passes
@@ -289,9 +292,14 @@ class ArduPlaneFleet:
 @contextlib.contextmanager
 def arduplane_fleet(homes: Sequence[tuple[float, float, float, float]], speedup: float = 8.0,
                     params: dict[str, float] | None = None, binary: Path | None = None,
-                    ready: bool = True) -> Iterator[ArduPlaneFleet]:
-    """Start a fleet, wait until it can fly (``ready``), yield it, always kill it."""
-    fleet = ArduPlaneFleet(binary or require_binary(), homes, speedup, dict(params or {}))
+                    ready: bool = True, base_port: int = 0) -> Iterator[ArduPlaneFleet]:
+    """Start a fleet, wait until it can fly (``ready``), yield it, always kill it.
+
+    ``base_port`` 0 takes ``$MTS_ARDUPLANE_BASE_PORT`` when set, else a free base port.
+    """
+    if not base_port and os.environ.get(ENV_BASE_PORT):
+        base_port = int(os.environ[ENV_BASE_PORT])
+    fleet = ArduPlaneFleet(binary or require_binary(), homes, speedup, dict(params or {}), base_port)
     try:
         fleet.start()
         if ready:
@@ -472,6 +480,45 @@ def tlog_figures(run_dir: Path, origin: tuple[float, float, float], area_m: tupl
     out["min_follower_separation_m"] = float(np.nanmin(sep)) if np.isfinite(sep).any() else None
     out["window_wall_s"] = (float(lo), float(hi))
     return out
+
+
+def takeoff_figures(tlog: Path, home_xy: np.ndarray, heading_rad: float, origin: tuple[float, float, float],
+                    after_s: float = 60.0) -> dict[str, Any]:
+    """Along-heading distance from home where NAV_TAKEOFF ended, and the largest flight back after it.
+
+    NAV_TAKEOFF is item 1 of an mts-gcs mission: it ended at the vehicle's first ``MISSION_CURRENT``
+    with a higher seq.  ``flew_back_after_takeoff_m`` is how far, along ``heading_rad``, the vehicle
+    then came back towards home within ``after_s`` of vehicle time (``time_boot_ms``): a loop to a
+    waypoint behind the climb-out point shows as hundreds of metres.
+    """
+    m = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    u = np.array([math.cos(heading_rad), math.sin(heading_rad)])
+    rows: list[tuple[float, float, float]] = []  # boot_s, lat, lon
+    end_boot: float | None = None
+    last_boot = 0.0
+    try:
+        while True:
+            msg = m.recv_match(type=["GLOBAL_POSITION_INT", "MISSION_CURRENT"])
+            if msg is None:
+                break
+            if msg.get_srcSystem() >= 200:
+                continue
+            if msg.get_type() == "GLOBAL_POSITION_INT":
+                last_boot = msg.time_boot_ms / 1000.0
+                if msg.lat or msg.lon:
+                    rows.append((last_boot, msg.lat / 1e7, msg.lon / 1e7))
+            elif end_boot is None and msg.seq >= 2 and rows:
+                end_boot = last_boot
+    finally:
+        m.close()
+    if end_boot is None or not rows:
+        return {"takeoff_end_along_m": None, "flew_back_after_takeoff_m": None}
+    r = np.array(rows)
+    along = (to_local(r[:, 1], r[:, 2], origin) - home_xy) @ u
+    at = float(np.interp(end_boot, r[:, 0], along))
+    win = (r[:, 0] >= end_boot) & (r[:, 0] <= end_boot + after_s)
+    back = float(max(0.0, np.max(at - along[win]))) if win.any() else 0.0
+    return {"takeoff_end_along_m": at, "flew_back_after_takeoff_m": back}
 
 
 # --------------------------------------------------------------------------- the CLI under test
