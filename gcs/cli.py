@@ -203,8 +203,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
 def _add_run_limits(p: argparse.ArgumentParser) -> None:
     """Mission capacity and what makes a run ``degraded`` (exit 3; see :mod:`gcs.verdict`)."""
-    p.add_argument("--max-mission-items", type=argtypes.integer(minimum=20), default=300,
-                   help="most mission items a vehicle may hold (rolling window; default 300)")
+    p.add_argument("--max-mission-items", type=argtypes.integer(minimum=20), default=600,
+                   help="most mission items a vehicle may hold (rolling window; default 600, under ArduPlane "
+                        "SITL's 655; a NO_SPACE teaches the GCS less)")
     p.add_argument("--upload-failure-limit", type=argtypes.integer(minimum=1), default=3,
                    help="consecutive failed uploads of a vehicle that make the run degraded (default 3)")
     p.add_argument("--link-loss-limit-s", type=argtypes.positive_float, default=30.0,
