@@ -108,7 +108,7 @@ class RunOptions:
     formation_law: str = "lag"  # lag: proportional on the plan lag; slot: gcs.formation_loop (opt-in, see README)
     formation_gain_1_s: float = 0.05  # the "lag" law's gain
     formation_period_s: float = 0.1
-    max_mission_items: int = 600  # a vehicle never holds more (ArduPlane SITL: 655; real boards vary; NO_SPACE teaches less)
+    max_mission_items: int = 600  # a vehicle never holds more (ArduPlane SITL: 655; NO_SPACE teaches less)
     upload_failure_limit: int = 3  # this many consecutive failed uploads of a vehicle -> run degraded
     link_loss_limit_s: float = 30.0  # a link lost longer than this (wall seconds) -> run degraded
 
