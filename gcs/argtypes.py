@@ -39,6 +39,7 @@ from gcs.link import LinkUrl
 
 __all__ = [
     "ArgumentParser",
+    "CliError",
     "argument_type",
     "host_port",
     "integer",
@@ -63,6 +64,15 @@ T = TypeVar("T")
 #: ``-5`` / ``-.5`` / ``-3.25`` plus comma-separated lists that start with a
 #: negative number (``-35.36,149.16,584``, ``-500,200``, ``-1e3,2``).
 _NEGATIVE_VALUE = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?(,[-+]?[\d.eE+-]*)*$")
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit status 2.
+
+    Here rather than in :mod:`gcs.cli` so that every sub-command's module
+    (``web.cli``, ``sitl_stub.cli``) can raise it without importing the
+    ``mts-gcs`` entry point that imports them (no import circle).
+    """
 
 
 class ArgumentParser(argparse.ArgumentParser):

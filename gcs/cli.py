@@ -18,15 +18,12 @@ from typing import Any
 import numpy as np
 
 from gcs import argtypes
+from gcs.argtypes import CliError
 from gcs.atomic import atomic_write_text
 from gcs.plan_io import plan_json_schema, write_plan
 from gcs.scenario_io import ScenarioError, load_scenario, scenario_json_schema
 
 EXIT_USAGE = 2
-
-
-class CliError(Exception):
-    """A user error: printed as one line, exit status 2."""
 
 
 def cmd_plan(args: argparse.Namespace) -> int:

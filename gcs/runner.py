@@ -67,6 +67,7 @@ from gcs.mission_build import (
 )
 from gcs.mission_window import SeqMap
 from gcs.protocol import TransferConfig
+from gcs.protocol.detection import DetectionDecoder
 from gcs.protocol.items import MissionItemInt
 from gcs.runner_uploads import WindowedUploads
 from gcs.telemetry import DEFAULT_RATES_HZ, PositionFilter, PositionReport, VehicleTelemetry, step_points
@@ -77,7 +78,6 @@ from planner.holding import hold_centre_m
 from planner.problem import FleetState, MissionContext
 from planner.scenario import Scenario
 from planner.search import VEHICLES, SegmentPlan, SegmentStep, initial_fleet_state, plan_segment
-from sitl_stub.telemetry import DetectionDecoder
 
 FloatArray = NDArray[np.float64]
 MAV_TYPE_FIXED_WING = 1

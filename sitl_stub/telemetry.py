@@ -22,22 +22,10 @@ Messages
 
 Detection report
 ----------------
-When the sensor disk first covers a target the vehicle sends, in this order
-and with the same ``t`` = ``time_boot_ms`` of the detection:
-
-1. ``STATUSTEXT`` severity ``MAV_SEVERITY_NOTICE``, text
-   ``"MTS DETECT x=<x_m> y=<y_m> t=<time_boot_ms>"`` (target position in the
-   stub's local frame, metres east/north of ``--origin``, one decimal);
-2. ``NAMED_VALUE_INT`` ``name="DET_LAT"``, ``value`` = target latitude * 1e7,
-   ``time_boot_ms = t``;
-3. ``NAMED_VALUE_INT`` ``name="DET_LON"``, ``value`` = target longitude * 1e7,
-   ``time_boot_ms = t``.
-
-The server may repeat the triple (same ``t``) to survive packet loss.  The
-latitude/longitude pair is authoritative; the text is for humans and for a
-GCS that shares the stub's origin.  :class:`DetectionDecoder` (or
-:func:`decode_detections`) turns received messages back into
-:class:`DetectionReport` objects, one per ``(system id, t)``.
+When the sensor disk first covers a target the vehicle sends the detection
+report (``STATUSTEXT`` ``MTS DETECT ...`` then ``NAMED_VALUE_INT``
+``DET_LAT``/``DET_LON``), whose format, encoder and decoder live in
+:mod:`gcs.protocol.detection`, shared with the GCS that decodes it.
 
 Examples
 --------
@@ -45,6 +33,7 @@ Examples
 >>> event = TargetDetected(0, 120.0, -40.5, -35.36, 149.17, 12.3456, 0.0, 0.0)
 >>> [m.get_type() for m in detection_messages(event)]
 ['STATUSTEXT', 'NAMED_VALUE_INT', 'NAMED_VALUE_INT']
+>>> from gcs.protocol.detection import decode_detections
 >>> [(r.lat_deg, r.lon_deg, r.x_m, r.time_boot_ms) for r in decode_detections(detection_messages(event))]
 [(-35.36, 149.17, 120.0, 12345)]
 """
@@ -52,14 +41,11 @@ Examples
 from __future__ import annotations
 
 import math
-import re
-from collections import OrderedDict
-from collections.abc import Iterable
-from dataclasses import dataclass
 from typing import Any, TypeAlias
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from gcs.protocol.detection import detection_messages as encode_detection
 from sitl_stub.vehicle import (
     CommandResult,
     FlightMode,
@@ -73,37 +59,24 @@ from sitl_stub.vehicle import (
 )
 
 __all__ = [
-    "DETECTION_LAT_NAME",
-    "DETECTION_LON_NAME",
-    "DETECTION_TEXT_PREFIX",
-    "DetectionDecoder",
-    "DetectionReport",
     "MavMessage",
     "attitude",
     "vfr_hud",
     "wind",
     "autopilot_version",
     "command_ack",
-    "decode_detections",
     "detection_messages",
     "global_position_int",
     "heartbeat",
     "messages_for_event",
     "mission_current",
     "mission_item_reached",
-    "parse_detection_text",
     "statustext",
     "sys_status",
 ]
 
 #: A pymavlink message object (pymavlink ships no type information).
 MavMessage: TypeAlias = Any
-
-DETECTION_TEXT_PREFIX = "MTS DETECT"
-DETECTION_LAT_NAME = "DET_LAT"
-DETECTION_LON_NAME = "DET_LON"
-
-_DETECTION_RE = re.compile(r"^MTS DETECT x=(?P<x>-?\d+(?:\.\d+)?) y=(?P<y>-?\d+(?:\.\d+)?) t=(?P<t>\d+)\s*$")
 
 _SENSORS = (
     mavlink2.MAV_SYS_STATUS_SENSOR_3D_GYRO
@@ -312,173 +285,10 @@ def autopilot_version(system_id: int) -> MavMessage:
 # --------------------------------------------------------------------------- detection
 
 
-@dataclass(frozen=True, slots=True)
-class DetectionReport:
-    """A target detection as received by the GCS.
-
-    Attributes
-    ----------
-    system_id : int
-        MAVLink system id of the reporting vehicle (0 if unknown).
-    time_boot_ms : int
-        Vehicle boot time of the detection; identifies the report.
-    lat_deg, lon_deg : float
-        Target position (WGS84).
-    x_m, y_m : float or None
-        Target position in the stub's local frame, from the ``STATUSTEXT``
-        (``None`` if that message was not received).
-    """
-
-    system_id: int
-    time_boot_ms: int
-    lat_deg: float
-    lon_deg: float
-    x_m: float | None = None
-    y_m: float | None = None
-
-
-def detection_text(x_m: float, y_m: float, time_boot_ms: int) -> str:
-    """The ``STATUSTEXT`` text of a detection.
-
-    Examples
-    --------
-    >>> detection_text(1234.56, -7.0, 99)
-    'MTS DETECT x=1234.6 y=-7.0 t=99'
-    """
-    return f"{DETECTION_TEXT_PREFIX} x={x_m:.1f} y={y_m:.1f} t={time_boot_ms}"
-
-
-def parse_detection_text(text: str) -> tuple[float, float, int] | None:
-    """``(x_m, y_m, time_boot_ms)`` from a detection text, or ``None``.
-
-    Examples
-    --------
-    >>> parse_detection_text("MTS DETECT x=1.5 y=-2 t=7")
-    (1.5, -2.0, 7)
-    >>> parse_detection_text("Reached waypoint #3") is None
-    True
-    """
-    match = _DETECTION_RE.match(text.rstrip("\x00"))
-    if match is None:
-        return None
-    return float(match["x"]), float(match["y"]), int(match["t"])
-
-
 def detection_messages(event: TargetDetected) -> list[MavMessage]:
-    """The three messages that report ``event`` (see the module docstring)."""
-    t_ms = _time_boot_ms(event.time_s)
-    return [
-        statustext(mavlink2.MAV_SEVERITY_NOTICE, detection_text(event.target_x_m, event.target_y_m, t_ms)),
-        mavlink2.MAVLink_named_value_int_message(
-            time_boot_ms=t_ms, name=DETECTION_LAT_NAME.encode(), value=round(event.target_lat_deg * 1e7)
-        ),
-        mavlink2.MAVLink_named_value_int_message(
-            time_boot_ms=t_ms, name=DETECTION_LON_NAME.encode(), value=round(event.target_lon_deg * 1e7)
-        ),
-    ]
-
-
-def _text_field(msg: MavMessage, name: str) -> str:
-    value = getattr(msg, name, "")
-    if isinstance(value, bytes):
-        value = value.decode("ascii", errors="replace")
-    return str(value).rstrip("\x00")
-
-
-def _system_of(msg: MavMessage) -> int:
-    try:
-        system = msg.get_srcSystem()
-    except Exception:
-        return 0
-    return system if isinstance(system, int) else 0
-
-
-def _msg_type(msg: MavMessage) -> str:
-    try:
-        return str(msg.get_type())
-    except Exception:
-        return ""
-
-
-class DetectionDecoder:
-    """Reassemble :class:`DetectionReport` objects from received messages.
-
-    Feed every message (any type; others are ignored).  A report is returned
-    once, when both ``DET_LAT`` and ``DET_LON`` of one ``(system id, t)``
-    have arrived; repeats are ignored.  Memory is bounded by ``max_pending``.
-
-    Examples
-    --------
-    >>> decoder = DetectionDecoder()
-    >>> from sitl_stub.vehicle import TargetDetected
-    >>> msgs = detection_messages(TargetDetected(0, 1.0, 2.0, 10.0, 20.0, 1.0, 0.0, 0.0))
-    >>> [decoder.feed(m) for m in msgs + msgs][2]
-    DetectionReport(system_id=0, time_boot_ms=1000, lat_deg=10.0, lon_deg=20.0, x_m=1.0, y_m=2.0)
-    """
-
-    def __init__(self, max_pending: int = 64) -> None:
-        if max_pending < 1:
-            raise ValueError(f"max_pending: expected >= 1, got {max_pending!r}")
-        self._max = max_pending
-        self._pending: OrderedDict[tuple[int, int], dict[str, float]] = OrderedDict()
-        self._done: OrderedDict[tuple[int, int], None] = OrderedDict()
-
-    def _slot(self, key: tuple[int, int]) -> dict[str, float]:
-        slot = self._pending.get(key)
-        if slot is None:
-            slot = {}
-            self._pending[key] = slot
-            while len(self._pending) > self._max:
-                self._pending.popitem(last=False)
-        return slot
-
-    def feed(self, msg: MavMessage) -> DetectionReport | None:
-        """Consume one message; return a report when one completes."""
-        kind = _msg_type(msg)
-        system = _system_of(msg)
-        if kind == "STATUSTEXT":
-            parsed = parse_detection_text(_text_field(msg, "text"))
-            if parsed is None:
-                return None
-            x_m, y_m, t_ms = parsed
-            key = (system, t_ms)
-            if key in self._done:
-                return None
-            slot = self._slot(key)
-            slot["x"], slot["y"] = x_m, y_m
-            return None
-        if kind != "NAMED_VALUE_INT":
-            return None
-        name = _text_field(msg, "name")
-        value = getattr(msg, "value", None)
-        stamp = getattr(msg, "time_boot_ms", None)
-        if name not in (DETECTION_LAT_NAME, DETECTION_LON_NAME):
-            return None
-        if not isinstance(value, int) or not isinstance(stamp, int):
-            return None
-        key = (system, stamp)
-        if key in self._done:
-            return None
-        slot = self._slot(key)
-        slot["lat" if name == DETECTION_LAT_NAME else "lon"] = value / 1e7
-        if "lat" not in slot or "lon" not in slot:
-            return None
-        del self._pending[key]
-        self._done[key] = None
-        while len(self._done) > self._max:
-            self._done.popitem(last=False)
-        return DetectionReport(system, stamp, slot["lat"], slot["lon"], slot.get("x"), slot.get("y"))
-
-
-def decode_detections(msgs: Iterable[MavMessage]) -> list[DetectionReport]:
-    """All complete, distinct detection reports in ``msgs`` (in arrival order)."""
-    decoder = DetectionDecoder()
-    reports = []
-    for msg in msgs:
-        report = decoder.feed(msg)
-        if report is not None:
-            reports.append(report)
-    return reports
+    """The three messages that report ``event`` (format: :mod:`gcs.protocol.detection`)."""
+    return encode_detection(event.target_x_m, event.target_y_m, event.target_lat_deg, event.target_lon_deg,
+                            _time_boot_ms(event.time_s))
 
 
 # --------------------------------------------------------------------------- events

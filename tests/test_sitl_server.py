@@ -13,9 +13,9 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.protocol import MissionClient, MissionItemInt, Operation, Result, TransferConfig
+from gcs.protocol.detection import DetectionDecoder
 from sitl_stub.cli import add_sitl_parser, options_from_args, run_sitl
 from sitl_stub.server import SitlFleet, SitlOptions
-from sitl_stub.telemetry import DetectionDecoder
 from sitl_stub.vehicle import FlightMode, StartState
 
 pytestmark = pytest.mark.timeout(60)

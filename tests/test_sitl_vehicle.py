@@ -7,6 +7,7 @@ import math
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from gcs.protocol.detection import decode_detections
 from gcs.protocol.items import MissionItemInt
 from sitl_stub import guidance, telemetry
 from sitl_stub.vehicle import (
@@ -473,7 +474,7 @@ def test_detection_report_round_trips_through_the_wire_and_dedups_repeats() -> N
     sender = mavlink2.MAVLink(None, srcSystem=2, srcComponent=1)
     wire = b"".join(m.pack(sender) for m in telemetry.detection_messages(detection) * 2)
     received = mavlink2.MAVLink(None).parse_buffer(wire)
-    reports = telemetry.decode_detections(received)
+    reports = decode_detections(received)
     assert len(reports) == 1
     report = reports[0]
     assert report.system_id == 2

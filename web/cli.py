@@ -1,7 +1,7 @@
 """``mts-gcs serve`` (the REST API and panel) and the panel side of ``mts-gcs demo``.
 
 ``add_serve_parser(subparsers)`` is called by :func:`gcs.cli.build_parser`.
-Bad flags exit with status 2 and one line naming the flag (``gcs.cli.CliError``).
+Bad flags exit with status 2 and one line naming the flag (``gcs.argtypes.CliError``).
 """
 
 from __future__ import annotations
@@ -16,12 +16,11 @@ from typing import Any
 from pydantic import ValidationError
 
 from gcs import argtypes
+from gcs.argtypes import CliError
 from web.settings import Settings, is_loopback
 
 
 def _cli_error(message: str) -> Exception:
-    from gcs.cli import CliError
-
     return CliError(message)
 
 
