@@ -17,6 +17,10 @@ item 0, the 655-item capacity, 1 Hz streams until the GCS asks for rates and
 an own boot clock per vehicle.  Its boot-stage delays (no fix for 9 s, prearm
 refusals, boot ``NO_SPACE``) are off: an aircraft airborne at the scenario's
 start has long since booted.  ``--stub-profile kind`` keeps the kind stub.
+
+This module and :mod:`gcs.cli` are the composition roots: the only ``gcs``
+modules that may import :mod:`sitl_stub` (or :mod:`web`), and none of
+``gcs`` may import them back (``tests/test_import_graph.py``).
 """
 
 from __future__ import annotations

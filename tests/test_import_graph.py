@@ -33,6 +33,7 @@ A failure prints each offending edge as ``file:line: importer -> imported``.
 from __future__ import annotations
 
 import ast
+import subprocess
 import sys
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -235,3 +236,13 @@ def test_planner_imports_only_stdlib_and_its_numeric_stack() -> None:
     assert not bad, "planner imports outside the stdlib, " + ", ".join(sorted(PLANNER_THIRD_PARTY)) + ":\n" + "\n".join(
         bad
     )
+
+
+def test_importing_the_closed_loop_loads_no_simulator_and_the_panel_cli_no_gcs_cli() -> None:
+    # the static walk misses importlib tricks; a fresh interpreter shows what an import really pulls in
+    probe = (
+        "import sys, gcs.runner, web.cli\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'sitl_stub' or m == 'gcs.cli'))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", f"gcs.runner/web.cli pulled in {out.stdout.strip()}"
