@@ -104,7 +104,10 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     opts = [o.strip() for o in args.optimizers.split(",") if o.strip()]
     bad = [o for o in opts if o not in ("acor", "pso")]
     if bad or not opts:
-        raise CliError(f"--optimizers: expected a comma list of acor,pso; got {args.optimizers!r}")
+        # the Monte Carlo study compares optimisers' convergence per iteration (Figs. 9-10); a fixed pattern
+        # (lawnmower, expanding-square, sector) has no iterations: plan one with `mts-gcs plan --optimizer`
+        raise CliError(f"--optimizers: expected a comma list of acor,pso (patterns have no iterations to compare; "
+                       f"plan them with `mts-gcs plan --optimizer`); got {args.optimizers!r}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     res = run_montecarlo(scenario, args.runs, opts, base_seed=args.seed, progress=not args.quiet)
@@ -152,12 +155,27 @@ def _run_search(coro_factory: Any, run_dir: Path) -> int:
     return exit_code(record.verdict)  # 0 found/completed, 1 not found/aborted/failed, 3 degraded
 
 
+RUN_OPTIMIZERS = ("acor", "pso", "lawnmower", "expanding-square", "sector")
+
+
+def _refuse_unflyable_pattern(scenario: Any, optimizer: str) -> None:
+    """A fixed pattern that cannot even start is refused before any vehicle is touched (one line, exit 2)."""
+    from gcs.runner_stall import PATTERNS, plan_pattern
+
+    if optimizer in PATTERNS:
+        try:
+            plan_pattern(scenario, optimizer)
+        except ValueError as exc:
+            raise CliError(f"--optimizer {optimizer}: {exc}") from None
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from gcs.demo import DemoOptions, ProgressPrinter, demo
     from gcs.runner import RunError, RunOptions
 
     scenario = load_scenario(_scenario_path(args.scenario))
     run_dir = _run_dir(args.run_dir, scenario.name)
+    _refuse_unflyable_pattern(scenario, args.optimizer)
     if not args.headless:
         from web.cli import serve_demo
 
@@ -190,6 +208,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     if len(urls) != 3:
         raise CliError(f"--vehicles: expected 3 comma-separated URLs (leader, follower 1, follower 2), got {len(urls)}")
     run_dir = _run_dir(args.run_dir, scenario.name)
+    _refuse_unflyable_pattern(scenario, args.optimizer)
     printer = ProgressPrinter()
     opts = RunOptions(optimizer=args.optimizer, seed=args.seed, fence=args.fence,
                       max_mission_items=args.max_mission_items, upload_failure_limit=args.upload_failure_limit,
@@ -252,7 +271,9 @@ def build_parser() -> argparse.ArgumentParser:
     dm.add_argument("--speedup", type=argtypes.positive_float, default=20.0)
     dm.add_argument("--headless", action="store_true", help="no web panel")
     dm.add_argument("--seed", type=argtypes.seed, default=1)
-    dm.add_argument("--optimizer", choices=["acor", "pso", "lawnmower"], default="acor")
+    dm.add_argument("--optimizer", choices=RUN_OPTIMIZERS, default="acor",
+                    help="acor or pso (receding horizon, with the stall detector) or a fixed pattern flown "
+                         "segment by segment: lawnmower, expanding-square, sector")
     dm.add_argument("--run-dir", help="output folder (default runs/SCENARIO-TIME)")
     dm.add_argument("--loss", type=argtypes.probability, default=0.0, help="simulated packet loss per direction")
     dm.add_argument("--cut-vehicle", type=int, choices=[0, 1, 2], help="cut this vehicle's link once")
@@ -271,7 +292,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="URL1,URL2,URL3 (udp:HOST:PORT, udpin:..., tcp:...)")
     fl.add_argument("--origin", type=argtypes.origin, required=True, help="LAT,LON,ALT of the local frame's origin")
     fl.add_argument("--seed", type=argtypes.seed, default=1)
-    fl.add_argument("--optimizer", choices=["acor", "pso", "lawnmower"], default="acor")
+    fl.add_argument("--optimizer", choices=RUN_OPTIMIZERS, default="acor",
+                    help="acor or pso (receding horizon, with the stall detector) or a fixed pattern flown "
+                         "segment by segment: lawnmower, expanding-square, sector")
     fl.add_argument("--fence", action="store_true", help="also upload the geofence")
     fl.add_argument("--run-dir")
     _add_run_limits(fl)

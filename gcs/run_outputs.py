@@ -2,7 +2,8 @@
 
 ``run_dir/``
     ``scenario.json`` (the scenario flown), ``segments/segment_K.json`` (every
-    planned segment with its trajectories), ``missions/VEHICLE_upload_K.plan``
+    planned segment with its trajectories and its ``origin``, ``backtrack``,
+    ``stall_recovery_goal_m`` and ``tolerances`` as in ``plan.json``), ``missions/VEHICLE_upload_K.plan``
     (each uploaded mission as a QGroundControl plan, with the fence when one was
     uploaded), ``tlogs/VEHICLE.tlog`` (written by the links), ``events.json``,
     ``summary.json`` and the PNGs ``tracks.png`` (flown tracks over the belief and
@@ -238,6 +239,11 @@ def write_run_outputs(record: RunRecord, run_dir: Path, figures: bool = True) ->
             "final_heading_rad": s.final_heading_rad, "azimuth_deg": s.azimuth_deg, "J": s.J, "ET": s.ET,
             "CB": s.CB, "tail": s.tail, "best_J_per_iteration": list(s.best_J_per_iteration),
             "iterations_used": s.iterations_used, "n_evaluations": s.n_evaluations,
+            # why the segment is what it is (issue 10): optimizer / relaxed / fan / a pattern's name,
+            # a backtrack, the stall recovery's goal, the tolerances used
+            "origin": s.origin, "backtrack": s.backtrack,
+            "stall_recovery_goal_m": None if s.stall_recovery_goal_m is None else list(s.stall_recovery_goal_m),
+            "tolerances": s.tolerances,
             "trajectories": {k: np.round(v, 3).tolist() for k, v in s.trajectories.items()},
         }
         atomic_write_text(run_dir / "segments" / f"segment_{s.index}.json", json.dumps(d) + "\n")

@@ -68,6 +68,7 @@ from gcs.mission_build import (
 from gcs.mission_window import SeqMap
 from gcs.protocol import TransferConfig
 from gcs.protocol.items import MissionItemInt
+from gcs.runner_stall import PATTERNS, LoopStall, plan_pattern
 from gcs.runner_uploads import WindowedUploads
 from gcs.telemetry import DEFAULT_RATES_HZ, PositionFilter, PositionReport, VehicleTelemetry, step_points
 from gcs.transfer import set_current
@@ -249,7 +250,7 @@ class VehicleRuntime:
 @dataclass(frozen=True)
 class RunEvent:
     wall_s: float
-    kind: str  # planned, uploaded, upload_failed, link_lost, link_regained, detection, state, error
+    kind: str  # planned, stall, uploaded, upload_failed, link_lost, link_regained, detection, state, error
     message: str
     vehicle: str | None = None
     data: dict[str, Any] = field(default_factory=dict)
@@ -287,21 +288,25 @@ _WORKER: dict[str, Any] = {}
 
 def _worker_init(scenario_json: str) -> None:
     scenario = Scenario.model_validate_json(scenario_json)
+    _WORKER.clear()  # a fresh run (or a test planning in process) never sees the previous run's pattern
     _WORKER["ctx"] = MissionContext.from_scenario(scenario)
     _WORKER["belief0"] = BeliefGrid.from_scenario(scenario)
 
 
-def _lawnmower_step(index: int) -> SegmentStep | None:
-    """Segment ``index`` of the lawnmower pattern (planned once, without the hidden target)."""
-    ctx: MissionContext = _WORKER["ctx"]
-    if "lawnmower" not in _WORKER:
-        from planner.lawnmower import plan_lawnmower
+def _pattern_step(optimizer: str, index: int, seed: int) -> SegmentStep | None:
+    """Segment ``index`` of the fixed pattern ``optimizer`` (planned once, blind: without the hidden target).
 
-        blind = ctx.scenario.model_copy(update={"target": None, "stop": ctx.scenario.stop.model_copy(
-            update={"mode": "segments"})})
-        _WORKER["lawnmower"] = plan_lawnmower(blind)
-    plan = _WORKER["lawnmower"]
-    if index >= len(plan.segments):
+    ``None`` past its last segment, or when the pattern cannot even start.
+    """
+    ctx: MissionContext = _WORKER["ctx"]
+    key = f"pattern:{optimizer}"
+    if key not in _WORKER:
+        try:
+            _WORKER[key] = plan_pattern(ctx.scenario, optimizer, seed)
+        except ValueError:  # cannot even start: the run ends with "no feasible first segment"
+            _WORKER[key] = None  # (the CLI refuses such a run before connecting, naming why)
+    plan = _WORKER[key]
+    if plan is None or index >= len(plan.segments):
         return None
     seg = plan.segments[index]
     end = seg.trajectories
@@ -311,18 +316,20 @@ def _lawnmower_step(index: int) -> SegmentStep | None:
 
 
 def _worker_plan(
-    state: FleetState, belief_values: FloatArray, optimizer: str, seed: int, index: int, time_cap_s: float
+    state: FleetState, belief_values: FloatArray, optimizer: str, seed: int, index: int, time_cap_s: float,
+    goal_m: tuple[float, float] | None = None,
 ) -> tuple[SegmentStep | None, float]:
+    """Plan segment ``index`` in the worker; ``goal_m`` (stall recovery, :mod:`gcs.runner_stall`) is passed on."""
     ctx: MissionContext = _WORKER["ctx"]
     b0: BeliefGrid = _WORKER["belief0"]
     belief = replace(b0, values=belief_values)
     t0 = time.perf_counter()
-    if optimizer == "lawnmower":
-        return _lawnmower_step(index), time.perf_counter() - t0
+    if optimizer in PATTERNS:
+        return _pattern_step(optimizer, index, seed), time.perf_counter() - t0
     step = None
     for attempt in range(3):  # a stochastic optimiser may miss a narrow feasible set: retry with other draws
         step = plan_segment(ctx, state, belief, optimizer, np.random.default_rng([seed, index, attempt]), index,
-                            None, time_cap_s, require_continuation=True)
+                            None, time_cap_s, require_continuation=True, goal_m=goal_m)
         if step is not None:
             break
     return step, time.perf_counter() - t0
@@ -432,6 +439,10 @@ class SearchRun(WindowedUploads):
         self._final_segment = False
         self._no_more_reason = ""
         self._segment_end_heading: dict[int, float] = {}  # the leader's final heading per segment
+        # the stall detector's state lives here, not in the (stateless) planning worker (gcs.runner_stall)
+        self._stall = LoopStall.for_run(scenario, opts.optimizer, self.ctx.waypoint_max_m)
+        if self._stall is not None:
+            self._stall.start(self.belief0.mass)
         self.phase = "idle"
 
     # -------------------------------------------------------------- events
@@ -998,17 +1009,35 @@ class SearchRun(WindowedUploads):
 
     async def _plan(self, loop: asyncio.AbstractEventLoop, pool: concurrent.futures.Executor,
                     state: FleetState, belief: BeliefGrid, k: int) -> SegmentStep | None:
+        """Plan segment ``k`` from ``state`` on ``belief`` in the worker; record it and emit ``planned``.
+
+        Before the segment the stall detector (:class:`gcs.runner_stall.LoopStall`) is asked for a
+        goal; when it fires a ``stall`` event says why and where the recovery heads.  After it the
+        detector is fed the segment's predicted remaining mass.
+        """
         self.phase = "planning" if k == 0 else self.phase
+        goal: tuple[float, float] | None = None
+        if self._stall is not None:
+            goal, fired = self._stall.next_goal(belief, (float(state.leader[0]), float(state.leader[1])))
+            if fired and goal is not None:
+                self._emit("stall", f"segment {k}: stall detected (remaining mass {belief.mass:.3f}, down by at "
+                           f"most {100 * self._stall.min_drop_fraction:.0f} % over {self._stall.window_segments} "
+                           f"segments); heading for the heaviest unsearched cluster at ({goal[0]:.0f}, "
+                           f"{goal[1]:.0f}) m", segment=k, goal_m=list(goal), remaining_mass=belief.mass)
         step, dt = await loop.run_in_executor(
             pool, _worker_plan, state, belief.values, self.opts.optimizer, self.opts.seed, k,
-            self.scenario.stop.time_cap_s,
+            self.scenario.stop.time_cap_s, goal,
         )
         if step is not None:
             self.record.segments.append(step.segment)
             self.record.planning_time_s.append(dt)
+            if self._stall is not None:
+                self._stall.segment_done(step.belief.mass)
             s = step.segment
+            why = "" if s.origin == "optimizer" else f", origin {s.origin}"
+            why += "" if s.stall_recovery_goal_m is None else ", stall recovery"
             self._emit("planned", f"segment {k}: planned in {dt:.2f} s, J={s.J:.1f} ET={s.ET:.1f} "
-                       f"CB={s.CB:.2f}, azimuth {s.azimuth_deg:.0f} deg, {s.t_end_s - s.t_start_s:.0f} s long",
+                       f"CB={s.CB:.2f}, azimuth {s.azimuth_deg:.0f} deg, {s.t_end_s - s.t_start_s:.0f} s long{why}",
                        segment=k, planning_s=dt)
         return step
 
@@ -1109,7 +1138,8 @@ class SearchRun(WindowedUploads):
                     return
                 if nxt is None:
                     no_more = True
-                    self._no_more_reason = ("lawnmower pattern complete" if self.opts.optimizer == "lawnmower"
+                    pattern = self.opts.optimizer in PATTERNS
+                    self._no_more_reason = (f"{self.opts.optimizer} pattern complete" if pattern
                                             else f"no feasible segment after segment {len(planned) - 1}")
                     break
                 self._append_segment(nxt.segment)
