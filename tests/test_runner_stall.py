@@ -179,3 +179,22 @@ def test_montecarlo_refuses_patterns_with_one_line(tmp_path: Path, capsys: pytes
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "--optimizers" in err[0] and "sector" in err[0]
     assert not (tmp_path / "mc").exists()
+
+
+def test_fly_refuses_a_pattern_that_cannot_start_with_one_line_before_touching_a_vehicle(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import gcs.runner_stall
+
+    def cannot(scenario: Scenario, optimizer: str, seed: int | None = None) -> Any:
+        raise ValueError(f"start: the {optimizer} pattern cannot even fly to its datum (1, 2) m")
+
+    monkeypatch.setattr(gcs.runner_stall, "plan_pattern", cannot)
+    sc = tmp_path / "s.json"
+    sc.write_text(json.dumps(minimal_scenario_dict()))
+    run_dir = tmp_path / "run"
+    rc = main(["fly", str(sc), "--vehicles", "udp:127.0.0.1:9,udp:127.0.0.1:19,udp:127.0.0.1:29",
+               "--origin", "-35.36,149.16,584", "--optimizer", "sector", "--run-dir", str(run_dir)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and err[0].startswith("mts-gcs: error: --optimizer sector: start:")
+    assert not run_dir.exists()
