@@ -34,6 +34,10 @@ when a vehicle comes back its whole mission is uploaded again and it is set to
 the item of the segment the leader is flying.
 
 Planning runs in a worker process so the event loop keeps the links alive.
+The stall detector (issue 10) keeps its state here, in the run, and hands the
+worker only the goal of a recovery segment (a ``stall`` event says when it
+fires); the fixed patterns (``lawnmower``, ``expanding-square``, ``sector``)
+are planned once, blind, and flown segment by segment (:mod:`gcs.runner_stall`).
 Everything a run leaves is written by :mod:`gcs.run_outputs`.
 """
 
