@@ -727,8 +727,11 @@ class SearchRun(WindowedUploads):
                 # never gets there.
                 body = v.mission[:-1]
                 loiter = v.mission[-1]
-                new = _nav_first(build_segment_items(samples[1:], self.frame, opts, start_seq=len(body),
-                                                     last_commanded_speed_m_s=last_commanded_speed(body)))
+                # a segment of a single time step (the planner cut it at the time cap) adds no waypoint:
+                # the vehicle keeps holding at the (moved) final loiter
+                new = [] if samples.shape[0] < 3 else _nav_first(build_segment_items(
+                    samples[1:], self.frame, opts, start_seq=len(body),
+                    last_commanded_speed_m_s=last_commanded_speed(body)))
                 hx, hy = self._hold_point(v, samples[-1], seg.index)
                 v.segment_first_seq[seg.index] = v.seqmap.base + len(body)  # index along the plan
                 v.mission = [*body, *new, _loiter_at(loiter, len(body) + len(new), self.frame, hx, hy)]

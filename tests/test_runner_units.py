@@ -47,6 +47,24 @@ def test_appended_segment_puts_its_first_waypoint_at_the_old_final_loiters_seq_f
         assert v.segment_first_seq[1] == loiter_seq
 
 
+def test_a_one_step_segment_cut_at_the_time_cap_appends_no_waypoint_and_keeps_the_loiter_last() -> None:
+    from dataclasses import replace
+
+    run = _run()
+    plan = plan_mission(run.scenario, "acor", np.random.default_rng(1), seed=1)
+    run._append_segment(plan.segments[0])
+    before = {v.name: list(v.mission) for v in run.vehicles}
+    seg = plan.segments[1]
+    short = replace(seg, trajectories={k: t[:2] for k, t in seg.trajectories.items()})  # one time step
+    run._append_segment(short)  # crashed with "samples: expected at least 2 rows, got 1"
+    for v in run.vehicles:
+        old = before[v.name]
+        assert len(v.mission) == len(old)
+        assert v.mission[:-1] == old[:-1]
+        assert v.mission[-1].command == MAV_CMD_NAV_LOITER_UNLIM
+        assert v.segment_first_seq[1] == len(old) - 1
+
+
 def test_final_loiter_circles_at_the_aircrafts_minimum_turn_radius_unless_set() -> None:
     run = _run()
     plan = plan_mission(run.scenario, "acor", np.random.default_rng(1), seed=1)
