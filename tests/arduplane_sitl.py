@@ -559,3 +559,46 @@ def run_cli(args: Sequence[str], timeout_s: float, cwd: Path = REPO) -> CliRun:
             p.kill()
             out, err = p.communicate()
         return CliRun(p.returncode, out, err, True)
+
+
+# --------------------------------------------------------------------------- CLI and tlog helpers
+
+
+def mts_gcs(*args: str, timeout_s: float = 600.0) -> subprocess.CompletedProcess[str]:
+    """``python -m gcs.cli ARGS`` as a user would run ``mts-gcs`` (this checkout's code)."""
+    env = dict(os.environ, MAVLINK20="1")
+    return subprocess.run([sys.executable, "-m", "gcs.cli", *args], capture_output=True, text=True,
+                          timeout=timeout_s, cwd=REPO, env=env)
+
+
+def origin_flag(origin: tuple[float, float, float]) -> list[str]:
+    """``--origin LAT,LON,ALT`` as a separate southern-hemisphere value, as a user types it
+    (argparse once took it for a flag)."""
+    return ["--origin", f"{origin[0]:.9f},{origin[1]:.9f},{origin[2]:g}"]
+
+
+MAV_MISSION_NO_SPACE = 4
+ARDUPLANE_AUTO = 10
+
+
+def mission_answers(tlog: Path) -> tuple[int, int, list[int]]:
+    """NO_SPACE answers after the first AUTO heartbeat, largest MISSION_COUNT the GCS sent, modes in flight."""
+    m = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    flying, no_space, largest, modes = False, 0, 0, []
+    try:
+        while True:
+            msg = m.recv_match(type=["HEARTBEAT", "MISSION_ACK", "MISSION_COUNT"])
+            if msg is None:
+                break
+            t = msg.get_type()
+            if t == "HEARTBEAT" and msg.get_srcSystem() < 200 and msg.get_srcComponent() == 1:
+                flying = flying or msg.custom_mode == ARDUPLANE_AUTO
+                if flying and (not modes or modes[-1] != msg.custom_mode):
+                    modes.append(msg.custom_mode)
+            elif t == "MISSION_ACK" and flying and msg.get_srcSystem() < 200 and msg.type == MAV_MISSION_NO_SPACE:
+                no_space += 1
+            elif t == "MISSION_COUNT" and msg.get_srcSystem() >= 200 and getattr(msg, "mission_type", 0) == 0:
+                largest = max(largest, msg.count)
+    finally:
+        m.close()
+    return no_space, largest, modes

@@ -23,44 +23,19 @@ import os
 from pathlib import Path
 
 import pytest
-from arduplane_sitl import arduplane_fleet, formation_homes, origin_for, require_binary, run_cli
+from arduplane_sitl import arduplane_fleet, formation_homes, mission_answers, origin_for, require_binary, run_cli
 
 os.environ.setdefault("MAVLINK20", "1")
-from pymavlink import mavutil  # noqa: E402
 
 pytestmark = pytest.mark.timeout(3600)
 
 REPO = Path(__file__).resolve().parent.parent
 SCENARIO = REPO / "scenarios" / "arduplane-long.json"
-MAV_MISSION_NO_SPACE = 4
 SPEEDUP = 12.0
 #: the GCS's rolling-window limit for this flight (ArduPlane SITL holds 655)
 MAX_ITEMS = 600
 AUTO = 10
 RTL = 11
-
-
-def _mission_answers(tlog: Path) -> tuple[int, int, list[int]]:
-    """NO_SPACE answers after the first AUTO heartbeat, largest MISSION_COUNT sent, modes seen in flight."""
-    m = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
-    flying, no_space, largest, modes = False, 0, 0, []
-    try:
-        while True:
-            msg = m.recv_match(type=["HEARTBEAT", "MISSION_ACK", "MISSION_COUNT"])
-            if msg is None:
-                break
-            t = msg.get_type()
-            if t == "HEARTBEAT" and msg.get_srcSystem() < 200 and msg.get_srcComponent() == 1:
-                flying = flying or msg.custom_mode == AUTO
-                if flying and (not modes or modes[-1] != msg.custom_mode):
-                    modes.append(msg.custom_mode)
-            elif t == "MISSION_ACK" and flying and msg.get_srcSystem() < 200 and msg.type == MAV_MISSION_NO_SPACE:
-                no_space += 1
-            elif t == "MISSION_COUNT" and msg.get_srcSystem() >= 200 and msg.mission_type == 0:
-                largest = max(largest, msg.count)
-    finally:
-        m.close()
-    return no_space, largest, modes
 
 
 def test_fly_more_than_3600_s_of_search_on_arduplane_without_no_space(tmp_path: Path) -> None:
@@ -79,7 +54,7 @@ def test_fly_more_than_3600_s_of_search_on_arduplane_without_no_space(tmp_path: 
     assert not r.timed_out, f"no end after 1500 s wall ({summary['flight_time_s']:.0f} s of flight): {tail}"
     assert summary["flight_time_s"] >= 3600.0, tail
     for name in ("leader", "follower_1", "follower_2"):
-        no_space, largest, modes = _mission_answers(run_dir / "tlogs" / f"{name}.tlog")
+        no_space, largest, modes = mission_answers(run_dir / "tlogs" / f"{name}.tlog")
         assert no_space == 0, f"{name}: {no_space} NO_SPACE answers in flight (largest upload {largest} items)"
         assert largest <= MAX_ITEMS, f"{name}: an upload of {largest} items (limit {MAX_ITEMS}; ArduPlane SITL holds 655)"
         assert summary["upload_failures"][name] == 0, f"{name}: {summary['upload_failures'][name]} failed uploads"

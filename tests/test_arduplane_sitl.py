@@ -18,9 +18,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -31,6 +28,8 @@ from arduplane_sitl import (
     ArduPlaneFleet,
     arduplane_fleet,
     formation_homes,
+    mts_gcs,
+    origin_flag,
     origin_for,
     require_binary,
     run_cli,
@@ -52,18 +51,6 @@ SPEEDUP = 8.0
 #: waypoint behind ArduPlane's climb-out point made each one loop back ~370 m (homes at the slots)
 FLEW_BACK_MAX_M = 60.0
 MAV_CMD_DO_CHANGE_SPEED = 178
-
-
-def mts_gcs(*args: str, timeout_s: float = 600.0) -> subprocess.CompletedProcess[str]:
-    """``python -m gcs.cli ARGS`` as a user would run ``mts-gcs`` (this worktree's code)."""
-    env = dict(os.environ, MAVLINK20="1")
-    return subprocess.run([sys.executable, "-m", "gcs.cli", *args], capture_output=True, text=True,
-                          timeout=timeout_s, cwd=REPO, env=env)
-
-
-def origin_flag(origin: tuple[float, float, float]) -> list[str]:
-    # a separate southern-hemisphere value, as a user types it (argparse once took it for a flag)
-    return ["--origin", f"{origin[0]:.9f},{origin[1]:.9f},{origin[2]:g}"]
 
 
 @pytest.fixture(scope="module")

@@ -28,8 +28,6 @@ import contextlib
 import json
 import math
 import os
-import subprocess
-import sys
 import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -38,7 +36,16 @@ from typing import Any
 
 import numpy as np
 import pytest
-from arduplane_sitl import formation_homes, origin_for, run_cli, tlog_figures, to_local
+from arduplane_sitl import (
+    formation_homes,
+    mission_answers,
+    mts_gcs,
+    origin_flag,
+    origin_for,
+    run_cli,
+    tlog_figures,
+    to_local,
+)
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
@@ -59,7 +66,6 @@ SCENARIO = REPO / "scenarios" / "arduplane.json"
 LONG_SCENARIO = REPO / "scenarios" / "arduplane-long.json"
 NAMES = ("leader", "follower_1", "follower_2")
 BEHIND_M = 400.0  # as test_arduplane_sitl.py: room for the take-off run before the first waypoint
-MAV_MISSION_NO_SPACE = 4
 AUTO = 10
 RTL = 11
 #: the profile with every ArduPlane number (boot NO_SPACE 2 s, prearm 20 s, fix 9 s, 1 Hz, capacity 655)
@@ -70,18 +76,6 @@ PROFILE = ArduPlaneBehaviour()
 SPEEDUP = 16.0
 LONG_SPEEDUP = 50.0
 LONG_ITERATIONS = 15
-
-
-def mts_gcs(*args: str, timeout_s: float = 600.0) -> subprocess.CompletedProcess[str]:
-    """``python -m gcs.cli ARGS`` as a user would run ``mts-gcs`` (this worktree's code)."""
-    env = dict(os.environ, MAVLINK20="1")
-    return subprocess.run([sys.executable, "-m", "gcs.cli", *args], capture_output=True, text=True,
-                          timeout=timeout_s, cwd=REPO, env=env)
-
-
-def origin_flag(origin: tuple[float, float, float]) -> list[str]:
-    # a separate southern-hemisphere value, as a user types it
-    return ["--origin", f"{origin[0]:.9f},{origin[1]:.9f},{origin[2]:g}"]
 
 
 def arduplane_airframe(scenario: dict[str, Any]) -> AirframeParams:
@@ -136,29 +130,6 @@ def stub_fleet(scenario: dict[str, Any], origin: tuple[float, float, float], spe
         yield sf
     finally:
         sf.stop()
-
-
-def mission_answers(tlog: Path) -> tuple[int, int, list[int]]:
-    """NO_SPACE answers after the first AUTO heartbeat, largest MISSION_COUNT the GCS sent, modes in flight."""
-    m = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
-    flying, no_space, largest, modes = False, 0, 0, []
-    try:
-        while True:
-            msg = m.recv_match(type=["HEARTBEAT", "MISSION_ACK", "MISSION_COUNT"])
-            if msg is None:
-                break
-            t = msg.get_type()
-            if t == "HEARTBEAT" and msg.get_srcSystem() < 200 and msg.get_srcComponent() == 1:
-                flying = flying or msg.custom_mode == AUTO
-                if flying and (not modes or modes[-1] != msg.custom_mode):
-                    modes.append(msg.custom_mode)
-            elif t == "MISSION_ACK" and flying and msg.get_srcSystem() < 200 and msg.type == MAV_MISSION_NO_SPACE:
-                no_space += 1
-            elif t == "MISSION_COUNT" and msg.get_srcSystem() >= 200 and getattr(msg, "mission_type", 0) == 0:
-                largest = max(largest, msg.count)
-    finally:
-        m.close()
-    return no_space, largest, modes
 
 
 def boot_stages_seen(tlog: Path) -> tuple[int, int]:
