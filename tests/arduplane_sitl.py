@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import json
 import math
 import os
 import signal
@@ -602,3 +603,23 @@ def mission_answers(tlog: Path) -> tuple[int, int, list[int]]:
     finally:
         m.close()
     return no_space, largest, modes
+
+
+def fly_to_completion(scenario_path: Path, scenario: dict[str, Any], urls: Sequence[str],
+                      origin: tuple[float, float, float], run_dir: Path, timeout_s: float) -> dict[str, Any]:
+    """``mts-gcs fly`` of a segments-mode scenario; asserts what every fleet must show and returns summary.json.
+
+    The run ends by itself (the guard only catches a hang), flies the scenario's N >= 20 segments to the
+    verdict ``completed`` with exit 0, and enters no obstacle or geofence.
+    """
+    r = run_cli(["fly", str(scenario_path), "--vehicles", ",".join(urls), *origin_flag(origin),
+                 "--run-dir", str(run_dir)], timeout_s=timeout_s)
+    summary: dict[str, Any] = json.loads((run_dir / "summary.json").read_text())
+    assert not r.timed_out, f"no end after {timeout_s:g} s wall ({summary['flight_time_s']:.0f} s of flight): {r.tail}"
+    n = scenario["stop"]["segments"]
+    assert summary["end_reason"] == f"{n} segments flown", r.tail
+    assert summary["segments"] >= 20
+    assert summary.get("verdict", "completed") == "completed", summary.get("verdict_reasons")
+    assert r.returncode == 0, r.tail
+    assert all(v == 0 for v in summary["obstacle_or_geofence_incursions"].values())
+    return summary

@@ -27,12 +27,12 @@ import pytest
 from arduplane_sitl import (
     ArduPlaneFleet,
     arduplane_fleet,
+    fly_to_completion,
     formation_homes,
     mts_gcs,
     origin_flag,
     origin_for,
     require_binary,
-    run_cli,
     takeoff_figures,
     tlog_figures,
     to_local,
@@ -125,17 +125,8 @@ def test_fly_arduplane_scenario_completes_20_segments_and_summary_agrees_with_th
     fleet: ArduPlaneFleet, scenario: dict[str, Any], origin: tuple[float, float, float], tmp_path: Path
 ) -> None:
     run_dir = tmp_path / "run"
-    # ~1-2 min wall expected; the guard (SIGINT, run directory still written) only catches a hang
-    r = run_cli(["fly", str(SCENARIO), "--vehicles", ",".join(fleet.urls), *origin_flag(origin),
-                 "--run-dir", str(run_dir)], timeout_s=900)
-    summary = json.loads((run_dir / "summary.json").read_text())
-    assert not r.timed_out, f"no end after 900 s wall ({summary['flight_time_s']:.0f} s of flight): {r.tail}"
-    n = scenario["stop"]["segments"]
-    assert summary["end_reason"] == f"{n} segments flown", r.tail
-    assert summary["segments"] >= 20
-    assert summary.get("verdict", "completed") == "completed", summary.get("verdict")
-    assert r.returncode == 0, r.tail
-    assert all(v == 0 for v in summary["obstacle_or_geofence_incursions"].values())
+    # ~1-2 min wall expected
+    summary = fly_to_completion(SCENARIO, scenario, fleet.urls, origin, run_dir, timeout_s=900)
 
     homes = fleet.homes
     home_xy = to_local(np.array([h[0] for h in homes]), np.array([h[1] for h in homes]), origin)

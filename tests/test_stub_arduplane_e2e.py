@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 import pytest
 from arduplane_sitl import (
+    fly_to_completion,
     formation_homes,
     mission_answers,
     mts_gcs,
@@ -221,17 +222,7 @@ def test_fly_arduplane_scenario_on_the_stub_completes_20_segments_and_summary_ag
     fleet: StubFleet, scenario: dict[str, Any], origin: tuple[float, float, float], tmp_path: Path
 ) -> None:
     run_dir = tmp_path / "run"
-    # the guard (SIGINT, run directory still written) only catches a hang
-    r = run_cli(["fly", str(SCENARIO), "--vehicles", ",".join(fleet.urls), *origin_flag(origin),
-                 "--run-dir", str(run_dir)], timeout_s=600)
-    summary = json.loads((run_dir / "summary.json").read_text())
-    assert not r.timed_out, f"no end after 600 s wall ({summary['flight_time_s']:.0f} s of flight): {r.tail}"
-    n = scenario["stop"]["segments"]
-    assert summary["end_reason"] == f"{n} segments flown", r.tail
-    assert summary["segments"] >= 20
-    assert summary.get("verdict", "completed") == "completed", summary.get("verdict_reasons")
-    assert r.returncode == 0, r.tail
-    assert all(v == 0 for v in summary["obstacle_or_geofence_incursions"].values())
+    summary = fly_to_completion(SCENARIO, scenario, fleet.urls, origin, run_dir, timeout_s=600)
     # the stub's behaviours were met: 1 Hz until asked (rates requested), own boot clocks
     for name in NAMES:
         assert summary["telemetry"][name]["positions_accepted"] > 20, name
