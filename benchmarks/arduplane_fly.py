@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import math
 import os
@@ -224,7 +225,7 @@ def run_stub(scenario_path: Path, homes: list[tuple[float, float, float, float]]
     try:
         return fly(scenario_path, [f"udp:127.0.0.1:{p}" for p in fleet.ports], origin, run_dir, timeout_s)
     finally:
-        with __import__("contextlib").suppress(Exception):
+        with contextlib.suppress(Exception):
             asyncio.run_coroutine_threadsafe(fleet.stop(), loop).result(10)
         loop.call_soon_threadsafe(loop.stop)
         th.join(5)
