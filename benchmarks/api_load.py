@@ -46,7 +46,7 @@ def free_port() -> int:
 
 def start_server(port: int, speedup: float, runs_dir: str) -> subprocess.Popen[bytes]:
     exe = shutil.which("mts-gcs")
-    cmd = [exe] if exe else [sys.executable, "-m", "gcs.cli"]
+    cmd = [exe] if exe else [sys.executable, "-m", "gcs.cli.main"]
     return subprocess.Popen([*cmd, "serve", "--sitl", "3", "--host", HOST, "--port", str(port), "--speedup",
                              str(speedup), "--runs-dir", runs_dir], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 

@@ -66,7 +66,7 @@ NAMES = ("leader", "follower_1", "follower_2")
 def fly(scenario_path: Path, urls: list[str], origin: tuple[float, float, float], run_dir: Path,
         timeout_s: float) -> tuple[int, float]:
     t0 = time.monotonic()
-    r = subprocess.run([sys.executable, "-m", "gcs.cli", "fly", str(scenario_path), "--vehicles", ",".join(urls),
+    r = subprocess.run([sys.executable, "-m", "gcs.cli.main", "fly", str(scenario_path), "--vehicles", ",".join(urls),
                         f"--origin={origin[0]:.9f},{origin[1]:.9f},{origin[2]:g}", "--run-dir", str(run_dir)],
                        capture_output=True, text=True, timeout=timeout_s, cwd=REPO)
     print(r.stdout.splitlines()[0] if r.stdout else r.stderr[-500:], flush=True)
@@ -201,7 +201,7 @@ def figures(run_dir: Path, scenario: dict[str, Any], origin: tuple[float, float,
 
 def run_stub(scenario_path: Path, homes: list[tuple[float, float, float, float]], scenario: dict[str, Any],
              origin: tuple[float, float, float], speedup: float, run_dir: Path, timeout_s: float) -> tuple[int, float]:
-    from gcs.geodesy import GeoOrigin
+    from gcs.geo.local_frame import GeoOrigin
     from sitl_stub.arduplane import ArduPlaneBehaviour
     from sitl_stub.server import SitlFleet, SitlOptions
     from sitl_stub.vehicle import AirframeParams, StartState

@@ -2,7 +2,7 @@
 
 Connects to N ArduPlane instances (``tcp:127.0.0.1:BASE+10*i``, each boots when we connect),
 records every GLOBAL_POSITION_INT and GPS_RAW_INT for ``--before`` wall seconds without asking
-for a rate, then requests the rates of :data:`gcs.telemetry.DEFAULT_RATES_HZ` with
+for a rate, then requests the rates of :data:`gcs.link.telemetry.DEFAULT_RATES_HZ` with
 ``MAV_CMD_SET_MESSAGE_INTERVAL`` and measures for ``--after`` wall seconds: received rate per
 vehicle (vehicle Hz from time_boot_ms deltas, wall Hz from the GCS receive stamp), the ACK
 results, the GCS process CPU time per wall second, and when the fix / non-zero positions started.
@@ -19,8 +19,8 @@ import json
 import time
 from typing import Any
 
-from gcs.link import MavLink
-from gcs.telemetry import DEFAULT_RATES_HZ
+from gcs.link.connection import MavLink
+from gcs.link.telemetry import DEFAULT_RATES_HZ
 
 
 async def main(base: int, n: int, before_s: float, after_s: float, stagger_s: float = 0.0) -> dict[str, Any]:

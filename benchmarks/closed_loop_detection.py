@@ -3,14 +3,14 @@
 For each scenario and seed a hidden target is drawn from the scenario's prior
 (cell by its probability, uniform inside the cell), the scenario is switched to
 "search until detection" with a time cap, and both methods fly it through the
-same runner (``gcs.demo.demo``) at a high speed-up.  Prints median and p90 of
+same runner (``gcs.search.demo.demo``) at a high speed-up.  Prints median and p90 of
 the detection time (the time cap when not found) and how many runs broke a
 safety figure, and writes ``benchmarks/results/closed_loop_detection.json``
 (``--out`` to write elsewhere).
 
 The JSON records the code it measured (``git`` commit and whether tracked files
 had uncommitted changes, with their paths) and, per run, the safety figures of
-the run's ``summary.json`` (see :mod:`gcs.run_outputs`): end reason, obstacle
+the run's ``summary.json`` (see :mod:`gcs.study.run_outputs`): end reason, obstacle
 or geofence incursions per vehicle, ``MISSION_CURRENT`` regressions, vehicles
 that loitered before the end, upload failures, link events per vehicle and
 kind, formation error p95/max (% of ``d_LF``) and the minimum follower
@@ -34,9 +34,9 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from gcs.demo import DemoOptions, demo
-from gcs.runner import RunOptions
-from gcs.scenario_io import load_scenario
+from gcs.files.scenario import load_scenario
+from gcs.search.demo import DemoOptions, demo
+from gcs.search.runner import RunOptions
 from planner.belief import prior_cells
 from planner.scenario import Scenario
 

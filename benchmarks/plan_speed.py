@@ -49,7 +49,7 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from gcs.atomic import atomic_write_text  # noqa: E402
+from gcs.files.atomic import atomic_write_text  # noqa: E402
 from planner.belief import BeliefGrid  # noqa: E402
 from planner.dubins import shortest_paths  # noqa: E402
 from planner.dubins_numba import shortest_paths_numba  # noqa: E402

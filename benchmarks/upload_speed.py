@@ -3,9 +3,9 @@
 What is timed, per repetition: three vehicles at once, each gets its own 200-item mission
 (home, takeoff, waypoints, a DO_CHANGE_SPEED every 20 items, final loiter; ``current = 1``
 on item 0, which MAVSDK requires), uploaded and then verified by downloading it again and
-comparing item by item after float32 rounding (``gcs.fleet_upload.compare_items``).
+comparing item by item after float32 rounding (``gcs.mission.fleet_upload.compare_items``).
 
-* **ours**: :func:`gcs.fleet_upload.upload_and_verify` over three :class:`gcs.link.MavLink`
+* **ours**: :func:`gcs.mission.fleet_upload.upload_and_verify` over three :class:`gcs.link.connection.MavLink`
   (``udp:`` links), one asyncio loop, the three vehicles concurrently; its default retry
   policy (6 attempts, 0.5 s backoff doubling), a lost final ``MISSION_ACK`` settled by the
   verification download.
@@ -66,10 +66,10 @@ from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync  # noqa: E402
 from mavsdk.plugins.mission_raw import MissionRawError, MissionRawResult  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
-from gcs.atomic import atomic_write_text  # noqa: E402
-from gcs.fleet_upload import RetryPolicy, compare_items, upload_and_verify  # noqa: E402
-from gcs.link import MavLink  # noqa: E402
-from gcs.mavsdk_bridge import from_mavsdk, mavsdk_vehicle, to_mavsdk  # noqa: E402
+from gcs.files.atomic import atomic_write_text  # noqa: E402
+from gcs.link.connection import MavLink  # noqa: E402
+from gcs.mission.fleet_upload import RetryPolicy, compare_items, upload_and_verify  # noqa: E402
+from gcs.mission.mavsdk_bridge import from_mavsdk, mavsdk_vehicle, to_mavsdk  # noqa: E402
 from gcs.protocol import MissionItemInt  # noqa: E402
 from sitl_stub.server import SitlFleet, SitlOptions  # noqa: E402
 
@@ -499,7 +499,7 @@ def main(argv: list[str] | None = None) -> int:
         "mavsdk_version": mavsdk.__version__,
         "setup": {
             "stub": "sitl_stub.SitlFleet in a separate process, loss both directions",
-            "ours": "gcs.fleet_upload.upload_and_verify, 3 MavLink, concurrently",
+            "ours": "gcs.mission.fleet_upload.upload_and_verify, 3 MavLink, concurrently",
             "mavsdk": "3 Mavsdk instances (udpout), MissionRaw upload+download, concurrently, same retry logic",
             "warmup_reps": "1 per round at 0 % loss, none at other levels",
             "seed": f"{args.seed} + round index (same for both tools)",

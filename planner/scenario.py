@@ -1,7 +1,7 @@
 """Scenario description: search area, prior, obstacles, UAVs, formation and optimiser settings.
 
 A scenario is plain data validated by pydantic.  Reading files is left to the
-caller (``gcs.scenario_io``); :func:`Scenario.model_validate` takes a dict.
+caller (``gcs.files.scenario``); :func:`Scenario.model_validate` takes a dict.
 Every validation error names the offending field (pydantic ``loc``).
 
 Grid convention

@@ -1,6 +1,6 @@
 """``mts-gcs sitl``: run a fleet of simulated ArduPlanes on UDP.
 
-``gcs/cli.py`` calls :func:`add_sitl_parser` with its sub-parsers and
+``gcs/cli/main.py`` calls :func:`add_sitl_parser` with its sub-parsers and
 dispatches to :func:`run_sitl` (also set as the sub-parser's ``func``
 default)::
 
@@ -24,7 +24,7 @@ import math
 import sys
 from typing import Any
 
-from gcs import argtypes
+from gcs.cli import argtypes
 from sitl_stub.arduplane import ArduPlaneBehaviour, arduplane_dynamics
 from sitl_stub.dynamics import WindField
 from sitl_stub.server import SitlFleet, SitlOptions

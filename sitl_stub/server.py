@@ -83,7 +83,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.geodesy import GeoOrigin
+from gcs.geo.local_frame import GeoOrigin
 from gcs.protocol import MissionServer, MissionType, TransferConfig
 from gcs.protocol.messages import mission_ack
 from sitl_stub import telemetry

@@ -111,7 +111,7 @@ from typing import TypeAlias
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.geodesy import GeoOrigin, LocalFrame
+from gcs.geo.local_frame import GeoOrigin, LocalFrame
 from gcs.protocol.items import MissionItemInt, MissionType
 from sitl_stub.dynamics import RollParams, WindField, roll_step
 from sitl_stub.guidance import (

@@ -540,14 +540,14 @@ class CliRun:
 
 
 def run_cli(args: Sequence[str], timeout_s: float, cwd: Path = REPO) -> CliRun:
-    """``python -m gcs.cli ARGS`` as a user runs ``mts-gcs``; Ctrl-C (SIGINT) after ``timeout_s``.
+    """``python -m gcs.cli.main ARGS`` as a user runs ``mts-gcs``; Ctrl-C (SIGINT) after ``timeout_s``.
 
     The timeout is a hang guard far above any machine's need; on expiry the
     command gets SIGINT as from a terminal, so it tells the vehicles to loiter
     and still writes its run directory for the assertions that follow.
     """
     env = dict(os.environ, MAVLINK20="1")
-    p = subprocess.Popen([sys.executable, "-m", "gcs.cli", *args], cwd=cwd, env=env, text=True,
+    p = subprocess.Popen([sys.executable, "-m", "gcs.cli.main", *args], cwd=cwd, env=env, text=True,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         out, err = p.communicate(timeout=timeout_s)
@@ -566,9 +566,9 @@ def run_cli(args: Sequence[str], timeout_s: float, cwd: Path = REPO) -> CliRun:
 
 
 def mts_gcs(*args: str, timeout_s: float = 600.0) -> subprocess.CompletedProcess[str]:
-    """``python -m gcs.cli ARGS`` as a user would run ``mts-gcs`` (this checkout's code)."""
+    """``python -m gcs.cli.main ARGS`` as a user would run ``mts-gcs`` (this checkout's code)."""
     env = dict(os.environ, MAVLINK20="1")
-    return subprocess.run([sys.executable, "-m", "gcs.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "gcs.cli.main", *args], capture_output=True, text=True,
                           timeout=timeout_s, cwd=REPO, env=env)
 
 

@@ -11,7 +11,7 @@ Every uploaded mission must fit ArduPlane's capacity (655 items in SITL): no
 ``MISSION_ACK(NO_SPACE)`` once flying, no vehicle left holding at its last
 loiter, every vehicle in AUTO to the end, and the verdict of a search ended by
 its time cap without a target: ``not_found`` with no degradation (exit 1, see
-:mod:`gcs.verdict`), never ``degraded``.  The homes are the formation's start
+:mod:`gcs.search.verdict`), never ``degraded``.  The homes are the formation's start
 slots (the take-off run is left out of the missions).  Skips/fails like
 ``test_arduplane_sitl.py`` (``MTS_ARDUPLANE``, ``MTS_REQUIRE_ARDUPLANE``).
 """

@@ -38,8 +38,8 @@ from arduplane_sitl import (
     to_local,
 )
 
-from gcs.geodesy import GeoOrigin, LocalFrame
-from gcs.mission_build import MissionOptions, missions_from_plan
+from gcs.geo.local_frame import GeoOrigin, LocalFrame
+from gcs.mission.build import MissionOptions, missions_from_plan
 
 pytestmark = pytest.mark.timeout(1800)
 

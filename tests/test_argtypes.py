@@ -1,4 +1,4 @@
-"""``gcs.argtypes``: the argparse types shared by every ``mts-gcs`` sub-command, and the exit status 2 they give."""
+"""``gcs.cli.argtypes``: the argparse types shared by every ``mts-gcs`` sub-command, and the exit status 2 they give."""
 
 from __future__ import annotations
 
@@ -7,10 +7,10 @@ from collections.abc import Callable
 
 import pytest
 
-from gcs import argtypes
-from gcs.cli import main
-from gcs.geodesy import GeoOrigin
-from gcs.link import LinkUrl
+from gcs.cli import argtypes
+from gcs.cli.main import main
+from gcs.geo.local_frame import GeoOrigin
+from gcs.link.connection import LinkUrl
 
 _POSITIVE_1000 = argtypes.number(positive=True, maximum=1000.0)
 _XY = argtypes.numbers(("X_M", "Y_M"))
@@ -100,7 +100,7 @@ def test_every_sub_command_exits_2_on_a_bad_value_naming_the_flag_and_the_expect
     ],
 )
 def test_negative_coordinates_after_a_flag_are_values_not_flags(argv: list[str]) -> None:
-    from gcs.cli import build_parser
+    from gcs.cli.main import build_parser
 
     args = build_parser().parse_args(argv)
     origin = args.origin

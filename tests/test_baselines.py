@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from test_search_long_horizon import ring_scenario  # tests/ is on sys.path (rootdir-relative import mode)
 
-from gcs.cli import main
-from gcs.plan_io import read_plan
-from gcs.scenario_io import load_scenario
+from gcs.cli.main import main
+from gcs.files.plan import read_plan
+from gcs.files.scenario import load_scenario
 from planner.baselines import datum_m, plan_baseline
 from planner.problem import MissionContext
 from planner.scenario import Scenario

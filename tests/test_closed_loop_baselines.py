@@ -11,9 +11,9 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from gcs.demo import DemoOptions, demo  # noqa: E402
-from gcs.runner import RunOptions  # noqa: E402
-from gcs.scenario_io import load_scenario  # noqa: E402
+from gcs.files.scenario import load_scenario  # noqa: E402
+from gcs.search.demo import DemoOptions, demo  # noqa: E402
+from gcs.search.runner import RunOptions  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

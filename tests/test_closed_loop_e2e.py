@@ -14,11 +14,11 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-from gcs.demo import DemoOptions, demo  # noqa: E402
-from gcs.geodesy import GeoOrigin, LocalFrame  # noqa: E402
-from gcs.link import MavLink  # noqa: E402
-from gcs.runner import RunError, RunOptions, SearchRun  # noqa: E402
-from gcs.scenario_io import load_scenario  # noqa: E402
+from gcs.files.scenario import load_scenario  # noqa: E402
+from gcs.geo.local_frame import GeoOrigin, LocalFrame  # noqa: E402
+from gcs.link.connection import MavLink  # noqa: E402
+from gcs.search.demo import DemoOptions, demo  # noqa: E402
+from gcs.search.runner import RunError, RunOptions, SearchRun  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs.scenario_io import load_scenario
+from gcs.files.scenario import load_scenario
 from planner.belief import BeliefGrid
 from planner.cost import coverage_bandwidth
 from planner.formation import initial_follower_state

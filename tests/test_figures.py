@@ -1,4 +1,4 @@
-"""Tests for gcs.figures: mission PNGs for ACO_R plans and plans without optimiser history."""
+"""Tests for gcs.study.figures: mission PNGs for ACO_R plans and plans without optimiser history."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from gcs.figures import write_plan_figures
+from gcs.study.figures import write_plan_figures
 from planner.scenario import Scenario, minimal_scenario_dict
 from planner.search import MissionPlan, plan_mission
 

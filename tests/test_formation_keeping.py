@@ -1,4 +1,4 @@
-"""SlotKeeper (gcs.formation_keeping): behaviour on a simulated first-order airframe, fake clock."""
+"""SlotKeeper (gcs.search.formation_keeping): behaviour on a simulated first-order airframe, fake clock."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from gcs.formation_keeping import KeepingParams, SlotKeeper, along_track_error_m
+from gcs.search.formation_keeping import KeepingParams, SlotKeeper, along_track_error_m
 
 P = KeepingParams(airspeed_min_m_s=13.0, airspeed_max_m_s=28.0)
 

@@ -4,7 +4,7 @@ Three :class:`FixedWingSim` (6 s speed lag, roll lag, wind) fly the lawnmower pl
 ``scenarios/arduplane.json`` (straight lanes and 180-degree turns, where the followers'
 planned speeds step between 13 and 28 m/s); each follower's speed is commanded by
 :class:`SlotKeeper` from 10 Hz reports (:func:`slot_inputs`, :class:`WindEstimate` fed the
-stub's WIND and VFR_HUD), as :class:`gcs.formation_loop.FormationLoop` does in a real run.
+stub's WIND and VFR_HUD), as :class:`gcs.search.formation_loop.FormationLoop` does in a real run.
 No sockets and no wall clock: the figures are the same at any machine speed.
 """
 
@@ -18,12 +18,12 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.formation_keeping import KeepingParams, SlotKeeper
-from gcs.formation_loop import WindEstimate, slot_inputs
-from gcs.geodesy import LocalFrame
-from gcs.mission_build import MissionOptions, build_vehicle_mission
-from gcs.runner import PlanProgress
-from gcs.scenario_io import load_scenario
+from gcs.files.scenario import load_scenario
+from gcs.geo.local_frame import LocalFrame
+from gcs.mission.build import MissionOptions, build_vehicle_mission
+from gcs.search.formation_keeping import KeepingParams, SlotKeeper
+from gcs.search.formation_loop import WindEstimate, slot_inputs
+from gcs.search.runner import PlanProgress
 from sitl_stub import telemetry
 from sitl_stub.arduplane import arduplane_dynamics
 from sitl_stub.dynamics import WindField

@@ -1,4 +1,4 @@
-"""Tests for gcs.geodesy: origin validation and the local <-> WGS84 frame."""
+"""Tests for gcs.geo.local_frame: origin validation and the local <-> WGS84 frame."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from pyproj import Geod
 
-from gcs.geodesy import GeoOrigin, LocalFrame
+from gcs.geo.local_frame import GeoOrigin, LocalFrame
 
 ORIGINS = [
     GeoOrigin(47.397742, 8.545594, 488.0),

@@ -18,13 +18,13 @@ Rules (the direction the layers point)
 - Composition roots, the one allowed exception: :data:`ENTRY_MODULES` are
   the modules that wire the packages together for a user, so they stand in
   the graph as nodes of their own rather than as part of ``gcs``:
-  ``gcs.cli`` (the ``mts-gcs`` command, which adds the sub-commands of
-  ``sitl_stub.cli`` and ``web.cli``) and ``gcs.demo`` (``mts-gcs demo``
+  ``gcs.cli.main`` (the ``mts-gcs`` command, which adds the sub-commands of
+  ``sitl_stub.cli`` and ``web.cli``) and ``gcs.search.demo`` (``mts-gcs demo``
   starts the stub fleet in-process).  Being nodes, they are held to the same
   no-circle rule: a module of ``gcs`` that imported one of them would close
-  the circle ``gcs -> gcs.demo -> gcs`` and fail, and so would ``web``
-  importing ``gcs.cli`` (``web -> gcs.cli -> web``).  ``web`` may use
-  ``gcs.demo`` (which imports no ``web``).  A new root is added here, with
+  the circle ``gcs -> gcs.search.demo -> gcs`` and fail, and so would ``web``
+  importing ``gcs.cli.main`` (``web -> gcs.cli.main -> web``).  ``web`` may use
+  ``gcs.search.demo`` (which imports no ``web``).  A new root is added here, with
   its reason, never by a lazy import that hides the edge.
 
 A failure prints each offending edge as ``file:line: importer -> imported``.
@@ -44,8 +44,8 @@ PACKAGES = ("gcs", "planner", "sitl_stub", "web")
 
 #: Modules that wire packages together for a user: nodes of their own in the package graph (see the module docstring).
 ENTRY_MODULES = {
-    "gcs.cli": "the mts-gcs command: adds the sitl and serve sub-commands of sitl_stub.cli and web.cli",
-    "gcs.demo": "mts-gcs demo/fly: starts the simulated fleet (sitl_stub) in-process next to the search run",
+    "gcs.cli.main": "the mts-gcs command: adds the sitl and serve sub-commands of sitl_stub.cli and web.cli",
+    "gcs.search.demo": "mts-gcs demo/fly: starts the simulated fleet (sitl_stub) in-process next to the search run",
 }
 
 #: Imports shown per edge of a circle (the thin side of a circle is usually one or two lines).
@@ -92,7 +92,7 @@ def imports_of(path: Path) -> Iterator[Edge]:
                 target = ".".join([*base, node.module] if node.module else base)
             else:
                 target = node.module or ""
-            # ``from gcs import argtypes`` imports the module gcs.argtypes when there is one
+            # ``from gcs.cli import argtypes`` imports the module gcs.cli.argtypes when there is one
             for alias in node.names:
                 sub = f"{target}.{alias.name}"
                 is_module = (ROOT / Path(*sub.split("."))).with_suffix(".py").is_file() or (
@@ -186,23 +186,23 @@ def test_walker_sees_module_level_and_function_level_imports() -> None:
     pairs = {(e.src, e.dst) for e in edges}
     # a module-level and a function-level import known to exist, so an empty walk cannot pass
     assert ("sitl_stub.server", "gcs.protocol") in pairs
-    assert any(e.src == "gcs.cli" and e.dst == "web.cli" for e in edges), "gcs.cli adds web's serve parser lazily"
+    assert any(e.src == "gcs.cli.main" and e.dst == "web.cli" for e in edges), "gcs.cli.main adds web's serve parser lazily"
     assert len(edges) > 500
 
 
 def test_cycle_finder_names_every_import_of_a_circle() -> None:
-    a = Edge("gcs.runner", "sitl_stub.telemetry", ROOT / "gcs" / "runner.py", 80)
+    a = Edge("gcs.search.runner", "sitl_stub.telemetry", ROOT / "gcs" / "search" / "runner.py", 80)
     b = Edge("sitl_stub.server", "gcs.protocol", ROOT / "sitl_stub" / "server.py", 87)
     report = cycle_report(package_graph([a, b]))
     assert report is not None
     assert report.splitlines()[0] in ("gcs -> sitl_stub -> gcs", "sitl_stub -> gcs -> sitl_stub")
-    assert "gcs/runner.py:80: gcs.runner -> sitl_stub.telemetry" in report
+    assert "gcs/search/runner.py:80: gcs.search.runner -> sitl_stub.telemetry" in report
     assert "sitl_stub/server.py:87: sitl_stub.server -> gcs.protocol" in report
 
 
 def test_a_gcs_module_importing_an_entry_module_closes_a_circle() -> None:
-    up = Edge("gcs.montecarlo", "gcs.demo", ROOT / "gcs" / "montecarlo.py", 1)
-    down = Edge("gcs.demo", "gcs.runner", ROOT / "gcs" / "demo.py", 2)
+    up = Edge("gcs.study.montecarlo", "gcs.search.demo", ROOT / "gcs" / "study" / "montecarlo.py", 1)
+    down = Edge("gcs.search.demo", "gcs.search.runner", ROOT / "gcs" / "search" / "demo.py", 2)
     assert cycle_report(package_graph([up, down])) is not None
 
 
@@ -241,8 +241,8 @@ def test_planner_imports_only_stdlib_and_its_numeric_stack() -> None:
 def test_importing_the_closed_loop_loads_no_simulator_and_the_panel_cli_no_gcs_cli() -> None:
     # the static walk misses importlib tricks; a fresh interpreter shows what an import really pulls in
     probe = (
-        "import sys, gcs.runner, web.cli\n"
-        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'sitl_stub' or m == 'gcs.cli'))\n"
+        "import sys, gcs.search.runner, web.cli\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'sitl_stub' or m == 'gcs.cli.main'))\n"
     )
     out = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "[]", f"gcs.runner/web.cli pulled in {out.stdout.strip()}"
+    assert out.stdout.strip() == "[]", f"gcs.search.runner/web.cli pulled in {out.stdout.strip()}"

@@ -1,4 +1,4 @@
-"""gcs.link: URLs, heartbeats, link state, robust parsing, subscribers, commands, tlog - over real sockets.
+"""gcs.link.connection: URLs, heartbeats, link state, robust parsing, subscribers, commands, tlog - over real sockets.
 
 Also holds small helpers the other GCS-bridge tests import (``free_udp_port``,
 ``stop_fleet``, ``FakeVehicle``).
@@ -20,8 +20,8 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
-from gcs.link import LinkError, LinkState, LinkUrl, MavLink  # noqa: E402
-from gcs.tlog import TlogWriter  # noqa: E402
+from gcs.link.connection import LinkError, LinkState, LinkUrl, MavLink  # noqa: E402
+from gcs.link.tlog import TlogWriter  # noqa: E402
 from sitl_stub.server import SitlFleet  # noqa: E402
 
 pytestmark = pytest.mark.timeout(60)

@@ -1,7 +1,7 @@
 """Interoperability with MAVSDK 4.x (``mavsdk`` on PyPI, native binding) over real UDP on 127.0.0.1.
 
-MAVSDK's ``MissionRaw`` plugin and our GCS (:func:`gcs.transfer.upload` /
-:func:`gcs.transfer.download` over a :class:`gcs.link.MavLink`) both talk to the
+MAVSDK's ``MissionRaw`` plugin and our GCS (:func:`gcs.mission.transfer.upload` /
+:func:`gcs.mission.transfer.download` over a :class:`gcs.link.connection.MavLink`) both talk to the
 simulated ArduPlane of :mod:`sitl_stub`, and each must read back exactly what the
 other wrote, field by field after float32 rounding (:func:`gcs.protocol.quantize_item`,
 NaN equal to NaN).
@@ -32,15 +32,15 @@ from mavsdk.plugins.mission_raw import MissionRawError, MissionRawResult
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from test_link import run, stop_fleet
 
-from gcs.geodesy import LocalFrame
-from gcs.link import MavLink
-from gcs.mavsdk_bridge import from_mavsdk, mavsdk_vehicle, to_mavsdk
-from gcs.mission_build import MissionOptions, fence_from_plan, missions_from_plan
-from gcs.mission_cli import DEFAULT_ORIGIN
-from gcs.plan_io import plan_to_dict
+from gcs.cli.mission import DEFAULT_ORIGIN
+from gcs.files.plan import plan_to_dict
+from gcs.files.scenario import parse_scenario
+from gcs.geo.local_frame import LocalFrame
+from gcs.link.connection import MavLink
+from gcs.mission.build import MissionOptions, fence_from_plan, missions_from_plan
+from gcs.mission.mavsdk_bridge import from_mavsdk, mavsdk_vehicle, to_mavsdk
+from gcs.mission.transfer import download, upload
 from gcs.protocol import MissionItemInt, MissionType, Result, quantize_item
-from gcs.scenario_io import parse_scenario
-from gcs.transfer import download, upload
 from planner.search import plan_mission
 from sitl_stub.server import SitlFleet, SitlOptions
 
@@ -214,7 +214,7 @@ def test_mission_uploaded_by_mavsdk_reads_back_identically_in_mavsdk_and_in_our_
 def test_mavsdk_refuses_a_mission_without_exactly_one_current_item_and_the_stub_keeps_the_old_one() -> None:
     """MAVSDK 4.1 checks ``current`` itself (CURRENT_INVALID) before sending anything.
 
-    The ``current`` fields must sum to exactly 1; that is why :mod:`gcs.mission_build`
+    The ``current`` fields must sum to exactly 1; that is why :mod:`gcs.mission.build`
     puts ``current = 1`` on the home item (and on the first fence item), see the test
     with a real plan below.
     """
@@ -238,7 +238,7 @@ def test_mavsdk_refuses_a_mission_without_exactly_one_current_item_and_the_stub_
 def test_mission_and_fence_built_from_a_real_plan_are_uploaded_by_mavsdk_as_is_and_downloaded_identically(
     real_plan: dict[str, Any],
 ) -> None:
-    """MAVSDK takes ``gcs.mission_build``'s lists unchanged (one ``current`` item each, the first).
+    """MAVSDK takes ``gcs.mission.build``'s lists unchanged (one ``current`` item each, the first).
 
     The stub stores them field by field, still starts the mission at seq 1 (the home's
     ``current = 1`` does not make it fly home), and our download returns exactly what

@@ -1,4 +1,4 @@
-"""Tests for gcs.mission_build: trajectory -> MAVLink mission items, geofence."""
+"""Tests for gcs.mission.build: trajectory -> MAVLink mission items, geofence."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ import pytest
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs import mission_build as mb
-from gcs.geodesy import GeoOrigin, LocalFrame
-from gcs.mission_build import (
+from gcs.geo.local_frame import GeoOrigin, LocalFrame
+from gcs.mission import build as mb
+from gcs.mission.build import (
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
     MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,

@@ -1,4 +1,4 @@
-"""``mts-gcs upload`` / ``download`` (gcs.mission_cli) against simulated vehicles over UDP on 127.0.0.1.
+"""``mts-gcs upload`` / ``download`` (gcs.cli.mission) against simulated vehicles over UDP on 127.0.0.1.
 
 The simulated fleet runs in a background thread with its own event loop, so
 the commands run exactly as from a shell (``asyncio.run`` inside).
@@ -21,12 +21,12 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from test_link import free_udp_port, stop_fleet  # noqa: E402
 
-from gcs.geodesy import LocalFrame  # noqa: E402
-from gcs.mission_build import MissionOptions, fence_from_plan, missions_from_plan  # noqa: E402
-from gcs.mission_cli import DEFAULT_ORIGIN, main  # noqa: E402
+from gcs.cli.mission import DEFAULT_ORIGIN, main  # noqa: E402
+from gcs.files.qgc_plan import read_qgc_plan  # noqa: E402
+from gcs.files.wpl import read_wpl  # noqa: E402
+from gcs.geo.local_frame import LocalFrame  # noqa: E402
+from gcs.mission.build import MissionOptions, fence_from_plan, missions_from_plan  # noqa: E402
 from gcs.protocol import MissionType, quantize_item  # noqa: E402
-from gcs.qgc_plan import read_qgc_plan  # noqa: E402
-from gcs.wpl import read_wpl  # noqa: E402
 from sitl_stub.server import SitlFleet, SitlOptions  # noqa: E402
 
 pytestmark = pytest.mark.timeout(90)

@@ -1,4 +1,4 @@
-"""``gcs.mission_compare``: verification accepts what a real autopilot does to items, and nothing more.
+"""``gcs.mission.compare``: verification accepts what a real autopilot does to items, and nothing more.
 
 The normalisations are ArduPilot's (``AP_Mission::mavlink_int_to_mission_cmd`` /
 ``mission_cmd_to_mavlink_int``, ``MissionItemProtocol_Fence``); the ArduPlane SITL tests check the
@@ -11,7 +11,7 @@ from dataclasses import replace
 
 import pytest
 
-from gcs.mission_compare import compare_items, stored_form
+from gcs.mission.compare import compare_items, stored_form
 from gcs.protocol import MissionItemInt, MissionType
 
 HOME = MissionItemInt(seq=0, frame=0, command=16, current=1, x=-353632620, y=1491652300, z=584.0)

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from gcs.geodesy import GeoOrigin, LocalFrame
-from gcs.mission_build import (
+from gcs.geo.local_frame import GeoOrigin, LocalFrame
+from gcs.mission.build import (
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_NAV_LOITER_UNLIM,
     MAV_CMD_NAV_TAKEOFF,
@@ -26,7 +26,7 @@ from gcs.mission_build import (
     build_mission_for_segments,
     build_vehicle_mission,
 )
-from gcs.mission_takeoff import drop_takeoff_run, estimated_takeoff_run_m
+from gcs.mission.takeoff import drop_takeoff_run, estimated_takeoff_run_m
 from gcs.protocol.items import MissionItemInt
 
 FRAME = LocalFrame(GeoOrigin(-35.38, 149.14, 584.0))

@@ -1,4 +1,4 @@
-"""Rolling mission window (gcs.mission_window), capacity from NO_SPACE, and the run verdict (gcs.verdict)."""
+"""Rolling mission window (gcs.mission.window), capacity from NO_SPACE, and the run verdict (gcs.search.verdict)."""
 
 from __future__ import annotations
 
@@ -9,10 +9,10 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from test_upload_e2e import close_all, mission, open_links, run  # noqa: E402
 
-from gcs.fleet_upload import RetryPolicy, VehicleStatus, upload_vehicle  # noqa: E402
-from gcs.mission_window import Roll, SeqMap, fit, is_nav, plan_roll, renumber  # noqa: E402
+from gcs.mission.fleet_upload import RetryPolicy, VehicleStatus, upload_vehicle  # noqa: E402
+from gcs.mission.window import Roll, SeqMap, fit, is_nav, plan_roll, renumber  # noqa: E402
 from gcs.protocol import MissionItemInt, Result  # noqa: E402
-from gcs.verdict import VehicleHealth, exit_code, run_verdict  # noqa: E402
+from gcs.search.verdict import VehicleHealth, exit_code, run_verdict  # noqa: E402
 from sitl_stub.server import SitlFleet  # noqa: E402
 
 

@@ -1,4 +1,4 @@
-"""Tests for gcs.montecarlo: runs over seeds, reach iterations, JSON/CSV/PNG outputs."""
+"""Tests for gcs.study.montecarlo: runs over seeds, reach iterations, JSON/CSV/PNG outputs."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-import gcs.montecarlo as mc
-from gcs.montecarlo import (
+import gcs.study.montecarlo as mc
+from gcs.study.montecarlo import (
     CSV_COLUMNS,
     MonteCarloResult,
     MonteCarloRun,

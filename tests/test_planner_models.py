@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.sparse.csgraph import dijkstra
 
-from gcs.scenario_io import load_scenario
+from gcs.files.scenario import load_scenario
 from planner.belief import BeliefGrid, default_subsamples, prior_cells
 from planner.cost import coverage_bandwidth, expected_detection_time, remaining_mass_curve
 from planner.formation import (

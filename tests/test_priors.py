@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from gcs.cli import main
-from gcs.scenario_io import ScenarioError, parse_scenario
+from gcs.cli.main import main
+from gcs.files.scenario import ScenarioError, parse_scenario
 from planner.belief import prior_cells
 from planner.scenario import Scenario, minimal_scenario_dict
 

@@ -13,9 +13,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from gcs.atomic import atomic_write_text
-from gcs.geodesy import GeoOrigin, LocalFrame
-from gcs.mission_build import (
+from gcs.files.atomic import atomic_write_text
+from gcs.files.qgc_plan import QgcPlan, qgc_plan_from_dict, read_qgc_plan, write_qgc_plan
+from gcs.files.wpl import parse_wpl, read_wpl, write_wpl
+from gcs.geo.local_frame import GeoOrigin, LocalFrame
+from gcs.mission.build import (
     MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
     MAV_CMD_NAV_FENCE_RETURN_POINT,
     MAV_CMD_NAV_RALLY_POINT,
@@ -27,8 +29,6 @@ from gcs.mission_build import (
     build_vehicle_mission,
 )
 from gcs.protocol.items import MissionItemInt, MissionType
-from gcs.qgc_plan import QgcPlan, qgc_plan_from_dict, read_qgc_plan, write_qgc_plan
-from gcs.wpl import parse_wpl, read_wpl, write_wpl
 
 FRAME = LocalFrame(GeoOrigin(-35.363262, 149.165237, 584.0))
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs.scenario_io import load_scenario
+from gcs.files.scenario import load_scenario
 from planner.belief import BeliefGrid
 from planner.formation import initial_follower_state
 from planner.problem import FleetState, MissionContext, SegmentProblem

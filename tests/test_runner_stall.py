@@ -18,13 +18,13 @@ import numpy as np
 import pytest
 from test_search_long_horizon import ring_scenario  # tests/ is on sys.path (rootdir-relative import mode)
 
-import gcs.runner as runner
-from gcs.cli import main
-from gcs.geodesy import GeoOrigin, LocalFrame
-from gcs.link import MavLink
-from gcs.run_outputs import write_run_outputs
-from gcs.runner import RunOptions, SearchRun, _worker_init, _worker_plan
-from gcs.runner_stall import PATTERNS, LoopStall, plan_pattern
+import gcs.search.runner as runner
+from gcs.cli.main import main
+from gcs.geo.local_frame import GeoOrigin, LocalFrame
+from gcs.link.connection import MavLink
+from gcs.search.runner import RunOptions, SearchRun, _worker_init, _worker_plan
+from gcs.search.stall import PATTERNS, LoopStall, plan_pattern
+from gcs.study.run_outputs import write_run_outputs
 from planner.scenario import Scenario, minimal_scenario_dict
 from planner.search import SegmentStep, initial_fleet_state
 
@@ -184,12 +184,12 @@ def test_montecarlo_refuses_patterns_with_one_line(tmp_path: Path, capsys: pytes
 def test_fly_refuses_a_pattern_that_cannot_start_with_one_line_before_touching_a_vehicle(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    import gcs.runner_stall
+    import gcs.search.stall
 
     def cannot(scenario: Scenario, optimizer: str, seed: int | None = None) -> Any:
         raise ValueError(f"start: the {optimizer} pattern cannot even fly to its datum (1, 2) m")
 
-    monkeypatch.setattr(gcs.runner_stall, "plan_pattern", cannot)
+    monkeypatch.setattr(gcs.search.stall, "plan_pattern", cannot)
     sc = tmp_path / "s.json"
     sc.write_text(json.dumps(minimal_scenario_dict()))
     run_dir = tmp_path / "run"

@@ -7,11 +7,11 @@ from typing import Any, cast
 
 import numpy as np
 
-from gcs.geodesy import GeoOrigin, LocalFrame
-from gcs.link import MavLink
-from gcs.mission_build import MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_WAYPOINT
-from gcs.runner import PlanProgress, RunOptions, SearchRun
-from gcs.scenario_io import load_scenario
+from gcs.files.scenario import load_scenario
+from gcs.geo.local_frame import GeoOrigin, LocalFrame
+from gcs.link.connection import MavLink
+from gcs.mission.build import MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_WAYPOINT
+from gcs.search.runner import PlanProgress, RunOptions, SearchRun
 from planner.search import plan_mission
 
 ROOT = Path(__file__).resolve().parents[1]

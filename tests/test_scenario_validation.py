@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs.cli import main
-from gcs.scenario_io import ScenarioError, load_scenario, parse_scenario
+from gcs.cli.main import main
+from gcs.files.scenario import ScenarioError, load_scenario, parse_scenario
 from planner.scenario import Scenario, minimal_scenario_dict
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -101,8 +101,8 @@ def test_shipped_scenarios_match_the_paper_tables(name) -> None:
 
 
 def test_scenario_json_schema_in_repo_is_current() -> None:
-    from gcs.plan_io import plan_json_schema
-    from gcs.scenario_io import scenario_json_schema
+    from gcs.files.plan import plan_json_schema
+    from gcs.files.scenario import scenario_json_schema
 
     assert json.loads((ROOT / "schemas" / "scenario.schema.json").read_text()) == scenario_json_schema()
     assert json.loads((ROOT / "schemas" / "plan.schema.json").read_text()) == plan_json_schema()

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs.cli import main
+from gcs.cli.main import main
 from planner.scenario import Scenario, minimal_scenario_dict
 from planner.search import NoFeasibleStart, plan_mission
 

@@ -12,7 +12,7 @@ import pytest
 from test_search_long_horizon import ring_scenario  # tests/ is on sys.path (rootdir-relative import mode)
 
 import planner.search as search
-from gcs.plan_io import read_plan, write_plan
+from gcs.files.plan import read_plan, write_plan
 from planner.optim.base import NoFeasibleSolution
 from planner.scenario import Scenario, minimal_scenario_dict
 from planner.search import plan_mission

@@ -9,7 +9,7 @@ normalised downloads (item 0 = home).  The fleet starts on the ground, 400 m
 behind the formation's start slots as the SITL homes are, and runs in a
 thread of the test process; ``mts-gcs`` runs as a subprocess as a user runs
 it.  In file order: ``upload --fence`` (3/3 verified), ``download`` (equals
-the plan, items compared with :func:`gcs.mission_compare.compare_items`),
+the plan, items compared with :func:`gcs.mission.compare.compare_items`),
 ``fly`` of ``scenarios/arduplane.json`` (>= 20 segments, ``completed``,
 summary.json agreeing with :func:`arduplane_sitl.tlog_figures` from the
 tlogs), then a fresh fleet flies more than 3600 s of search without
@@ -51,11 +51,11 @@ from arduplane_sitl import (
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-from gcs.geodesy import GeoOrigin, LocalFrame  # noqa: E402
-from gcs.mission_build import MissionOptions, fence_from_plan, missions_from_plan  # noqa: E402
-from gcs.mission_compare import compare_items  # noqa: E402
+from gcs.files.qgc_plan import read_qgc_plan  # noqa: E402
+from gcs.geo.local_frame import GeoOrigin, LocalFrame  # noqa: E402
+from gcs.mission.build import MissionOptions, fence_from_plan, missions_from_plan  # noqa: E402
+from gcs.mission.compare import compare_items  # noqa: E402
 from gcs.protocol.items import MissionItemInt  # noqa: E402
-from gcs.qgc_plan import read_qgc_plan  # noqa: E402
 from sitl_stub.arduplane import ArduPlaneBehaviour  # noqa: E402
 from sitl_stub.server import SitlFleet, SitlOptions  # noqa: E402
 from sitl_stub.vehicle import AirframeParams, StartState  # noqa: E402
@@ -313,11 +313,11 @@ def test_fly_more_than_3600_s_of_search_on_the_stub_arduplanes_without_no_space(
 
 
 def test_demo_flies_the_arduplane_profile_by_default_with_its_boot_stages_over(monkeypatch) -> None:
-    import gcs.demo
-    from gcs.cli import build_parser
-    from gcs.demo import DEMO_ARDUPLANE, DemoOptions, stub_behaviour
-    from gcs.runner import RunOptions
-    from gcs.scenario_io import load_scenario
+    import gcs.search.demo
+    from gcs.cli.main import build_parser
+    from gcs.files.scenario import load_scenario
+    from gcs.search.demo import DEMO_ARDUPLANE, DemoOptions, stub_behaviour
+    from gcs.search.runner import RunOptions
     from web.fleet import SitlFleetProvider
 
     seen: list[SitlOptions] = []
@@ -330,11 +330,11 @@ def test_demo_flies_the_arduplane_profile_by_default_with_its_boot_stages_over(m
             seen.append(self.options)
             raise Refuse  # what demo() would start is all this test needs
 
-    monkeypatch.setattr(gcs.demo, "SitlFleet", Fleet)
+    monkeypatch.setattr(gcs.search.demo, "SitlFleet", Fleet)
     sc = load_scenario(REPO / "scenarios" / "scenario-2.json")
     for dopts in (DemoOptions(), DemoOptions(stub_profile="kind")):
         with pytest.raises(Refuse):
-            asyncio.run(gcs.demo.demo(sc, Path("unused"), RunOptions(), dopts))
+            asyncio.run(gcs.search.demo.demo(sc, Path("unused"), RunOptions(), dopts))
     assert seen[0].arduplane == DEMO_ARDUPLANE and seen[1].arduplane is None
     # airborne at the scenario start: booted long ago, the rest is ArduPlane's
     ap = DEMO_ARDUPLANE

@@ -15,14 +15,14 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
-from gcs.geodesy import GeoOrigin, LocalFrame  # noqa: E402
-from gcs.link import DATA_STREAM_OF, LinkState, MavLink, RateRequest  # noqa: E402
-from gcs.run_outputs import compute_summary  # noqa: E402
-from gcs.runner import RunOptions, SearchRun  # noqa: E402
-from gcs.scenario_io import load_scenario  # noqa: E402
-from gcs.telemetry import DEFAULT_RATES_HZ, PositionFilter, RateMeter, step_points  # noqa: E402
-from gcs.tlog import TlogWriter, read_tlog  # noqa: E402
-from gcs.tlog_metrics import tlog_formation  # noqa: E402
+from gcs.files.scenario import load_scenario  # noqa: E402
+from gcs.geo.local_frame import GeoOrigin, LocalFrame  # noqa: E402
+from gcs.link.connection import DATA_STREAM_OF, LinkState, MavLink, RateRequest  # noqa: E402
+from gcs.link.telemetry import DEFAULT_RATES_HZ, PositionFilter, RateMeter, step_points  # noqa: E402
+from gcs.link.tlog import TlogWriter, read_tlog  # noqa: E402
+from gcs.search.runner import RunOptions, SearchRun  # noqa: E402
+from gcs.study.run_outputs import compute_summary  # noqa: E402
+from gcs.study.tlog_metrics import tlog_formation  # noqa: E402
 from sitl_stub.telemetry import detection_messages  # noqa: E402
 from sitl_stub.vehicle import TargetDetected  # noqa: E402
 from tests.test_link import fake_vehicle, run  # noqa: E402
@@ -393,7 +393,7 @@ def test_arduplane_accepts_set_message_interval_and_sends_positions_at_the_asked
 
 
 def test_summary_formation_agrees_with_a_recomputation_from_the_tlogs_by_wall_time(tmp_path: Path) -> None:
-    from gcs.demo import DemoOptions, demo
+    from gcs.search.demo import DemoOptions, demo
 
     sc = load_scenario(ROOT / "scenarios" / "scenario-2.json")
     sc = sc.model_copy(update={"stop": sc.stop.model_copy(update={"mode": "segments", "segments": 3})})

@@ -1,4 +1,4 @@
-"""``.tlog`` writing (gcs.tlog): pymavlink's own reader gets back the same messages in order."""
+"""``.tlog`` writing (gcs.link.tlog): pymavlink's own reader gets back the same messages in order."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
-from gcs.tlog import TlogWriter, read_tlog  # noqa: E402
+from gcs.link.tlog import TlogWriter, read_tlog  # noqa: E402
 
 
 def _packets() -> list[tuple[str, bytes]]:

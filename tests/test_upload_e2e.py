@@ -25,16 +25,17 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 from test_link import FakeVehicle, fake_vehicle, free_udp_port, run, stop_fleet  # noqa: E402
 
-from gcs.fleet_upload import (  # noqa: E402
+from gcs.geo.local_frame import GeoOrigin, LocalFrame  # noqa: E402
+from gcs.link.connection import LinkState, MavLink  # noqa: E402
+from gcs.mission.build import build_fence  # noqa: E402
+from gcs.mission.fleet_upload import (  # noqa: E402
     RetryPolicy,
     UploadProgress,
     VehicleStatus,
     upload_and_verify,
     upload_vehicle,
 )
-from gcs.geodesy import GeoOrigin, LocalFrame  # noqa: E402
-from gcs.link import LinkState, MavLink  # noqa: E402
-from gcs.mission_build import build_fence  # noqa: E402
+from gcs.mission.transfer import client_for, download, run_operation, upload  # noqa: E402
 from gcs.protocol import (  # noqa: E402
     MissionItemInt,
     MissionServer,
@@ -44,7 +45,6 @@ from gcs.protocol import (  # noqa: E402
     TransferConfig,
     quantize_item,
 )
-from gcs.transfer import client_for, download, run_operation, upload  # noqa: E402
 from sitl_stub.server import SitlFleet, SitlOptions  # noqa: E402
 
 pytestmark = pytest.mark.timeout(120)

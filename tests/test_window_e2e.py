@@ -10,11 +10,11 @@ from pathlib import Path
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-import gcs.demo  # noqa: E402
-from gcs.cli import main  # noqa: E402
-from gcs.demo import DemoOptions, demo  # noqa: E402
-from gcs.runner import RunOptions  # noqa: E402
-from gcs.scenario_io import load_scenario  # noqa: E402
+import gcs.search.demo  # noqa: E402
+from gcs.cli.main import main  # noqa: E402
+from gcs.files.scenario import load_scenario  # noqa: E402
+from gcs.search.demo import DemoOptions, demo  # noqa: E402
+from gcs.search.runner import RunOptions  # noqa: E402
 from sitl_stub.server import SitlFleet  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -78,7 +78,7 @@ def _fleet_with(monkeypatch, setup) -> list:
             setup(self)
             return out
 
-    monkeypatch.setattr(gcs.demo, "SitlFleet", Fleet)
+    monkeypatch.setattr(gcs.search.demo, "SitlFleet", Fleet)
     return made
 
 

@@ -1,7 +1,7 @@
 """``mts-gcs serve`` (the REST API and panel) and the panel side of ``mts-gcs demo``.
 
-``add_serve_parser(subparsers)`` is called by :func:`gcs.cli.build_parser`.
-Bad flags exit with status 2 and one line naming the flag (``gcs.argtypes.CliError``).
+``add_serve_parser(subparsers)`` is called by :func:`gcs.cli.main.build_parser`.
+Bad flags exit with status 2 and one line naming the flag (``gcs.cli.argtypes.CliError``).
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from gcs import argtypes
-from gcs.argtypes import CliError
+from gcs.cli import argtypes
+from gcs.cli.argtypes import CliError
 from web.settings import Settings, is_loopback
 
 
@@ -84,8 +84,8 @@ def _make_settings(**kw: Any) -> Settings:
 def cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
-    from gcs.demo import DEFAULT_ORIGIN
-    from gcs.geodesy import GeoOrigin
+    from gcs.geo.local_frame import GeoOrigin
+    from gcs.search.demo import DEFAULT_ORIGIN
     from web.app import create_app
     from web.fleet import FleetProvider, SitlFleetProvider, UrlFleet
 

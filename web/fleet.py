@@ -8,7 +8,7 @@ follower 1, follower 2).  Its coroutines run on the engine loop
   loopback ports with the scenario's start formation (airborne, followers in
   their slots) and hidden target, like ``mts-gcs demo``; ``fresh=True`` (every
   run start) replaces the fleet by a new one at the start.  Runs against it get
-  the demo's loopback timings (:func:`gcs.demo.sim_run_options`) and, with a
+  the demo's loopback timings (:func:`gcs.search.demo.sim_run_options`) and, with a
   :class:`LinkCut`, one vehicle's link is cut once like ``demo --cut-vehicle``.
 * :class:`UrlFleet` returns fixed URLs (real autopilots, ArduPilot SITL or
   ``mts-gcs sitl``); the scenario does not move them.
@@ -21,7 +21,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from gcs.demo import (
+from gcs.geo.local_frame import GeoOrigin
+from gcs.link.connection import LinkUrl
+from gcs.search.demo import (
     DEFAULT_ORIGIN,
     SIM_AUTOPILOT_TRANSFER,
     airframe_for,
@@ -30,9 +32,7 @@ from gcs.demo import (
     sim_run_options,
     stub_behaviour,
 )
-from gcs.geodesy import GeoOrigin
-from gcs.link import LinkUrl
-from gcs.runner import RunOptions, SearchRun
+from gcs.search.runner import RunOptions, SearchRun
 from planner.scenario import Scenario
 from planner.search import VEHICLES
 from sitl_stub.server import SitlFleet, SitlOptions
@@ -119,8 +119,9 @@ class SitlFleetProvider:
     cut : LinkCut, optional
         Cut one vehicle's link once, in the first run that flies (``mts-gcs demo --cut-vehicle``).
     stub_profile : str
-        What the simulated autopilots behave like (``gcs.demo.STUB_PROFILES``): ``"kind"`` (default,
-        ``mts-gcs serve --sitl``) or ``"arduplane"`` (``mts-gcs demo``'s default, :data:`gcs.demo.DEMO_ARDUPLANE`).
+        What the simulated autopilots behave like (``gcs.search.demo.STUB_PROFILES``): ``"kind"`` (default,
+        ``mts-gcs serve --sitl``) or ``"arduplane"`` (``mts-gcs demo``'s default,
+        :data:`gcs.search.demo.DEMO_ARDUPLANE`).
     """
 
     kind = "sitl"

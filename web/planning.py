@@ -4,7 +4,7 @@
 each job in a fresh ``spawn`` process so the planner's CPU never competes for
 the API process's GIL.  The child reports every planned segment over a pipe
 (``on_segment``), then the whole plan as ``plan.json`` data
-(:func:`gcs.plan_io.plan_to_dict`).  Cancelling terminates the child.
+(:func:`gcs.files.plan.plan_to_dict`).  Cancelling terminates the child.
 
 Progress is per segment: ``plan_mission`` has no per-iteration callback, so
 ``iteration`` is the number of iterations the last finished segment used and the
@@ -63,7 +63,7 @@ def _plan_child(scenario_json: str, optimizer: str, seed: int, conn: Connection)
     try:
         import numpy as np
 
-        from gcs.plan_io import plan_to_dict
+        from gcs.files.plan import plan_to_dict
         from planner.lawnmower import plan_lawnmower
         from planner.search import plan_mission
 

@@ -5,8 +5,8 @@ Threads
 * The HTTP server's event loop calls the public methods here.  Reads return
   state published by the engine; commands are handed to the engine loop.
 * The engine loop (:class:`web.engine.Engine`, its own thread) owns the fleet
-  provider, the three :class:`gcs.link.MavLink` links, the closed-loop
-  :class:`gcs.runner.SearchRun` and mission transfers.  A tick task publishes
+  provider, the three :class:`gcs.link.connection.MavLink` links, the closed-loop
+  :class:`gcs.search.runner.SearchRun` and mission transfers.  A tick task publishes
   vehicle states ``live_hz`` times a second and the belief from the reported
   tracks every ``belief_period_s``.
 * The planner's worker thread (:mod:`web.planning`) runs planning jobs, each in
@@ -41,13 +41,13 @@ from pydantic import ValidationError
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from shapely.geometry import Polygon
 
-from gcs.geodesy import LocalFrame
-from gcs.link import LinkError, LinkState, MavLink
-from gcs.mission_build import MissionOptions, build_fence, build_vehicle_mission
+from gcs.geo.local_frame import LocalFrame
+from gcs.link.connection import LinkError, LinkState, MavLink
+from gcs.mission.build import MissionOptions, build_fence, build_vehicle_mission
+from gcs.mission.transfer import download, upload
 from gcs.protocol import MissionType, Result
 from gcs.protocol.items import MissionItemInt
-from gcs.runner import RunError, RunEvent, RunOptions, SearchRun, densify
-from gcs.transfer import download, upload
+from gcs.search.runner import RunError, RunEvent, RunOptions, SearchRun, densify
 from planner.belief import BeliefGrid, prior_cells
 from planner.scenario import Scenario
 from planner.search import VEHICLES
@@ -303,7 +303,7 @@ class RunService:
         self.engine.stop(cleanup=self._shutdown())
 
     def _load_shipped(self) -> None:
-        from gcs.scenario_io import ScenarioError, load_scenario
+        from gcs.files.scenario import ScenarioError, load_scenario
 
         d = self.settings.scenarios_dir
         for p in sorted(d.glob("*.json")) if d.is_dir() else []:
@@ -1057,8 +1057,8 @@ class RunService:
 
 
 def _write_outputs(record: Any, run_dir: Path, figures: bool) -> dict[str, Any]:
-    """Worker-process body: write the run directory (:func:`gcs.run_outputs.write_run_outputs`)."""
-    from gcs.run_outputs import write_run_outputs
+    """Worker-process body: write the run directory (:func:`gcs.study.run_outputs.write_run_outputs`)."""
+    from gcs.study.run_outputs import write_run_outputs
 
     out: dict[str, Any] = write_run_outputs(record, run_dir, figures)
     return out

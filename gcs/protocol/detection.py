@@ -1,7 +1,7 @@
 """The detection report: how a vehicle tells the GCS it found the target (encode and decode).
 
 Shared MAVLink vocabulary: the simulated ArduPlane (:mod:`sitl_stub`) encodes
-it and the GCS (:mod:`gcs.runner`) decodes it, so it lives here, in the
+it and the GCS (:mod:`gcs.search.runner`) decodes it, so it lives here, in the
 sans-IO protocol package both import, rather than in either side (which
 made ``gcs`` and ``sitl_stub`` import each other).  Nothing here does I/O
 or reads a clock.

@@ -10,7 +10,7 @@ import pytest
 from fastapi.testclient import TestClient
 from webtest_helpers import make_client, plan_small, small_scenario, wait_for
 
-from gcs.plan_io import PlanFile
+from gcs.files.plan import PlanFile
 
 
 def _detail_locs(r) -> list[list]:

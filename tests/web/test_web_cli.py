@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from pydantic import ValidationError
 
-from gcs.cli import main
+from gcs.cli.main import main
 from web.fleet import UrlFleet
 from web.settings import Settings
 

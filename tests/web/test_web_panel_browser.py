@@ -40,7 +40,7 @@ def _free_port() -> int:
 
 def _serve(port: int, runs_dir: Path, *extra: str) -> subprocess.Popen[str]:
     exe = shutil.which("mts-gcs")
-    cmd = [exe] if exe else [sys.executable, "-m", "gcs.cli"]
+    cmd = [exe] if exe else [sys.executable, "-m", "gcs.cli.main"]
     return subprocess.Popen([*cmd, "serve", "--sitl", "3", "--port", str(port), "--speedup", "50",
                              "--runs-dir", str(runs_dir), *extra], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, env=_env())

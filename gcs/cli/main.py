@@ -17,11 +17,11 @@ from typing import Any
 
 import numpy as np
 
-from gcs import argtypes
-from gcs.argtypes import CliError
-from gcs.atomic import atomic_write_text
-from gcs.plan_io import plan_json_schema, write_plan
-from gcs.scenario_io import ScenarioError, load_scenario, scenario_json_schema
+from gcs.cli import argtypes
+from gcs.cli.argtypes import CliError
+from gcs.files.atomic import atomic_write_text
+from gcs.files.plan import plan_json_schema, write_plan
+from gcs.files.scenario import ScenarioError, load_scenario, scenario_json_schema
 
 EXIT_USAGE = 2
 
@@ -76,7 +76,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     write_plan(plan, out)
     figs: list[Path] = []
     if args.figures:
-        from gcs.figures import write_plan_figures
+        from gcs.study.figures import write_plan_figures
 
         fig_dir = Path(args.figures)
         fig_dir.mkdir(parents=True, exist_ok=True)
@@ -95,7 +95,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 
 def cmd_montecarlo(args: argparse.Namespace) -> int:
-    from gcs.montecarlo import run_montecarlo, write_montecarlo_outputs
+    from gcs.study.montecarlo import run_montecarlo, write_montecarlo_outputs
 
     scenario = load_scenario(args.scenario)
     opts = [o.strip() for o in args.optimizers.split(",") if o.strip()]
@@ -138,7 +138,7 @@ def _run_dir(arg: str | None, scenario_name: str) -> Path:
 def _run_search(coro_factory: Any, run_dir: Path) -> int:
     import asyncio
 
-    from gcs.demo import format_result
+    from gcs.search.demo import format_result
 
     try:
         record, summary = asyncio.run(coro_factory())
@@ -147,7 +147,7 @@ def _run_search(coro_factory: Any, run_dir: Path) -> int:
         return 130
     print(format_result(summary))
     print(f"run directory: {run_dir}")
-    from gcs.verdict import exit_code
+    from gcs.search.verdict import exit_code
 
     return exit_code(record.verdict)  # 0 found/completed, 1 not found/aborted/failed, 3 degraded
 
@@ -157,7 +157,7 @@ RUN_OPTIMIZERS = ("acor", "pso", "lawnmower", "expanding-square", "sector")
 
 def _refuse_unflyable_pattern(scenario: Any, optimizer: str) -> None:
     """A fixed pattern that cannot even start is refused before any vehicle is touched (one line, exit 2)."""
-    from gcs.runner_stall import PATTERNS, plan_pattern
+    from gcs.search.stall import PATTERNS, plan_pattern
 
     if optimizer in PATTERNS:
         try:
@@ -167,8 +167,8 @@ def _refuse_unflyable_pattern(scenario: Any, optimizer: str) -> None:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from gcs.demo import DemoOptions, ProgressPrinter, demo
-    from gcs.runner import RunError, RunOptions
+    from gcs.search.demo import DemoOptions, ProgressPrinter, demo
+    from gcs.search.runner import RunError, RunOptions
 
     scenario = load_scenario(_scenario_path(args.scenario))
     run_dir = _run_dir(args.run_dir, scenario.name)
@@ -197,8 +197,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_fly(args: argparse.Namespace) -> int:
-    from gcs.demo import ProgressPrinter, fly
-    from gcs.runner import RunError, RunOptions
+    from gcs.search.demo import ProgressPrinter, fly
+    from gcs.search.runner import RunError, RunOptions
 
     scenario = load_scenario(args.scenario)
     urls = [str(u) for u in args.vehicles]
@@ -218,7 +218,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
 
 def _add_run_limits(p: argparse.ArgumentParser) -> None:
-    """Mission capacity and what makes a run ``degraded`` (exit 3; see :mod:`gcs.verdict`)."""
+    """Mission capacity and what makes a run ``degraded`` (exit 3; see :mod:`gcs.search.verdict`)."""
     p.add_argument("--max-mission-items", type=argtypes.integer(minimum=20), default=600,
                    help="most mission items a vehicle may hold (rolling window; default 600, under ArduPlane "
                         "SITL's 655; a NO_SPACE teaches the GCS less)")
@@ -300,7 +300,7 @@ def build_parser() -> argparse.ArgumentParser:
     from sitl_stub.cli import add_sitl_parser
 
     add_sitl_parser(sub)
-    from gcs.mission_cli import add_download_parser, add_upload_parser
+    from gcs.cli.mission import add_download_parser, add_upload_parser
 
     add_upload_parser(sub)
     add_download_parser(sub)

@@ -2,9 +2,9 @@
 
 ``demo`` starts three simulated ArduPlanes (:mod:`sitl_stub`) in this process,
 already airborne in formation at the scenario's start with the hidden target,
-connects one :class:`~gcs.link.MavLink` per vehicle (each writing a ``.tlog``),
-flies :class:`~gcs.runner.SearchRun` and writes the run directory
-(:mod:`gcs.run_outputs`).  ``fly`` does the same against vehicles that already
+connects one :class:`~gcs.link.connection.MavLink` per vehicle (each writing a ``.tlog``),
+flies :class:`~gcs.search.runner.SearchRun` and writes the run directory
+(:mod:`gcs.study.run_outputs`).  ``fly`` does the same against vehicles that already
 exist (``mts-gcs sitl`` or a real autopilot).
 
 The simulated followers get the scenario's follower speed range and a 55 deg
@@ -18,7 +18,7 @@ an own boot clock per vehicle.  Its boot-stage delays (no fix for 9 s, prearm
 refusals, boot ``NO_SPACE``) are off: an aircraft airborne at the scenario's
 start has long since booted.  ``--stub-profile kind`` keeps the kind stub.
 
-This module and :mod:`gcs.cli` are the composition roots: the only ``gcs``
+This module and :mod:`gcs.cli.main` are the composition roots: the only ``gcs``
 modules that may import :mod:`sitl_stub` (or :mod:`web`), and none of
 ``gcs`` may import them back (``tests/test_import_graph.py``).
 """
@@ -34,11 +34,11 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, TextIO
 
-from gcs.geodesy import GeoOrigin, LocalFrame
-from gcs.link import MavLink
+from gcs.geo.local_frame import GeoOrigin, LocalFrame
+from gcs.link.connection import MavLink
 from gcs.protocol import TransferConfig
-from gcs.run_outputs import write_run_outputs
-from gcs.runner import RunEvent, RunOptions, RunRecord, SearchRun
+from gcs.search.runner import RunEvent, RunOptions, RunRecord, SearchRun
+from gcs.study.run_outputs import write_run_outputs
 from planner.problem import MissionContext
 from planner.scenario import Scenario
 from planner.search import VEHICLES, initial_fleet_state

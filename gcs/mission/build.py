@@ -46,7 +46,7 @@ Item conventions (ArduPilot)
   The planned waypoints inside the take-off run (closer than ``takeoff_clearance_m``
   to home along the first sample's heading) are left out: ArduPlane ends the take-off
   straight ahead and flies to the next waypoint without cross-tracking, so one behind
-  it is flown back to (a loop; see :mod:`gcs.mission_takeoff`).
+  it is flown back to (a loop; see :mod:`gcs.mission.takeoff`).
 * Waypoints are ``MAV_CMD_NAV_WAYPOINT`` in
   ``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT`` (x/y = lat/lon * 1e7, z = relative
   altitude), param2 = acceptance radius.
@@ -83,8 +83,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gcs.geodesy import LocalFrame
-from gcs.mission_takeoff import (
+from gcs.geo.local_frame import LocalFrame
+from gcs.mission.takeoff import (
     DEFAULT_TAKEOFF_ALTITUDE_M,
     drop_takeoff_run,
     estimated_takeoff_run_m,
@@ -234,7 +234,7 @@ class MissionOptions:
         ``None`` lets the autopilot use its default (param3 = 0).
     takeoff_altitude_m : float or None
         Takeoff altitude relative to home; ``None`` means 40 m
-        (:data:`gcs.mission_takeoff.DEFAULT_TAKEOFF_ALTITUDE_M`), or ``altitude_m`` when lower.
+        (:data:`gcs.mission.takeoff.DEFAULT_TAKEOFF_ALTITUDE_M`), or ``altitude_m`` when lower.
         NAV_TAKEOFF ends at this height; the aircraft climbs on to ``altitude_m`` on the first legs.
     takeoff_pitch_deg : float
         Minimum climb pitch for NAV_TAKEOFF (param1), degrees in [0, 45].
@@ -242,7 +242,7 @@ class MissionOptions:
         Waypoints of a mission with NAV_TAKEOFF closer than this to home along the take-off heading
         (the first sample's) are left out, so the first one flown lies beyond the take-off run;
         ``None`` estimates the run from the take-off altitude
-        (:func:`gcs.mission_takeoff.estimated_takeoff_run_m`, measured on ArduPlane SITL); 0 keeps all.
+        (:func:`gcs.mission.takeoff.estimated_takeoff_run_m`, measured on ArduPlane SITL); 0 keeps all.
     straight_rate_threshold_deg_s : float
         Turn rates below this count as straight flight (>= 0).
     turn_rate_tolerance_deg_s : float
@@ -648,7 +648,7 @@ def build_vehicle_mission(
     """Complete mission for one vehicle: home, takeoff, trajectory items, loiter.
 
     With the take-off, the trajectory's waypoints inside the take-off run are left out
-    (``opts.takeoff_clearance_m``, see :mod:`gcs.mission_takeoff`).
+    (``opts.takeoff_clearance_m``, see :mod:`gcs.mission.takeoff`).
 
     Parameters
     ----------
@@ -672,7 +672,7 @@ def build_vehicle_mission(
 
     Examples
     --------
-    >>> from gcs.geodesy import GeoOrigin
+    >>> from gcs.geo.local_frame import GeoOrigin
     >>> frame = LocalFrame(GeoOrigin(47.0, 8.0, 400.0))
     >>> samples = [[0, 0, 0, 0, 20], [1, 20, 0, 0, 20], [2, 40, 0, 0, 20]]
     >>> [item.command for item in build_vehicle_mission(samples, frame, MissionOptions(takeoff_clearance_m=0))]
@@ -782,7 +782,7 @@ def build_fence(
 
     Examples
     --------
-    >>> from gcs.geodesy import GeoOrigin
+    >>> from gcs.geo.local_frame import GeoOrigin
     >>> frame = LocalFrame(GeoOrigin(47.0, 8.0, 400.0))
     >>> fence = build_fence(1000, 500, [[[100, 100], [200, 100], [150, 200]]], frame)
     >>> [(item.command, item.param1) for item in fence]  # doctest: +NORMALIZE_WHITESPACE

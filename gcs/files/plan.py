@@ -13,7 +13,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict
 
-from gcs.atomic import atomic_write_text
+from gcs.files.atomic import atomic_write_text
 from planner.search import VEHICLES, MissionPlan
 
 FORMAT = "mts-gcs-plan"

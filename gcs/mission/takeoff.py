@@ -22,7 +22,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import replace
 
-from gcs.geodesy import LocalFrame
+from gcs.geo.local_frame import LocalFrame
 from gcs.protocol.items import MissionItemInt
 
 __all__ = [

@@ -1,6 +1,6 @@
 """``mts-gcs upload`` and ``mts-gcs download``: missions to and from vehicles over MAVLink 2.
 
-``gcs/cli.py`` calls :func:`add_upload_parser` and :func:`add_download_parser`
+``gcs/cli/main.py`` calls :func:`add_upload_parser` and :func:`add_download_parser`
 with its sub-parsers; each sets ``func`` (returning the exit status)::
 
     mts-gcs upload plan.json --vehicles udp:127.0.0.1:14550,udp:127.0.0.1:14551,udp:127.0.0.1:14552
@@ -38,18 +38,18 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from gcs import argtypes
-from gcs.fleet_upload import (
+from gcs.cli import argtypes
+from gcs.geo.local_frame import GeoOrigin, LocalFrame
+from gcs.link.connection import LinkError, MavLink
+from gcs.mission.fleet_upload import (
     DEFAULT_DOWNLOAD_CONFIG,
     FleetUploadResult,
     RetryPolicy,
     UploadProgress,
     upload_and_verify,
 )
-from gcs.geodesy import GeoOrigin, LocalFrame
-from gcs.link import LinkError, MavLink
+from gcs.mission.transfer import download
 from gcs.protocol import MissionItemInt, MissionType, Result, TransferOutcome
-from gcs.transfer import download
 
 __all__ = ["DEFAULT_ORIGIN", "add_download_parser", "add_upload_parser", "main"]
 
@@ -140,8 +140,8 @@ def _error(message: str) -> int:
 def _build_missions(
     args: argparse.Namespace,
 ) -> tuple[list[str], list[list[MissionItemInt]], list[list[MissionItemInt]] | None]:
-    from gcs.mission_build import MissionOptions, fence_from_plan, missions_from_plan
-    from gcs.plan_io import read_plan
+    from gcs.files.plan import read_plan
+    from gcs.mission.build import MissionOptions, fence_from_plan, missions_from_plan
 
     try:
         plan = read_plan(args.plan)
@@ -325,14 +325,14 @@ def cmd_download(args: argparse.Namespace) -> int:
     fence_items = list(fence.items) if fence is not None else []
     try:
         if kind == ".plan":
-            from gcs.qgc_plan import write_qgc_plan
+            from gcs.files.qgc_plan import write_qgc_plan
 
             if not items:
                 print("mts-gcs: error: the vehicle holds no mission (a .plan needs the home item)", file=sys.stderr)
                 return EXIT_FAILED
             write_qgc_plan(args.out, items, fence_items)
         else:
-            from gcs.wpl import write_wpl
+            from gcs.files.wpl import write_wpl
 
             write_wpl(args.out, items)
     except ValueError as exc:

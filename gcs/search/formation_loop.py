@@ -1,7 +1,7 @@
-"""The closed loop around :class:`gcs.formation_keeping.SlotKeeper`: reports in, DO_CHANGE_SPEED out.
+"""The closed loop around :class:`gcs.search.formation_keeping.SlotKeeper`: reports in, DO_CHANGE_SPEED out.
 
 Why separate from the runner: the controller is pure and unit-tested; this
-module only gathers its inputs from a running :class:`gcs.runner.SearchRun`
+module only gathers its inputs from a running :class:`gcs.search.runner.SearchRun`
 (plan progress, reports, ``VFR_HUD`` and ``WIND``) and sends its commands, so
 the runner's ``_formation_keeper`` stays a one-line call and the old keeping
 law stays available next to it for comparison.
@@ -11,7 +11,7 @@ Per follower, on each new position report (vehicle time of that follower):
 * the slot's plan time is the leader's progress ``tau_L``, carried forward by
   the receive-time difference between the two latest reports (the leader's
   and the follower's reports are not simultaneous; at 22 m/s 0.1 s is 2 m);
-* the along-track error is :func:`gcs.formation_keeping.along_track_error_m`;
+* the along-track error is :func:`gcs.search.formation_keeping.along_track_error_m`;
 * the wind along the track: with ArduPilot's ``WIND`` estimate, its component
   along the follower's *planned* heading ``speed_time_constant_s`` ahead (the
   speed needs that long to change, so the feed-forward anticipates the turn),
@@ -34,10 +34,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.formation_keeping import KeepingParams, SlotKeeper, along_track_error_m
+from gcs.search.formation_keeping import KeepingParams, SlotKeeper, along_track_error_m
 
 if TYPE_CHECKING:
-    from gcs.runner import SearchRun, VehicleRuntime
+    from gcs.search.runner import SearchRun, VehicleRuntime
 
 __all__ = ["FormationLoop", "SlotInputs", "WindEstimate", "slot_inputs"]
 
@@ -98,7 +98,7 @@ class SlotInputs:
 
 
 def slot_inputs(tau_slot_s: float, tau_follower_s: float, rows: Any, anticipate_s: float) -> SlotInputs:
-    """From a follower's planned rows ``[t, x, y, heading, speed]`` (:class:`gcs.runner.PlanProgress`).
+    """From a follower's planned rows ``[t, x, y, heading, speed]`` (:class:`gcs.search.runner.PlanProgress`).
 
     The planned speed profile steps at turn entries; the airframe needs about
     ``anticipate_s`` to follow, so the feed-forward (speed and wind course) is

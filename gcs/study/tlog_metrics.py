@@ -1,7 +1,7 @@
 """Formation figures recomputed from a run's ``.tlog`` files alone, by wall time (a check of ``summary.json``).
 
-Deliberately independent of :mod:`gcs.runner` / :mod:`gcs.run_outputs`: it reads
-each ``tlogs/VEHICLE.tlog`` with :func:`gcs.tlog.read_tlog`, keeps the
+Deliberately independent of :mod:`gcs.search.runner` / :mod:`gcs.study.run_outputs`: it reads
+each ``tlogs/VEHICLE.tlog`` with :func:`gcs.link.tlog.read_tlog`, keeps the
 ``GLOBAL_POSITION_INT`` records a GCS may trust (not ``lat = lon = 0``; once the
 vehicle sent ``GPS_RAW_INT``, only while its last ``fix_type`` >= 3), places them
 in metres with a local tangent-plane projection around the leader's first position
@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.tlog import read_tlog
+from gcs.link.tlog import read_tlog
 
 __all__ = ["positions_from_tlog", "tlog_formation"]
 

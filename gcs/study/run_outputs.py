@@ -10,7 +10,7 @@
     obstacles), ``formation_telemetry.png`` (formation error from telemetry) and
     ``mass.png`` (remaining probability mass over time: predicted vs flown).
 
-Telemetry metrics use the accepted position reports (:mod:`gcs.telemetry`: no
+Telemetry metrics use the accepted position reports (:mod:`gcs.link.telemetry`: no
 position before a 3-D fix, never lat = lon = 0) from the moment ``AUTO`` was
 engaged until the search ended (detection, time cap or abort).  Vehicles are
 **paired by the GCS receive time** (the links' monotonic clock, the same instant
@@ -35,9 +35,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.atomic import atomic_write_text
-from gcs.qgc_plan import write_qgc_plan
-from gcs.runner import RunRecord, densify
+from gcs.files.atomic import atomic_write_text
+from gcs.files.qgc_plan import write_qgc_plan
+from gcs.search.runner import RunRecord, densify
 from planner.belief import BeliefGrid
 from planner.cost import remaining_mass_curve
 from planner.formation import formation_metrics
@@ -276,7 +276,7 @@ def write_run_figures(record: RunRecord, run_dir: Path, summary: dict[str, Any])
     import matplotlib.pyplot as plt
     from matplotlib.patches import Polygon as MplPolygon
 
-    from gcs.figures import save_figure
+    from gcs.study.figures import save_figure
 
     sc = record.scenario
     belief0 = BeliefGrid.from_scenario(sc)

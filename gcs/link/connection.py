@@ -23,7 +23,7 @@ autopilot not ``MAV_AUTOPILOT_INVALID``) fixes ``target_system`` unless one was
 given.  The :class:`LinkState` is ``CONNECTING`` until that heartbeat, then
 ``UP``; ``LOST`` once ``lost_after_s`` (3 s) pass without one, ``UP`` again at
 the next.  Every message in and out is written to the ``.tlog`` when one is
-given (:mod:`gcs.tlog`).
+given (:mod:`gcs.link.tlog`).
 
 Incoming messages reach subscribers: plain callbacks (:meth:`MavLink.add_listener`,
 called synchronously from the receive path, as the transfer driver needs) and
@@ -76,7 +76,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.tlog import TlogWriter
+from gcs.link.tlog import TlogWriter
 
 __all__ = [
     "ARDUPLANE_MODES",
@@ -490,7 +490,7 @@ class MavLink:
         self._clock: Callable[[], float] = clock if clock is not None else _no_clock
         self.heartbeat_period_s = float(heartbeat_period_s)
         self.lost_after_s = float(lost_after_s)
-        #: One mission transfer at a time on this link (:mod:`gcs.transfer`).
+        #: One mission transfer at a time on this link (:mod:`gcs.mission.transfer`).
         self.transfer_lock = asyncio.Lock()
         self._sink = _PacketSink()
         self._mav = mavlink2.MAVLink(self._sink, srcSystem=system_id, srcComponent=component_id)

@@ -1,4 +1,4 @@
-"""asyncio driver of the sans-IO mission protocol over a :class:`~gcs.link.MavLink`.
+"""asyncio driver of the sans-IO mission protocol over a :class:`~gcs.link.connection.MavLink`.
 
 The driver is aioquic-``transmit``-style: every input of the operation (its
 ``start``, each incoming message, each timer expiry, a cancel) returns the
@@ -20,7 +20,7 @@ Examples
 An operation that ends at ``start`` (an invalid item number) needs no vehicle:
 
 >>> import asyncio
->>> from gcs.link import MavLink
+>>> from gcs.link.connection import MavLink
 >>> async def demo() -> str:
 ...     async with MavLink("udpin:127.0.0.1:0", target_system=1) as link:
 ...         outcome = await set_current(link, 70000)
@@ -36,7 +36,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-from gcs.link import LinkError, MavLink
+from gcs.link.connection import LinkError, MavLink
 from gcs.protocol import (
     MissionClient,
     MissionItemInt,
@@ -228,7 +228,7 @@ async def upload(
     on_progress: ProgressCallback | None = None,
     timeout_s: float | None = None,
 ) -> TransferOutcome:
-    """Upload ``items`` (one attempt; see :mod:`gcs.fleet_upload` for retries and verification)."""
+    """Upload ``items`` (one attempt; see :mod:`gcs.mission.fleet_upload` for retries and verification)."""
     op = client_for(link, config).upload(items, mission_type=mission_type)
     return await run_operation(link, op, timeout_s, on_progress=on_progress)
 

@@ -53,8 +53,8 @@ from matplotlib.figure import Figure
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from gcs.atomic import atomic_write_text
-from gcs.figures import save_figure  # also selects the Agg backend
+from gcs.files.atomic import atomic_write_text
+from gcs.study.figures import save_figure  # also selects the Agg backend
 from planner.scenario import Scenario
 from planner.search import MissionPlan, plan_mission
 

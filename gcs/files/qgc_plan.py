@@ -22,18 +22,18 @@ Conventions
   ``MAV_FRAME_GLOBAL``.
 * QGC stores float-item frames: ``GLOBAL_RELATIVE_ALT_INT`` (6) is written as
   ``GLOBAL_RELATIVE_ALT`` (3) and read back as 6 (see
-  :func:`gcs.mission_build.to_file_frame`).
+  :func:`gcs.mission.build.to_file_frame`).
 * NaN parameters are written as ``null`` (as QGC does) and read back as NaN.
 * ``current`` is not stored by the format; reading sets it to 1 on the home
   item and on the first fence item, 0 elsewhere (the convention of
-  :mod:`gcs.mission_build`, which QGroundControl also follows on upload).
+  :mod:`gcs.mission.build`, which QGroundControl also follows on upload).
 * Not stored by the format, so not round-tripped: the inclusion group of
   fence polygons (param2, read as 0) and any fence item order other than
   polygons, circles, return point.
 * Only ``SimpleItem`` entries are supported; QGC ``ComplexItem`` (survey,
   corridor scan...) raises ``ValueError``.
 
-All writes are atomic (:mod:`gcs.atomic`).
+All writes are atomic (:mod:`gcs.files.atomic`).
 """
 
 from __future__ import annotations
@@ -46,8 +46,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from gcs.atomic import atomic_write_text
-from gcs.mission_build import (
+from gcs.files.atomic import atomic_write_text
+from gcs.mission.build import (
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
     MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,

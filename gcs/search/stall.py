@@ -3,7 +3,7 @@
 The runner plans in a worker process, but the detector's state must live in
 the runner: the worker is stateless between segments (it may be restarted,
 and a segment planned but never uploaded must not count).  So
-:class:`LoopStall` sits next to :class:`gcs.runner.SearchRun`; before each
+:class:`LoopStall` sits next to :class:`gcs.search.runner.SearchRun`; before each
 segment it is asked for a goal (``None`` for an ordinary segment) and tells
 whether the detector has just fired (the run then emits a ``stall`` event);
 the goal alone travels to the worker, which passes it on as

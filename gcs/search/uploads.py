@@ -1,31 +1,31 @@
 """Mission uploads of the closed-loop runner within each vehicle's capacity (a mixin of ``SearchRun``).
 
-Kept apart from :mod:`gcs.runner` (telemetry, planning, the run itself): appended missions while they
-fit, the rolling window of :mod:`gcs.mission_window` (bridge, ``MISSION_SET_CURRENT``, window) when
+Kept apart from :mod:`gcs.search.runner` (telemetry, planning, the run itself): appended missions while they
+fit, the rolling window of :mod:`gcs.mission.window` (bridge, ``MISSION_SET_CURRENT``, window) when
 they do not, the capacity learned from ``NO_SPACE``, and the per-vehicle failure counts the verdict
-(:mod:`gcs.verdict`) reads.
+(:mod:`gcs.search.verdict`) reads.
 """
 
 from __future__ import annotations
 
 import asyncio
 import math
-import time
 from typing import TYPE_CHECKING, Any
 
-from gcs.fleet_upload import RetryPolicy, UploadProgress, VehicleStatus, upload_vehicle
-from gcs.mission_build import MAV_CMD_NAV_WAYPOINT
-from gcs.mission_window import Roll, fit, is_nav, plan_roll, renumber
+from gcs.mission.build import MAV_CMD_NAV_WAYPOINT
+from gcs.mission.fleet_upload import RetryPolicy, UploadProgress, VehicleStatus, upload_vehicle
+from gcs.mission.transfer import set_current
+from gcs.mission.window import Roll, fit, is_nav, plan_roll, renumber
 from gcs.protocol.items import MissionItemInt
-from gcs.transfer import set_current
+from gcs.search.clock import loop_time
 
 if TYPE_CHECKING:
-    from gcs.geodesy import LocalFrame
-    from gcs.runner import RunOptions, RunRecord, VehicleRuntime
+    from gcs.geo.local_frame import LocalFrame
+    from gcs.search.runner import RunOptions, RunRecord, VehicleRuntime
 
 
 class WindowedUploads:
-    """Upload methods of :class:`gcs.runner.SearchRun` (it provides the attributes below)."""
+    """Upload methods of :class:`gcs.search.runner.SearchRun` (it provides the attributes below)."""
 
     opts: RunOptions
     record: RunRecord
@@ -42,7 +42,7 @@ class WindowedUploads:
 
     async def _send(self, v: VehicleRuntime, items: list[MissionItemInt], label: str,
                     fence: list[MissionItemInt] | None = None) -> bool:
-        """Upload ``items`` (and ``fence``) with :func:`gcs.fleet_upload.upload_vehicle`: retries with
+        """Upload ``items`` (and ``fence``) with :func:`gcs.mission.fleet_upload.upload_vehicle`: retries with
         exponential backoff (ArduPlane's NO_SPACE at boot, timeouts, loss), a lost final ACK settled by
         download; the reason is reported when it fails.  A NO_SPACE for a list longer than one the
         vehicle accepted before is not retried: it teaches the vehicle's capacity (``count - 1``)."""
@@ -85,7 +85,7 @@ class WindowedUploads:
 
     async def _upload(self, v: VehicleRuntime, label: str, fence: list[MissionItemInt] | None = None) -> bool:
         """Put ``v.mission`` on the vehicle within its capacity: appended as it is while it fits, else as a
-        re-based window (:meth:`_roll`), else cut to what fits (:func:`gcs.mission_window.fit`; the rest
+        re-based window (:meth:`_roll`), else cut to what fits (:func:`gcs.mission.window.fit`; the rest
         follows when the window can roll); again at once while NO_SPACE refusals teach a smaller capacity."""
         for _ in range(12):  # again while NO_SPACE refusals teach a smaller capacity
             cap = self.capacity(v)
@@ -102,7 +102,7 @@ class WindowedUploads:
         return False
 
     async def _roll(self, v: VehicleRuntime, label: str, cap: int) -> bool:
-        """Re-base the mission on the vehicle to a window of at most ``cap`` items (:mod:`gcs.mission_window`):
+        """Re-base the mission on the vehicle to a window of at most ``cap`` items (:mod:`gcs.mission.window`):
         bridge upload, ``MISSION_SET_CURRENT`` to the copy of the item flown, window upload.  When no roll
         is possible yet, the mission is extended as far as ``cap`` allows."""
         roll = plan_roll(v.onboard, v.mission, v.current_seq, cap)
@@ -139,8 +139,8 @@ class WindowedUploads:
         Not while it is about to reach that item (within two acceptance radii): a switch arriving just
         after it moved on would send it back to a waypoint it has passed.
         """
-        t_end = time.perf_counter() + 5.0
-        while time.perf_counter() < t_end and self._near_target(v):
+        t_end = loop_time() + 5.0
+        while loop_time() < t_end and self._near_target(v):
             await asyncio.sleep(self.opts.poll_s)
         for _ in range(3):
             seq = v.current_seq

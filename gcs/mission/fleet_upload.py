@@ -13,7 +13,7 @@
    missing: pymavlink 2.4.50 has no ``opaque_id`` to check) is settled by a
    download first;
 3. download every list again and compare it item by item with what was sent
-   (:func:`gcs.mission_compare.compare_items`: the float32-rounded value sent
+   (:func:`gcs.mission.compare.compare_items`: the float32-rounded value sent
    or the form an autopilot stores it in - ArduPilot's frame, centimetre and
    integer-parameter normalisations, table in that module).  ``current`` is
    not compared by default (ArduPilot reports its own current item); item 0
@@ -43,8 +43,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import Enum
 
-from gcs.link import LinkError, LinkState, MavLink
-from gcs.mission_compare import ItemMismatch, compare_items
+from gcs.link.connection import LinkError, LinkState, MavLink
+from gcs.mission.compare import ItemMismatch, compare_items
+from gcs.mission.transfer import client_for, run_operation
 from gcs.protocol import (
     MissionItemInt,
     MissionType,
@@ -53,7 +54,6 @@ from gcs.protocol import (
     TransferConfig,
     TransferOutcome,
 )
-from gcs.transfer import client_for, run_operation
 
 __all__ = [
     "DEFAULT_DOWNLOAD_CONFIG",

@@ -21,11 +21,11 @@
    (:func:`planner.holding.hold_centre_m`) and rejoins its plan with
    ``MISSION_SET_CURRENT`` after the next upload.  What a vehicle holds stays within
    ``max_mission_items`` (and a capacity learned from ``NO_SPACE``): past it the mission is
-   re-based as a rolling window (:mod:`gcs.mission_window`, :mod:`gcs.runner_uploads`);
+   re-based as a rolling window (:mod:`gcs.mission.window`, :mod:`gcs.search.uploads`);
 4. ends on the first detection report (every vehicle told to ``LOITER``), on
    the scenario's time cap, on Ctrl-C / cancellation (vehicles told to loiter,
    ``found = false``) or when no feasible segment exists; ``record.verdict``
-   (:mod:`gcs.verdict`) says ``degraded`` if a vehicle held, kept failing
+   (:mod:`gcs.search.verdict`) says ``degraded`` if a vehicle held, kept failing
    uploads or lost its link too long.
 
 A vehicle whose link is lost is reported; the others keep flying.  A failed
@@ -37,8 +37,8 @@ Planning runs in a worker process so the event loop keeps the links alive.
 The stall detector (issue 10) keeps its state here, in the run, and hands the
 worker only the goal of a recovery segment (a ``stall`` event says when it
 fires); the fixed patterns (``lawnmower``, ``expanding-square``, ``sector``)
-are planned once, blind, and flown segment by segment (:mod:`gcs.runner_stall`).
-Everything a run leaves is written by :mod:`gcs.run_outputs`.
+are planned once, blind, and flown segment by segment (:mod:`gcs.search.stall`).
+Everything a run leaves is written by :mod:`gcs.study.run_outputs`.
 """
 
 from __future__ import annotations
@@ -58,9 +58,10 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.geodesy import LocalFrame
-from gcs.link import LinkError, LinkState, MavLink
-from gcs.mission_build import (
+from gcs.geo.local_frame import LocalFrame
+from gcs.link.connection import LinkError, LinkState, MavLink
+from gcs.link.telemetry import DEFAULT_RATES_HZ, PositionFilter, PositionReport, VehicleTelemetry, step_points
+from gcs.mission.build import (
     MAV_CMD_NAV_WAYPOINT,
     MissionOptions,
     build_fence,
@@ -69,15 +70,15 @@ from gcs.mission_build import (
     follower_mission_options,
     last_commanded_speed,
 )
-from gcs.mission_window import SeqMap
+from gcs.mission.transfer import set_current
+from gcs.mission.window import SeqMap
 from gcs.protocol import TransferConfig
 from gcs.protocol.detection import DetectionDecoder
 from gcs.protocol.items import MissionItemInt
-from gcs.runner_stall import PATTERNS, LoopStall, plan_pattern
-from gcs.runner_uploads import WindowedUploads
-from gcs.telemetry import DEFAULT_RATES_HZ, PositionFilter, PositionReport, VehicleTelemetry, step_points
-from gcs.transfer import set_current
-from gcs.verdict import VehicleHealth, run_verdict
+from gcs.search.clock import loop_time
+from gcs.search.stall import PATTERNS, LoopStall, plan_pattern
+from gcs.search.uploads import WindowedUploads
+from gcs.search.verdict import VehicleHealth, run_verdict
 from planner.belief import BeliefGrid
 from planner.holding import hold_centre_m
 from planner.problem import FleetState, MissionContext
@@ -110,7 +111,7 @@ class RunOptions:
     lookahead_segments: int = 2  # at least this many segments planned and uploaded ahead ...
     lookahead_s: float = 300.0  # ... and at least this much plan time ahead (survives a lost link) ...
     lookahead_cycles: float = 3.0  # ... and this many times the recent plan+upload wall time, in vehicle time
-    formation_law: str = "lag"  # lag: proportional on the plan lag; slot: gcs.formation_loop (opt-in, see README)
+    formation_law: str = "lag"  # lag: proportional on the plan lag; slot: gcs.search.formation_loop
     formation_gain_1_s: float = 0.05  # the "lag" law's gain
     formation_period_s: float = 0.1
     max_mission_items: int = 600  # a vehicle never holds more (ArduPlane SITL: 655; NO_SPACE teaches less)
@@ -120,7 +121,7 @@ class RunOptions:
 
 @dataclass
 class VehicleTrack:
-    """Accepted position reports of one vehicle (rules and time base: :mod:`gcs.telemetry`).
+    """Accepted position reports of one vehicle (rules and time base: :mod:`gcs.link.telemetry`).
 
     ``t_s`` is the vehicle's own time (boot clock, continued across a reboot), ``rx_s`` the GCS's
     monotonic receive time (pair vehicles on it), ``rx_unix_s`` the ``.tlog``'s wall stamp of the
@@ -247,7 +248,7 @@ class VehicleRuntime:
     rolls: int = 0  # window re-bases done
     consecutive_upload_failures: int = 0
     max_consecutive_upload_failures: int = 0
-    link_lost_since: float | None = None  # perf_counter when the link was lost
+    link_lost_since: float | None = None  # loop_time() when the link was lost
     link_lost_max_s: float = 0.0  # longest loss (wall seconds)
 
 
@@ -262,7 +263,7 @@ class RunEvent:
 
 @dataclass
 class RunRecord:
-    """Everything the run produced (read by :mod:`gcs.run_outputs`)."""
+    """Everything the run produced (read by :mod:`gcs.study.run_outputs`)."""
 
     scenario: Scenario
     options: RunOptions
@@ -280,7 +281,7 @@ class RunRecord:
     search_end_s: float | None = None  # leader's boot time when the search ended (detection, cap, abort)
     search_start_rx_s: float | None = None  # GCS receive clock (link clock) when AUTO was engaged
     search_end_rx_s: float | None = None  # GCS receive clock when the search ended
-    verdict: str = ""  # found | completed | degraded | not_found | aborted | cancelled | failed (gcs.verdict)
+    verdict: str = ""  # found | completed | degraded | not_found | aborted | cancelled | failed (gcs.search.verdict)
     verdict_reasons: list[str] = field(default_factory=list)
     formation_keeping: dict[str, Any] = field(default_factory=dict)  # law and per-follower figures
 
@@ -323,7 +324,7 @@ def _worker_plan(
     state: FleetState, belief_values: FloatArray, optimizer: str, seed: int, index: int, time_cap_s: float,
     goal_m: tuple[float, float] | None = None,
 ) -> tuple[SegmentStep | None, float]:
-    """Plan segment ``index`` in the worker; ``goal_m`` (stall recovery, :mod:`gcs.runner_stall`) is passed on."""
+    """Plan segment ``index`` in the worker; ``goal_m`` (stall recovery, :mod:`gcs.search.stall`) is passed on."""
     ctx: MissionContext = _WORKER["ctx"]
     b0: BeliefGrid = _WORKER["belief0"]
     belief = replace(b0, values=belief_values)
@@ -438,12 +439,12 @@ class SearchRun(WindowedUploads):
         self._resumed: asyncio.Event | None = None  # cleared while paused
         self._aborted = False
         self.upload_progress: dict[str, float] = {n: 0.0 for n in VEHICLES}
-        self._t0 = time.perf_counter()
+        self._t0 = loop_time()
         self._belief_reports: BeliefGrid = self.belief0  # belief after every coverage point consumed so far
         self._final_segment = False
         self._no_more_reason = ""
         self._segment_end_heading: dict[int, float] = {}  # the leader's final heading per segment
-        # the stall detector's state lives here, not in the (stateless) planning worker (gcs.runner_stall)
+        # the stall detector's state lives here, not in the (stateless) planning worker (gcs.search.stall)
         self._stall = LoopStall.for_run(scenario, opts.optimizer, self.ctx.waypoint_max_m)
         if self._stall is not None:
             self._stall.start(self.belief0.mass)
@@ -451,7 +452,7 @@ class SearchRun(WindowedUploads):
 
     # -------------------------------------------------------------- events
     def _emit(self, kind: str, message: str, vehicle: str | None = None, **data: Any) -> None:
-        ev = RunEvent(time.perf_counter() - self._t0, kind, message, vehicle, data)
+        ev = RunEvent(loop_time() - self._t0, kind, message, vehicle, data)
         self.record.events.append(ev)
         if self.on_event is not None:
             self.on_event(ev)
@@ -475,7 +476,7 @@ class SearchRun(WindowedUploads):
                     self._emit("error", f"{v.name}: MISSION_CURRENT went back from {v.current_seq} to {seq} "
                                f"(plan item {v.plan_seq} -> {absolute})", v.name, previous=v.current_seq, seq=seq)
                 if seq != v.current_seq or not v.current_history:
-                    v.current_history.append((time.perf_counter() - self._t0, seq))
+                    v.current_history.append((loop_time() - self._t0, seq))
                     # the DO_CHANGE_SPEED items before the new NAV item just replaced the formation
                     # keeper's speed command: have it sent again with the next position report
                     v.last_speed_cmd = 0.0
@@ -509,7 +510,7 @@ class SearchRun(WindowedUploads):
                         "search_time_s": (own_s - start) if own_s is not None and start is not None else None,
                         "rx_s": rx,
                         "position_m": [float(x), float(y)],
-                        "wall_s": time.perf_counter() - self._t0,
+                        "wall_s": loop_time() - self._t0,
                     }
                     self._emit("detection", f"target detected by {v.name} at ({x:.0f}, {y:.0f}) m", v.name)
                     if self._detected is not None:
@@ -519,7 +520,7 @@ class SearchRun(WindowedUploads):
 
         return on_msg
 
-    # ---- telemetry: rates, gating, stamps (rules in gcs.telemetry)
+    # ---- telemetry: rates, gating, stamps (rules in gcs.link.telemetry)
     @staticmethod
     def _telemetry(v: VehicleRuntime) -> VehicleTelemetry:
         assert v.telemetry is not None
@@ -531,7 +532,7 @@ class SearchRun(WindowedUploads):
         rx = float(getattr(v.link, "last_rx_s", math.nan))
         unix = float(getattr(v.link, "last_rx_unix_s", math.nan))
         if not math.isfinite(rx):  # fed without a link (tests, replays)
-            rx, unix = time.monotonic(), time.time()
+            rx, unix = loop_time(), time.time()
         return rx, unix
 
     def _on_position(self, v: VehicleRuntime, msg: Any) -> None:
@@ -599,7 +600,7 @@ class SearchRun(WindowedUploads):
     def _state_listener(self, v: VehicleRuntime) -> Callable[[LinkState, LinkState], None]:
         def on_state(old: LinkState, new: LinkState) -> None:
             if new == LinkState.LOST:
-                v.link_lost_since = time.perf_counter()
+                v.link_lost_since = loop_time()
                 self._emit("link_lost", f"{v.name}: link lost (no heartbeat for {v.link.lost_after_s:g} s)",
                            v.name)
             elif new == LinkState.UP and old == LinkState.LOST:
@@ -613,7 +614,7 @@ class SearchRun(WindowedUploads):
     @staticmethod
     def _close_link_loss(v: VehicleRuntime) -> None:
         if v.link_lost_since is not None:
-            v.link_lost_max_s = max(v.link_lost_max_s, time.perf_counter() - v.link_lost_since)
+            v.link_lost_max_s = max(v.link_lost_max_s, loop_time() - v.link_lost_since)
             v.link_lost_since = None
 
     def plan_time_s(self) -> float:
@@ -628,11 +629,11 @@ class SearchRun(WindowedUploads):
         ``v_plan(tau_F) + K * v_plan * (tau_L - tau_F)`` (``MAV_CMD_DO_CHANGE_SPEED``,
         clipped to the follower speed range), so a follower that lags speeds up.
         That is the default ``lag`` law; ``formation_law="slot"`` runs
-        :class:`gcs.formation_loop.FormationLoop` instead (better on ArduPlane-like dynamics with
+        :class:`gcs.search.formation_loop.FormationLoop` instead (better on ArduPlane-like dynamics with
         10 Hz positions; with positions seconds apart, e.g. the stub at speed-up 50, it is worse).
         """
         if self.opts.formation_law == "slot":
-            from gcs.formation_loop import FormationLoop
+            from gcs.search.formation_loop import FormationLoop
 
             keeping = FormationLoop(self)
             try:
@@ -690,7 +691,7 @@ class SearchRun(WindowedUploads):
     def belief_from_reports(self) -> BeliefGrid:
         """Belief after the non-detections along every reported track (Eq. 2 with reports).
 
-        Incremental: each report queued its own densified step (:func:`gcs.telemetry.step_points`,
+        Incremental: each report queued its own densified step (:func:`gcs.link.telemetry.step_points`,
         bounded by the jump rule); only the points queued since the last call are observed.
         """
         pts = []
@@ -882,7 +883,7 @@ class SearchRun(WindowedUploads):
     def vehicle_states(self) -> list[dict[str, Any]]:
         """Link, mode, armed, position, heading, speed, mission progress and heartbeat age per vehicle."""
         out = []
-        now = time.monotonic()
+        now = loop_time()
         for v in self.vehicles:
             hb = v.link.heartbeat
             tr = v.track
@@ -969,7 +970,7 @@ class SearchRun(WindowedUploads):
         self._stop = asyncio.Event()
         self._resumed = asyncio.Event()
         self._resumed.set()
-        self._t0 = time.perf_counter()
+        self._t0 = loop_time()
         unsubs = []
         for v in self.vehicles:
             unsubs.append(v.link.add_listener(self._listener(v)))
@@ -996,13 +997,13 @@ class SearchRun(WindowedUploads):
             pool.shutdown(wait=False, cancel_futures=True)
             for task in list(self._rate_tasks):
                 task.cancel()
-            self.record.wall_time_s = time.perf_counter() - self._t0
+            self.record.wall_time_s = loop_time() - self._t0
             self._set_verdict()
             self.phase = "done"
         return self.record
 
     def _set_verdict(self) -> None:
-        """``record.verdict``: found / completed / degraded ... (:func:`gcs.verdict.run_verdict`)."""
+        """``record.verdict``: found / completed / degraded ... (:func:`gcs.search.verdict.run_verdict`)."""
         for v in self.vehicles:
             self._close_link_loss(v)
         health = [VehicleHealth(v.name, v.loitered_early, v.max_consecutive_upload_failures, v.link_lost_max_s)
@@ -1018,7 +1019,7 @@ class SearchRun(WindowedUploads):
                     state: FleetState, belief: BeliefGrid, k: int) -> SegmentStep | None:
         """Plan segment ``k`` from ``state`` on ``belief`` in the worker; record it and emit ``planned``.
 
-        Before the segment the stall detector (:class:`gcs.runner_stall.LoopStall`) is asked for a
+        Before the segment the stall detector (:class:`gcs.search.stall.LoopStall`) is asked for a
         goal; when it fires a ``stall`` event says why and where the recovery heads.  After it the
         detector is fed the segment's predicted remaining mass.
         """
@@ -1137,7 +1138,7 @@ class SearchRun(WindowedUploads):
                     self._final_segment = True
                     break
                 # plan the next segment on the reported belief + the predicted rest of what is uploaded
-                cycle_t0 = time.perf_counter()
+                cycle_t0 = loop_time()
                 nxt = await self._until_stop(self._plan(
                     loop, pool, last.next_state, self._predicted_belief([p.segment for p in planned[k:]]),
                     len(planned)))
@@ -1152,7 +1153,7 @@ class SearchRun(WindowedUploads):
                 self._append_segment(nxt.segment)
                 planned.append(nxt)
                 await self._until_stop(self._upload_all(nxt.segment.index))
-                self._cycle_wall_s.append(time.perf_counter() - cycle_t0)
+                self._cycle_wall_s.append(loop_time() - cycle_t0)
             if self._stop.is_set():
                 return
             seg = planned[k].segment

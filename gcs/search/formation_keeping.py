@@ -43,7 +43,7 @@ with ``tau`` = 6 s (ArduPlane SITL's TECS, see :mod:`sitl_stub.dynamics`),
 (damping ~1); ``ki`` is small and only removes a steady offset (an unmodelled
 wind, a biased airspeed sensor): a 5 m/s head-wind step the keeper was not
 told about costs ~41 m of slot error (tests), hence the wind feed-forward in
-:mod:`gcs.formation_loop`.  Tuned on the stub with ArduPlane-like dynamics in
+:mod:`gcs.search.formation_loop`.  Tuned on the stub with ArduPlane-like dynamics in
 closed loop (``benchmarks/formation_keeping.py``): higher gains (0.2, 1.5)
 chase the plan-progress noise in turns and flew a little worse (slot error
 p95 45-48 m against 41-42 m, no wind).

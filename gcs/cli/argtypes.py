@@ -34,8 +34,8 @@ import re
 from collections.abc import Callable
 from typing import Any, TypeVar
 
-from gcs.geodesy import GeoOrigin
-from gcs.link import LinkUrl
+from gcs.geo.local_frame import GeoOrigin
+from gcs.link.connection import LinkUrl
 
 __all__ = [
     "ArgumentParser",
@@ -69,7 +69,7 @@ _NEGATIVE_VALUE = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?(,[-+]?[\d.eE+-
 class CliError(Exception):
     """A user error: printed as one line, exit status 2.
 
-    Here rather than in :mod:`gcs.cli` so that every sub-command's module
+    Here rather than in :mod:`gcs.cli.main` so that every sub-command's module
     (``web.cli``, ``sitl_stub.cli``) can raise it without importing the
     ``mts-gcs`` entry point that imports them (no import circle).
     """
@@ -281,9 +281,9 @@ seed = integer(0)
 port = integer(1, 65535, kind="port number")
 #: A port to listen on in [0, 65535] (0: any free port).
 listen_port = integer(0, 65535, kind="port number")
-#: ``LAT,LON[,ALT]`` (:meth:`gcs.geodesy.GeoOrigin.parse`).
+#: ``LAT,LON[,ALT]`` (:meth:`gcs.geo.local_frame.GeoOrigin.parse`).
 origin = argument_type(GeoOrigin.parse, "origin")
-#: One link URL (:meth:`gcs.link.LinkUrl.parse`).
+#: One link URL (:meth:`gcs.link.connection.LinkUrl.parse`).
 link_url = argument_type(LinkUrl.parse, "link_url")
 #: Comma-separated distinct link URLs (:func:`parse_link_urls`).
 link_urls = argument_type(parse_link_urls, "link_urls")

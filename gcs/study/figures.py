@@ -2,7 +2,7 @@
 
 Only reads a :class:`~planner.search.MissionPlan`; every figure is rendered
 with matplotlib's Agg backend (no display needed) into memory and written
-atomically (:func:`gcs.atomic.atomic_write_bytes`: temporary file in the same
+atomically (:func:`gcs.files.atomic.atomic_write_bytes`: temporary file in the same
 folder, then :func:`os.replace`), so a reader never sees half a PNG.
 
 Figures written by :func:`write_plan_figures`:
@@ -55,7 +55,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Polygon as MplPolygon  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
-from gcs.atomic import atomic_write_bytes  # noqa: E402
+from gcs.files.atomic import atomic_write_bytes  # noqa: E402
 from planner.belief import BeliefGrid  # noqa: E402
 from planner.formation import formation_metrics  # noqa: E402
 from planner.search import VEHICLES, MissionPlan  # noqa: E402

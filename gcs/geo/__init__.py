@@ -1,0 +1,1 @@
+"""Geography: the local east/north metre frame and WGS84 latitude/longitude."""
