@@ -28,6 +28,7 @@ from gcs.protocol.messages import (
     opaque_id_of,
     quantize_item,
 )
+from gcs.protocol.mission_lists import MissionChanged, mission_opaque_id
 from gcs.protocol.result import (
     Result,
     TransferConfig,
@@ -35,7 +36,7 @@ from gcs.protocol.result import (
     mav_result_from_result,
     result_from_mav_result,
 )
-from gcs.protocol.server import MissionChanged, MissionServer, ServerState, mission_opaque_id
+from gcs.protocol.server import MissionServer, ServerState
 from gcs.protocol.upload import MissionUpload, UploadState
 from gcs.protocol.validate import ItemProblem, check_items
 

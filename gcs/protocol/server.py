@@ -33,10 +33,7 @@ stores whatever the GCS sends and leaves that meaning to the flight sim.
 
 from __future__ import annotations
 
-import struct
-import zlib
 from collections.abc import Callable, Collection, Mapping, Sequence
-from dataclasses import dataclass
 from enum import Enum
 from typing import ClassVar
 
@@ -71,50 +68,20 @@ from gcs.protocol.messages import (
     msg_id,
     source_of,
 )
+from gcs.protocol.mission_lists import MissionChanged, mission_opaque_id
 from gcs.protocol.result import TransferConfig
 from gcs.protocol.validate import check_items
 
 __all__ = [
     "SERVER_TRANSITIONS",
-    "MissionChanged",
     "MissionServer",
     "ServerEvent",
     "ServerState",
-    "mission_opaque_id",
 ]
 
 _MISSION_TYPE_ALL = 255
 _MISSION_STATE_NO_MISSION = 1
 _MISSION_STATE_NOT_STARTED = 2
-_ITEM_STRUCT = struct.Struct("<HBHBBddddiidB")  # doubles: any Python float packs
-
-
-@dataclass(frozen=True, slots=True)
-class MissionChanged:
-    """A list of the vehicle was replaced (upload accepted, or cleared).
-
-    Parameters
-    ----------
-    mission_type
-        Which list changed.
-    items
-        The new list (empty when cleared).
-    opaque_id
-        New mission id, as sent in ``MISSION_ACK``/``MISSION_COUNT``.
-    time_s
-        ``now`` of the change.
-    cleared
-        ``True`` for ``MISSION_CLEAR_ALL`` or ``MISSION_COUNT(0)``.
-    partner
-        ``(system, component)`` of the GCS that caused the change.
-    """
-
-    mission_type: int
-    items: tuple[MissionItemInt, ...]
-    opaque_id: int
-    time_s: float
-    cleared: bool
-    partner: tuple[int, int]
 
 
 class ServerState(Enum):
@@ -170,37 +137,6 @@ SERVER_TRANSITIONS: TransitionTable = {
     (_S.RECEIVING, _E.TIMER_RETRY): (_S.RECEIVING, "request_again"),
     (_S.RECEIVING, _E.TIMER_EXHAUSTED): (_S.IDLE, "give_up"),
 }
-
-
-def mission_opaque_id(mission_type: int, items: Sequence[MissionItemInt]) -> int:
-    """Deterministic non-zero 32-bit id of a mission (CRC32 of its items).
-
-    Examples
-    --------
-    >>> mission_opaque_id(0, []) == mission_opaque_id(0, [])
-    True
-    >>> mission_opaque_id(0, []) != mission_opaque_id(1, [])
-    True
-    """
-    crc = zlib.crc32(bytes([mission_type & 0xFF]))
-    for it in items:
-        packed = _ITEM_STRUCT.pack(
-            it.seq & 0xFFFF,
-            it.frame & 0xFF,
-            it.command & 0xFFFF,
-            it.current & 0xFF,
-            it.autocontinue & 0xFF,
-            it.param1,
-            it.param2,
-            it.param3,
-            it.param4,
-            it.x,
-            it.y,
-            it.z,
-            it.mission_type & 0xFF,
-        )
-        crc = zlib.crc32(packed, crc)
-    return crc or 1
 
 
 class MissionServer(TableMachine):
