@@ -22,7 +22,7 @@ from pymavlink import mavutil  # noqa: E402
 from test_link import free_udp_port, stop_fleet  # noqa: E402
 
 from gcs.cli.mission import DEFAULT_ORIGIN, main  # noqa: E402
-from gcs.files.qgc_plan import read_qgc_plan  # noqa: E402
+from gcs.files.qgc_plan_read import read_qgc_plan  # noqa: E402
 from gcs.files.wpl import read_wpl  # noqa: E402
 from gcs.geo.local_frame import LocalFrame  # noqa: E402
 from gcs.mission.build import MissionOptions, fence_from_plan, missions_from_plan  # noqa: E402

@@ -14,7 +14,9 @@ import numpy as np
 import pytest
 
 from gcs.files.atomic import atomic_write_text
-from gcs.files.qgc_plan import QgcPlan, qgc_plan_from_dict, read_qgc_plan, write_qgc_plan
+from gcs.files.qgc_plan import QgcPlan
+from gcs.files.qgc_plan_read import qgc_plan_from_dict, read_qgc_plan
+from gcs.files.qgc_plan_write import write_qgc_plan
 from gcs.files.wpl import parse_wpl, read_wpl, write_wpl
 from gcs.geo.local_frame import GeoOrigin, LocalFrame
 from gcs.mission.build import (

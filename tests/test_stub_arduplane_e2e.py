@@ -51,7 +51,7 @@ from arduplane_sitl import (
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-from gcs.files.qgc_plan import read_qgc_plan  # noqa: E402
+from gcs.files.qgc_plan_read import read_qgc_plan  # noqa: E402
 from gcs.geo.local_frame import GeoOrigin, LocalFrame  # noqa: E402
 from gcs.mission.build import MissionOptions, fence_from_plan, missions_from_plan  # noqa: E402
 from gcs.mission.compare import compare_items  # noqa: E402

@@ -325,7 +325,7 @@ def cmd_download(args: argparse.Namespace) -> int:
     fence_items = list(fence.items) if fence is not None else []
     try:
         if kind == ".plan":
-            from gcs.files.qgc_plan import write_qgc_plan
+            from gcs.files.qgc_plan_write import write_qgc_plan
 
             if not items:
                 print("mts-gcs: error: the vehicle holds no mission (a .plan needs the home item)", file=sys.stderr)

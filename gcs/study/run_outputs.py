@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.files.atomic import atomic_write_text
-from gcs.files.qgc_plan import write_qgc_plan
+from gcs.files.qgc_plan_write import write_qgc_plan
 from gcs.search.runner import RunRecord, densify
 from planner.belief import BeliefGrid
 from planner.cost import remaining_mass_curve
