@@ -27,8 +27,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 from gcs.geo.local_frame import GeoOrigin, LocalFrame  # noqa: E402
 from gcs.link.connection import MavLink  # noqa: E402
 from gcs.mission.build import MAV_CMD_NAV_WAYPOINT, MissionOptions, build_vehicle_mission  # noqa: E402
-from gcs.mission.fleet_upload import RetryPolicy, upload_vehicle  # noqa: E402
+from gcs.mission.fleet_upload import upload_vehicle  # noqa: E402
 from gcs.mission.transfer import download, set_current  # noqa: E402
+from gcs.mission.upload_report import RetryPolicy  # noqa: E402
 from gcs.mission.window import Roll, plan_roll, renumber  # noqa: E402
 
 HOME = GeoOrigin(-35.363261, 149.165230, 584.0)

@@ -3,7 +3,7 @@
 What is timed, per repetition: three vehicles at once, each gets its own 200-item mission
 (home, takeoff, waypoints, a DO_CHANGE_SPEED every 20 items, final loiter; ``current = 1``
 on item 0, which MAVSDK requires), uploaded and then verified by downloading it again and
-comparing item by item after float32 rounding (``gcs.mission.fleet_upload.compare_items``).
+comparing item by item after float32 rounding (``gcs.mission.compare.compare_items``).
 
 * **ours**: :func:`gcs.mission.fleet_upload.upload_and_verify` over three :class:`gcs.link.connection.MavLink`
   (``udp:`` links), one asyncio loop, the three vehicles concurrently; its default retry
@@ -68,8 +68,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
 from gcs.files.atomic import atomic_write_text  # noqa: E402
 from gcs.link.connection import MavLink  # noqa: E402
-from gcs.mission.fleet_upload import RetryPolicy, compare_items, upload_and_verify  # noqa: E402
+from gcs.mission.compare import compare_items  # noqa: E402
+from gcs.mission.fleet_upload import upload_and_verify  # noqa: E402
 from gcs.mission.mavsdk_bridge import from_mavsdk, mavsdk_vehicle, to_mavsdk  # noqa: E402
+from gcs.mission.upload_report import RetryPolicy  # noqa: E402
 from gcs.protocol import MissionItemInt  # noqa: E402
 from sitl_stub.server import SitlFleet, SitlOptions  # noqa: E402
 

@@ -9,7 +9,8 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from test_upload_e2e import close_all, mission, open_links, run  # noqa: E402
 
-from gcs.mission.fleet_upload import RetryPolicy, VehicleStatus, upload_vehicle  # noqa: E402
+from gcs.mission.fleet_upload import upload_vehicle  # noqa: E402
+from gcs.mission.upload_report import RetryPolicy, VehicleStatus  # noqa: E402
 from gcs.mission.window import Roll, SeqMap, fit, is_nav, plan_roll, renumber  # noqa: E402
 from gcs.protocol import MissionItemInt, Result  # noqa: E402
 from gcs.search.verdict import VehicleHealth, exit_code, run_verdict  # noqa: E402

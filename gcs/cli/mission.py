@@ -41,14 +41,9 @@ from typing import Any
 from gcs.cli import argtypes
 from gcs.geo.local_frame import GeoOrigin, LocalFrame
 from gcs.link.connection import LinkError, MavLink
-from gcs.mission.fleet_upload import (
-    DEFAULT_DOWNLOAD_CONFIG,
-    FleetUploadResult,
-    RetryPolicy,
-    UploadProgress,
-    upload_and_verify,
-)
+from gcs.mission.fleet_upload import DEFAULT_DOWNLOAD_CONFIG, upload_and_verify
 from gcs.mission.transfer import download
+from gcs.mission.upload_report import FleetUploadResult, RetryPolicy, UploadProgress
 from gcs.protocol import MissionItemInt, MissionType, Result, TransferOutcome
 
 __all__ = ["DEFAULT_ORIGIN", "add_download_parser", "add_upload_parser", "main"]

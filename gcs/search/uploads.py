@@ -13,8 +13,9 @@ import math
 from typing import TYPE_CHECKING, Any
 
 from gcs.mission.build import MAV_CMD_NAV_WAYPOINT
-from gcs.mission.fleet_upload import RetryPolicy, UploadProgress, VehicleStatus, upload_vehicle
+from gcs.mission.fleet_upload import upload_vehicle
 from gcs.mission.transfer import set_current
+from gcs.mission.upload_report import RetryPolicy, UploadProgress, VehicleStatus
 from gcs.mission.window import Roll, fit, is_nav, plan_roll, renumber
 from gcs.protocol.items import MissionItemInt
 from gcs.search.clock import loop_time
