@@ -26,8 +26,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
 from gcs.geo.local_frame import GeoOrigin, LocalFrame  # noqa: E402
 from gcs.link.connection import MavLink  # noqa: E402
-from gcs.mission.build import MAV_CMD_NAV_WAYPOINT, MissionOptions, build_vehicle_mission  # noqa: E402
+from gcs.mission.build import build_vehicle_mission  # noqa: E402
 from gcs.mission.fleet_upload import upload_vehicle  # noqa: E402
+from gcs.mission.mav_codes import MAV_CMD_NAV_WAYPOINT  # noqa: E402
+from gcs.mission.options import MissionOptions  # noqa: E402
 from gcs.mission.transfer import download, set_current  # noqa: E402
 from gcs.mission.upload_report import RetryPolicy  # noqa: E402
 from gcs.mission.window import Roll, plan_roll, renumber  # noqa: E402

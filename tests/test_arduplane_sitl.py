@@ -39,7 +39,8 @@ from arduplane_sitl import (
 )
 
 from gcs.geo.local_frame import GeoOrigin, LocalFrame
-from gcs.mission.build import MissionOptions, missions_from_plan
+from gcs.mission.from_plan import missions_from_plan
+from gcs.mission.options import MissionOptions
 
 pytestmark = pytest.mark.timeout(1800)
 

@@ -20,7 +20,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.files.scenario import load_scenario
 from gcs.geo.local_frame import LocalFrame
-from gcs.mission.build import MissionOptions, build_vehicle_mission
+from gcs.mission.build import build_vehicle_mission
+from gcs.mission.options import MissionOptions
 from gcs.search.formation_keeping import KeepingParams, SlotKeeper
 from gcs.search.formation_loop import WindEstimate, slot_inputs
 from gcs.search.runner import PlanProgress

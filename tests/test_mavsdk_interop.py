@@ -37,8 +37,9 @@ from gcs.files.plan import plan_to_dict
 from gcs.files.scenario import parse_scenario
 from gcs.geo.local_frame import LocalFrame
 from gcs.link.connection import MavLink
-from gcs.mission.build import MissionOptions, fence_from_plan, missions_from_plan
+from gcs.mission.from_plan import fence_from_plan, missions_from_plan
 from gcs.mission.mavsdk_bridge import from_mavsdk, mavsdk_vehicle, to_mavsdk
+from gcs.mission.options import MissionOptions
 from gcs.mission.transfer import download, upload
 from gcs.protocol import MissionItemInt, MissionType, Result, quantize_item
 from planner.search import plan_mission

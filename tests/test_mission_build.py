@@ -1,4 +1,4 @@
-"""Tests for gcs.mission.build: trajectory -> MAVLink mission items, geofence."""
+"""Tests for gcs.mission.build, placement, fence and from_plan: trajectory -> MAVLink mission items, geofence."""
 
 from __future__ import annotations
 
@@ -12,8 +12,11 @@ from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.geo.local_frame import GeoOrigin, LocalFrame
-from gcs.mission import build as mb
-from gcs.mission.build import (
+from gcs.mission import mav_codes as mb
+from gcs.mission.build import build_segment_items, build_vehicle_mission, last_commanded_speed
+from gcs.mission.fence import build_fence
+from gcs.mission.from_plan import build_mission_for_segments, fence_from_plan, missions_from_plan
+from gcs.mission.mav_codes import (
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
     MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
@@ -22,15 +25,8 @@ from gcs.mission.build import (
     MAV_CMD_NAV_WAYPOINT,
     MAV_FRAME_GLOBAL,
     MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-    MissionOptions,
-    build_fence,
-    build_mission_for_segments,
-    build_segment_items,
-    build_vehicle_mission,
-    fence_from_plan,
-    last_commanded_speed,
-    missions_from_plan,
 )
+from gcs.mission.options import MissionOptions
 from gcs.protocol.items import MissionItemInt, MissionType
 
 FRAME = LocalFrame(GeoOrigin(47.397742, 8.545594, 488.0))

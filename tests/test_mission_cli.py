@@ -25,7 +25,8 @@ from gcs.cli.mission import DEFAULT_ORIGIN, main  # noqa: E402
 from gcs.files.qgc_plan_read import read_qgc_plan  # noqa: E402
 from gcs.files.wpl import read_wpl  # noqa: E402
 from gcs.geo.local_frame import LocalFrame  # noqa: E402
-from gcs.mission.build import MissionOptions, fence_from_plan, missions_from_plan  # noqa: E402
+from gcs.mission.from_plan import fence_from_plan, missions_from_plan  # noqa: E402
+from gcs.mission.options import MissionOptions  # noqa: E402
 from gcs.protocol import MissionType, quantize_item  # noqa: E402
 from sitl_stub.server import SitlFleet, SitlOptions  # noqa: E402
 

@@ -17,15 +17,15 @@ import pytest
 from numpy.typing import NDArray
 
 from gcs.geo.local_frame import GeoOrigin, LocalFrame
-from gcs.mission.build import (
+from gcs.mission.build import build_vehicle_mission
+from gcs.mission.from_plan import build_mission_for_segments
+from gcs.mission.mav_codes import (
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_NAV_LOITER_UNLIM,
     MAV_CMD_NAV_TAKEOFF,
     MAV_CMD_NAV_WAYPOINT,
-    MissionOptions,
-    build_mission_for_segments,
-    build_vehicle_mission,
 )
+from gcs.mission.options import MissionOptions
 from gcs.mission.takeoff import drop_takeoff_run, estimated_takeoff_run_m
 from gcs.protocol.items import MissionItemInt
 

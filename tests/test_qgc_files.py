@@ -19,17 +19,17 @@ from gcs.files.qgc_plan_read import qgc_plan_from_dict, read_qgc_plan
 from gcs.files.qgc_plan_write import write_qgc_plan
 from gcs.files.wpl import parse_wpl, read_wpl, write_wpl
 from gcs.geo.local_frame import GeoOrigin, LocalFrame
-from gcs.mission.build import (
+from gcs.mission.build import build_vehicle_mission
+from gcs.mission.fence import build_fence
+from gcs.mission.mav_codes import (
     MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
     MAV_CMD_NAV_FENCE_RETURN_POINT,
     MAV_CMD_NAV_RALLY_POINT,
     MAV_CMD_NAV_TAKEOFF,
     MAV_FRAME_GLOBAL,
     MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-    MissionOptions,
-    build_fence,
-    build_vehicle_mission,
 )
+from gcs.mission.options import MissionOptions
 from gcs.protocol.items import MissionItemInt, MissionType
 
 FRAME = LocalFrame(GeoOrigin(-35.363262, 149.165237, 584.0))

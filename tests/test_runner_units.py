@@ -10,7 +10,7 @@ import numpy as np
 from gcs.files.scenario import load_scenario
 from gcs.geo.local_frame import GeoOrigin, LocalFrame
 from gcs.link.connection import MavLink
-from gcs.mission.build import MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_WAYPOINT
+from gcs.mission.mav_codes import MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_WAYPOINT
 from gcs.search.runner import PlanProgress, RunOptions, SearchRun
 from planner.search import plan_mission
 

@@ -53,8 +53,9 @@ from pymavlink import mavutil  # noqa: E402
 
 from gcs.files.qgc_plan_read import read_qgc_plan  # noqa: E402
 from gcs.geo.local_frame import GeoOrigin, LocalFrame  # noqa: E402
-from gcs.mission.build import MissionOptions, fence_from_plan, missions_from_plan  # noqa: E402
 from gcs.mission.compare import compare_items  # noqa: E402
+from gcs.mission.from_plan import fence_from_plan, missions_from_plan  # noqa: E402
+from gcs.mission.options import MissionOptions  # noqa: E402
 from gcs.protocol.items import MissionItemInt  # noqa: E402
 from sitl_stub.arduplane import ArduPlaneBehaviour  # noqa: E402
 from sitl_stub.server import SitlFleet, SitlOptions  # noqa: E402

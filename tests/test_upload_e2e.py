@@ -27,7 +27,7 @@ from test_link import FakeVehicle, fake_vehicle, free_udp_port, run, stop_fleet 
 
 from gcs.geo.local_frame import GeoOrigin, LocalFrame  # noqa: E402
 from gcs.link.connection import LinkState, MavLink  # noqa: E402
-from gcs.mission.build import build_fence  # noqa: E402
+from gcs.mission.fence import build_fence  # noqa: E402
 from gcs.mission.fleet_upload import upload_and_verify, upload_vehicle
 from gcs.mission.transfer import client_for, download, run_operation, upload  # noqa: E402
 from gcs.mission.upload_report import RetryPolicy, UploadProgress, VehicleStatus

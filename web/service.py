@@ -43,7 +43,9 @@ from shapely.geometry import Polygon
 
 from gcs.geo.local_frame import LocalFrame
 from gcs.link.connection import LinkError, LinkState, MavLink
-from gcs.mission.build import MissionOptions, build_fence, build_vehicle_mission
+from gcs.mission.build import build_vehicle_mission
+from gcs.mission.fence import build_fence
+from gcs.mission.options import MissionOptions
 from gcs.mission.transfer import download, upload
 from gcs.protocol import MissionType, Result
 from gcs.protocol.items import MissionItemInt

@@ -136,7 +136,8 @@ def _build_missions(
     args: argparse.Namespace,
 ) -> tuple[list[str], list[list[MissionItemInt]], list[list[MissionItemInt]] | None]:
     from gcs.files.plan import read_plan
-    from gcs.mission.build import MissionOptions, fence_from_plan, missions_from_plan
+    from gcs.mission.from_plan import fence_from_plan, missions_from_plan
+    from gcs.mission.options import MissionOptions
 
     try:
         plan = read_plan(args.plan)

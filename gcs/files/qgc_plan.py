@@ -22,11 +22,11 @@ Conventions
   ``MAV_FRAME_GLOBAL``.
 * QGC stores float-item frames: ``GLOBAL_RELATIVE_ALT_INT`` (6) is written as
   ``GLOBAL_RELATIVE_ALT`` (3) and read back as 6 (see
-  :func:`gcs.mission.build.to_file_frame`).
+  :func:`gcs.mission.mav_codes.to_file_frame`).
 * NaN parameters are written as ``null`` (as QGC does) and read back as NaN.
 * ``current`` is not stored by the format; reading sets it to 1 on the home
   item and on the first fence item, 0 elsewhere (the convention of
-  :mod:`gcs.mission.build`, which QGroundControl also follows on upload).
+  :mod:`gcs.mission.build` and :mod:`gcs.mission.fence`, which QGroundControl also follows on upload).
 * Not stored by the format, so not round-tripped: the inclusion group of
   fence polygons (param2, read as 0) and any fence item order other than
   polygons, circles, return point.

@@ -13,7 +13,8 @@ from pathlib import Path
 from typing import Any
 
 from gcs.files.qgc_plan import DEFAULT_CRUISE_SPEED_M_S, MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_TYPE_FIXED_WING, QgcPlan
-from gcs.mission.build import (
+from gcs.mission.build import home_item
+from gcs.mission.mav_codes import (
     MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
     MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
     MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
@@ -23,7 +24,6 @@ from gcs.mission.build import (
     MAV_FRAME_GLOBAL,
     MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
     from_file_frame,
-    home_item,
     xy_scale,
 )
 from gcs.protocol.items import MissionItemInt, MissionType

@@ -14,7 +14,7 @@ from typing import Any
 
 from gcs.files.atomic import atomic_write_text
 from gcs.files.qgc_plan import DEFAULT_CRUISE_SPEED_M_S, MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_TYPE_FIXED_WING
-from gcs.mission.build import (
+from gcs.mission.mav_codes import (
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
     MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,

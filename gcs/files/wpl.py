@@ -13,7 +13,7 @@ so the file holds the items exactly as uploaded, seq for seq.
 
 * Frames are written as float-item frames (``GLOBAL_RELATIVE_ALT_INT`` (6) ->
   ``GLOBAL_RELATIVE_ALT`` (3)) and read back as INT frames, like ``.plan``
-  files (see :func:`gcs.mission.build.to_file_frame`).
+  files (see :func:`gcs.mission.mav_codes.to_file_frame`).
 * Numbers are written with Python's shortest round-trip ``repr``; NaN is
   written as ``nan``.  Latitude/longitude read back to the same 1e-7 degree
   integers.
@@ -38,7 +38,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from gcs.files.atomic import atomic_write_text
-from gcs.mission.build import from_file_frame, to_file_frame, xy_scale
+from gcs.mission.mav_codes import from_file_frame, to_file_frame, xy_scale
 from gcs.protocol.items import MissionItemInt, MissionType
 
 __all__ = ["WPL_HEADER", "parse_wpl", "read_wpl", "wpl_text", "write_wpl"]

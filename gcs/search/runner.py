@@ -61,15 +61,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from gcs.geo.local_frame import LocalFrame
 from gcs.link.connection import LinkError, LinkState, MavLink
 from gcs.link.telemetry import DEFAULT_RATES_HZ, PositionFilter, PositionReport, VehicleTelemetry, step_points
-from gcs.mission.build import (
-    MAV_CMD_NAV_WAYPOINT,
-    MissionOptions,
-    build_fence,
-    build_segment_items,
-    build_vehicle_mission,
-    follower_mission_options,
-    last_commanded_speed,
-)
+from gcs.mission.build import build_segment_items, build_vehicle_mission, last_commanded_speed
+from gcs.mission.fence import build_fence
+from gcs.mission.mav_codes import MAV_CMD_NAV_WAYPOINT
+from gcs.mission.options import MissionOptions, follower_mission_options
 from gcs.mission.transfer import set_current
 from gcs.mission.window import SeqMap
 from gcs.protocol import TransferConfig

@@ -12,8 +12,8 @@ import asyncio
 import math
 from typing import TYPE_CHECKING, Any
 
-from gcs.mission.build import MAV_CMD_NAV_WAYPOINT
 from gcs.mission.fleet_upload import upload_vehicle
+from gcs.mission.mav_codes import MAV_CMD_NAV_WAYPOINT
 from gcs.mission.transfer import set_current
 from gcs.mission.upload_report import RetryPolicy, UploadProgress, VehicleStatus
 from gcs.mission.window import Roll, fit, is_nav, plan_roll, renumber
