@@ -10,7 +10,7 @@ import pytest
 from gcs.cli import argtypes
 from gcs.cli.main import main
 from gcs.geo.local_frame import GeoOrigin
-from gcs.link.connection import LinkUrl
+from gcs.link.url import LinkUrl
 
 _POSITIVE_1000 = argtypes.number(positive=True, maximum=1000.0)
 _XY = argtypes.numbers(("X_M", "Y_M"))

@@ -20,8 +20,10 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
-from gcs.link.connection import LinkError, LinkState, LinkUrl, MavLink  # noqa: E402
+from gcs.link.connection import LinkError, MavLink  # noqa: E402
+from gcs.link.state import LinkState  # noqa: E402
 from gcs.link.tlog import TlogWriter  # noqa: E402
+from gcs.link.url import LinkUrl  # noqa: E402
 from sitl_stub.server import SitlFleet  # noqa: E402
 
 pytestmark = pytest.mark.timeout(60)

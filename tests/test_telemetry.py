@@ -17,7 +17,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
 from gcs.files.scenario import load_scenario  # noqa: E402
 from gcs.geo.local_frame import GeoOrigin, LocalFrame  # noqa: E402
-from gcs.link.connection import DATA_STREAM_OF, LinkState, MavLink, RateRequest  # noqa: E402
+from gcs.link.commands import DATA_STREAM_OF, RateRequest  # noqa: E402
+from gcs.link.connection import MavLink  # noqa: E402
+from gcs.link.state import LinkState  # noqa: E402
 from gcs.link.telemetry import DEFAULT_RATES_HZ, PositionFilter, RateMeter, step_points  # noqa: E402
 from gcs.link.tlog import TlogWriter, read_tlog  # noqa: E402
 from gcs.search.runner import RunOptions, SearchRun  # noqa: E402

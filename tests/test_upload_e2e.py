@@ -26,7 +26,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 from test_link import FakeVehicle, fake_vehicle, free_udp_port, run, stop_fleet  # noqa: E402
 
 from gcs.geo.local_frame import GeoOrigin, LocalFrame  # noqa: E402
-from gcs.link.connection import LinkState, MavLink  # noqa: E402
+from gcs.link.connection import MavLink  # noqa: E402
+from gcs.link.state import LinkState  # noqa: E402
 from gcs.mission.fence import build_fence  # noqa: E402
 from gcs.mission.fleet_upload import upload_and_verify, upload_vehicle
 from gcs.mission.transfer import client_for, download, run_operation, upload  # noqa: E402

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from gcs.geo.local_frame import GeoOrigin
-from gcs.link.connection import LinkUrl
+from gcs.link.url import LinkUrl
 from gcs.search.demo import (
     DEFAULT_ORIGIN,
     SIM_AUTOPILOT_TRANSFER,

@@ -42,7 +42,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from shapely.geometry import Polygon
 
 from gcs.geo.local_frame import LocalFrame
-from gcs.link.connection import LinkError, LinkState, MavLink
+from gcs.link.connection import LinkError, MavLink
+from gcs.link.state import LinkState
 from gcs.mission.build import build_vehicle_mission
 from gcs.mission.fence import build_fence
 from gcs.mission.options import MissionOptions

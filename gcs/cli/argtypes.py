@@ -35,7 +35,7 @@ from collections.abc import Callable
 from typing import Any, TypeVar
 
 from gcs.geo.local_frame import GeoOrigin
-from gcs.link.connection import LinkUrl
+from gcs.link.url import LinkUrl
 
 __all__ = [
     "ArgumentParser",
@@ -283,7 +283,7 @@ port = integer(1, 65535, kind="port number")
 listen_port = integer(0, 65535, kind="port number")
 #: ``LAT,LON[,ALT]`` (:meth:`gcs.geo.local_frame.GeoOrigin.parse`).
 origin = argument_type(GeoOrigin.parse, "origin")
-#: One link URL (:meth:`gcs.link.connection.LinkUrl.parse`).
+#: One link URL (:meth:`gcs.link.url.LinkUrl.parse`).
 link_url = argument_type(LinkUrl.parse, "link_url")
 #: Comma-separated distinct link URLs (:func:`parse_link_urls`).
 link_urls = argument_type(parse_link_urls, "link_urls")

@@ -8,7 +8,7 @@ Rules (issue 9; seen on real ArduPlane SITL)
 --------------------------------------------
 Rates
     The GCS asks (``MAV_CMD_SET_MESSAGE_INTERVAL``, falling back to
-    ``REQUEST_DATA_STREAM``, see :meth:`gcs.link.connection.MavLink.request_message_rates`)
+    ``REQUEST_DATA_STREAM``, see :meth:`gcs.link.commands.LinkCommands.request_message_rates`)
     for :data:`DEFAULT_RATES_HZ` at start, after a link regain and after a
     vehicle reboot: ArduPlane sends positions at 1 Hz otherwise.  Rates are in
     vehicle time; at a SITL speed-up ``S`` they arrive ``S`` times faster in

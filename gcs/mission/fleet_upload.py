@@ -41,7 +41,8 @@ from __future__ import annotations
 import asyncio
 from collections.abc import Callable, Sequence
 
-from gcs.link.connection import LinkError, LinkState, MavLink
+from gcs.link.connection import LinkError, MavLink
+from gcs.link.state import LinkState
 from gcs.mission.compare import ItemMismatch, compare_items
 from gcs.mission.transfer import client_for, run_operation
 from gcs.mission.upload_report import (

@@ -59,7 +59,8 @@ from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.geo.local_frame import LocalFrame
-from gcs.link.connection import LinkError, LinkState, MavLink
+from gcs.link.connection import LinkError, MavLink
+from gcs.link.state import LinkState
 from gcs.link.telemetry import DEFAULT_RATES_HZ, PositionFilter, PositionReport, VehicleTelemetry, step_points
 from gcs.mission.build import build_segment_items, build_vehicle_mission, last_commanded_speed
 from gcs.mission.fence import build_fence

@@ -1,0 +1,189 @@
+"""Bytes to and from one vehicle: the UDP or TCP socket of a link and the MAVLink parser behind it.
+
+``udp`` sends to the vehicle's address from an ephemeral local port, ``udpin`` listens and
+answers the address a datagram last came from, ``tcp`` is a client that reconnects
+:data:`TCP_RECONNECT_S` after a drop (:mod:`gcs.link.url`).  Parsing runs in pymavlink's
+``robust_parsing`` mode and never raises: garbage, truncated packets and bad CRCs come out
+as ``BAD_DATA`` messages or a count of broken chunks; each UDP datagram is parsed on its own
+so a truncated packet never joins the next datagram.
+
+The link (:class:`gcs.link.connection.MavLink`) owns what the messages mean (counters,
+``.tlog``, heartbeats, listeners); this module owns only sockets and framing, so the link's
+state keeping does not depend on which transport carries it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import socket
+from collections.abc import Callable
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from gcs.link.url import LinkUrl
+
+__all__ = ["TCP_RECONNECT_S", "MessagesHandler", "Transport", "new_parser"]
+
+_LOG = logging.getLogger(__name__)
+
+#: Wait between TCP reconnection attempts (s).
+TCP_RECONNECT_S = 1.0
+_TCP_READ_BYTES = 65536
+
+#: Receives what one chunk of bytes parsed into: the messages (``BAD_DATA`` ones included)
+#: and how many chunks were broken before them (a parser error or a truncated datagram).
+MessagesHandler = Callable[[list[Any], int], None]
+
+
+def new_parser() -> Any:
+    """A pymavlink ``MAVLink`` parser in ``robust_parsing`` mode (never raises on bad bytes)."""
+    parser = mavlink2.MAVLink(None)
+    parser.robust_parsing = True
+    return parser
+
+
+class _Datagram(asyncio.DatagramProtocol):
+    def __init__(self, transport: Transport) -> None:
+        self._transport = transport
+
+    def datagram_received(self, data: bytes, addr: Any) -> None:
+        self._transport._on_datagram(data, addr)
+
+    def error_received(self, exc: Exception) -> None:  # ICMP port unreachable: vehicle not there (yet)
+        _LOG.debug("%s: udp error: %s", self._transport.name, exc)
+
+
+class Transport:
+    """The socket of one link and its parser.
+
+    Parameters
+    ----------
+    url : LinkUrl
+        Where to connect or listen.
+    name : str
+        Label for logs.
+    on_messages : callable
+        Called with ``(messages, broken)`` for every chunk of bytes received
+        (see :data:`MessagesHandler`).
+    """
+
+    def __init__(self, url: LinkUrl, name: str, on_messages: MessagesHandler) -> None:
+        self.url = url
+        self.name = name
+        self._on_messages = on_messages
+        self._parser = new_parser()
+        self._udp: asyncio.DatagramTransport | None = None
+        self._tcp_writer: asyncio.StreamWriter | None = None
+        self._tcp_reader: asyncio.StreamReader | None = None
+        self._peer: Any = None
+        self.local_address: Any = None
+
+    async def open(self, loop: asyncio.AbstractEventLoop) -> None:
+        """Bind the UDP socket or connect the TCP one (the TCP reader is :meth:`tcp_loop`).
+
+        Raises
+        ------
+        OSError
+            If the socket cannot be bound or the address does not resolve.
+        """
+        if self.url.scheme == "tcp":
+            await self._tcp_connect()
+        else:
+            await self._udp_open(loop)
+
+    async def _udp_open(self, loop: asyncio.AbstractEventLoop) -> None:
+        infos = await loop.getaddrinfo(self.url.host, self.url.port, type=socket.SOCK_DGRAM)
+        if not infos:
+            raise OSError(f"{self.url}: host does not resolve")
+        family, _, _, _, address = infos[0]
+        if self.url.scheme == "udpin":
+            transport, _ = await loop.create_datagram_endpoint(
+                lambda: _Datagram(self), local_addr=(str(address[0]), int(address[1])), family=family
+            )
+            self._peer = None
+        else:
+            wildcard = "::" if family == socket.AF_INET6 else "0.0.0.0"
+            transport, _ = await loop.create_datagram_endpoint(
+                lambda: _Datagram(self), local_addr=(wildcard, 0), family=family
+            )
+            self._peer = address
+        self._udp = transport
+        self.local_address = transport.get_extra_info("sockname")
+
+    async def _tcp_connect(self) -> asyncio.StreamReader:
+        reader, writer = await asyncio.open_connection(self.url.host, self.url.port)
+        self._tcp_writer = writer
+        self.local_address = writer.get_extra_info("sockname")
+        self._peer = writer.get_extra_info("peername")
+        self._parser = new_parser()
+        self._tcp_reader = reader
+        return reader
+
+    async def tcp_loop(self) -> None:
+        """Read the TCP stream until cancelled, reconnecting after a drop."""
+        reader: asyncio.StreamReader | None = self._tcp_reader
+        while True:
+            if reader is None:
+                try:
+                    reader = await self._tcp_connect()
+                except OSError as exc:
+                    _LOG.debug("%s: reconnect failed: %s", self.name, exc)
+                    await asyncio.sleep(TCP_RECONNECT_S)
+                    continue
+            try:
+                data = await reader.read(_TCP_READ_BYTES)
+            except (OSError, asyncio.IncompleteReadError) as exc:
+                _LOG.debug("%s: tcp read failed: %s", self.name, exc)
+                data = b""
+            if not data:
+                self._drop_tcp()
+                reader = None
+                await asyncio.sleep(TCP_RECONNECT_S)
+                continue
+            self._feed(data, stream=True)
+
+    def _drop_tcp(self) -> None:
+        writer, self._tcp_writer = self._tcp_writer, None
+        if writer is not None:
+            writer.close()
+
+    def close(self) -> None:
+        """Close the socket (idempotent)."""
+        if self._udp is not None:
+            self._udp.close()
+            self._udp = None
+        self._drop_tcp()
+
+    def transmit(self, packet: bytes) -> bool:
+        """Send one packed message; ``False`` when there is nowhere to send it or the socket fails."""
+        try:
+            if self._udp is not None and self._peer is not None:
+                self._udp.sendto(packet, self._peer)
+            elif self._tcp_writer is not None:
+                self._tcp_writer.write(packet)
+            else:
+                return False
+        except OSError as exc:
+            _LOG.debug("%s: send failed: %s", self.name, exc)
+            return False
+        return True
+
+    def _on_datagram(self, data: bytes, addr: Any) -> None:
+        if self.url.scheme == "udpin":
+            self._peer = addr
+        self._feed(data, stream=False)
+
+    def _feed(self, data: bytes, *, stream: bool) -> None:
+        try:
+            msgs = self._parser.parse_buffer(data) or []
+        except Exception:
+            self._parser = new_parser()
+            self._on_messages([], 1)
+            return
+        broken = 0
+        if not stream and self._parser.buf_len() > 0:
+            broken = 1
+            self._parser = new_parser()  # truncated packet: never join it to the next datagram
+        self._on_messages(msgs, broken)
