@@ -27,7 +27,6 @@ write and the listeners, with the link's monotonic clock
 (:attr:`MavLink.last_rx_unix_s`, the very number written in front of the
 packet), so a listener can pair vehicles on the GCS's own time and a
 recomputation from the ``.tlog`` uses the same time base.
-
 """
 
 from __future__ import annotations
