@@ -41,14 +41,9 @@ from typing import Any
 from gcs.cli import argtypes
 from gcs.geo.local_frame import GeoOrigin, LocalFrame
 from gcs.link.connection import LinkError, MavLink
-from gcs.mission.fleet_upload import (
-    DEFAULT_DOWNLOAD_CONFIG,
-    FleetUploadResult,
-    RetryPolicy,
-    UploadProgress,
-    upload_and_verify,
-)
+from gcs.mission.fleet_upload import DEFAULT_DOWNLOAD_CONFIG, upload_and_verify
 from gcs.mission.transfer import download
+from gcs.mission.upload_report import FleetUploadResult, RetryPolicy, UploadProgress
 from gcs.protocol import MissionItemInt, MissionType, Result, TransferOutcome
 
 __all__ = ["DEFAULT_ORIGIN", "add_download_parser", "add_upload_parser", "main"]
@@ -141,7 +136,8 @@ def _build_missions(
     args: argparse.Namespace,
 ) -> tuple[list[str], list[list[MissionItemInt]], list[list[MissionItemInt]] | None]:
     from gcs.files.plan import read_plan
-    from gcs.mission.build import MissionOptions, fence_from_plan, missions_from_plan
+    from gcs.mission.from_plan import fence_from_plan, missions_from_plan
+    from gcs.mission.options import MissionOptions
 
     try:
         plan = read_plan(args.plan)
@@ -325,7 +321,7 @@ def cmd_download(args: argparse.Namespace) -> int:
     fence_items = list(fence.items) if fence is not None else []
     try:
         if kind == ".plan":
-            from gcs.files.qgc_plan import write_qgc_plan
+            from gcs.files.qgc_plan_write import write_qgc_plan
 
             if not items:
                 print("mts-gcs: error: the vehicle holds no mission (a .plan needs the home item)", file=sys.stderr)
