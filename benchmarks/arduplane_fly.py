@@ -63,6 +63,9 @@ from pymavlink import mavutil  # noqa: E402
 NAMES = ("leader", "follower_1", "follower_2")
 
 
+#: How far behind the start slots the homes are by default (m; benchmarks/formation_keeping.py uses it too).
+BEHIND_M = 0.0
+
 def fly(scenario_path: Path, urls: list[str], origin: tuple[float, float, float], run_dir: Path,
         timeout_s: float) -> tuple[int, float]:
     t0 = time.monotonic()
@@ -237,7 +240,7 @@ def main() -> int:
     ap.add_argument("--speedup", type=float, default=8.0, help="ArduPlane SITL speed-up")
     ap.add_argument("--stub-speedup", type=float, default=8.0)
     ap.add_argument("--timeout-s", type=float, default=3600.0)
-    ap.add_argument("--behind-m", type=float, default=0.0, help="homes this far behind the start slots")
+    ap.add_argument("--behind-m", type=float, default=BEHIND_M, help="homes this far behind the start slots")
     ap.add_argument("--base-port", type=int, default=0, help="ArduPlane SERIAL0 of instance 0 (0: free)")
     ap.add_argument("--no-stub", action="store_true", help="fly ArduPlane only")
     ap.add_argument("--runs-dir", type=Path, default=None, help="keep the run directories here")
