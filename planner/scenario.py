@@ -299,9 +299,26 @@ class Stop(_Model):
     time_cap_s: Annotated[float, Field(gt=0)] = 7200.0
 
 
+class GeoOriginSpec(_Model):
+    """WGS84 point of the local frame's ``(0, 0)`` (the area's south-west corner); converted by ``gcs.geo``."""
+
+    lat_deg: Annotated[float, Field(ge=-90, le=90)]
+    lon_deg: Annotated[float, Field(ge=-180, le=180)]
+    alt_m: float = 0.0
+
+
+class Geo(_Model):
+    """Where the scenario is on Earth: pure data, so plans and runs carry their origin (no I/O here)."""
+
+    origin: GeoOriginSpec
+    projection: Literal["aeqd"] = "aeqd"  # azimuthal equidistant on WGS84 centred on the origin
+    area_polygon_lonlat: list[tuple[float, float]] | None = None  # the drawn area, when given in lon/lat
+
+
 class Scenario(_Model):
     name: str
     description: str = ""
+    geo: Geo | None = None
     area: Area
     prior: Prior
     obstacles: list[Obstacle] = []

@@ -32,6 +32,8 @@ from sitl_stub.server import SitlFleet, SitlOptions  # noqa: E402
 pytestmark = pytest.mark.timeout(90)
 
 VEHICLES = ["leader", "follower_1", "follower_2"]
+#: the synthetic plan records no origin: ``upload`` needs it on the command line (no default)
+ORIGIN = f"{DEFAULT_ORIGIN.lat_deg},{DEFAULT_ORIGIN.lon_deg},{DEFAULT_ORIGIN.alt_m}"
 
 
 def synthetic_plan() -> dict[str, Any]:
@@ -118,7 +120,7 @@ def test_upload_puts_each_plan_vehicle_on_its_url_and_exits_0_when_all_verify(
     fleet: FleetThread, plan_path: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     tlogs = tmp_path / "tlogs"
-    rc = main(["upload", str(plan_path), "--vehicles", fleet.urls, "--fence", "--altitude-m", "150",
+    rc = main(["upload", str(plan_path), "--vehicles", fleet.urls, "--origin", ORIGIN, "--fence", "--altitude-m", "150",
                "--tlog-dir", str(tlogs), "--quiet"])  # fmt: skip
     out = capsys.readouterr().out
     assert rc == 0, out
@@ -147,7 +149,8 @@ def test_upload_to_a_silent_vehicle_reports_it_and_exits_1(
 ) -> None:
     urls = fleet.urls.split(",")
     urls[2] = f"udp:127.0.0.1:{free_udp_port()}"  # nobody there
-    rc = main(["upload", str(plan_path), "--vehicles", ",".join(urls), "--heartbeat-timeout-s", "2", "--quiet"])
+    rc = main(["upload", str(plan_path), "--vehicles", ",".join(urls), "--origin", ORIGIN, "--heartbeat-timeout-s", "2",
+               "--quiet"])
     out = capsys.readouterr().out
     assert rc == 1
     lines = out.strip().splitlines()
@@ -182,15 +185,15 @@ def test_bad_upload_flags_exit_2_naming_the_flag(
 
 def test_bad_plan_file_exits_2_naming_the_problem(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     urls = "udp:127.0.0.1:1,udp:127.0.0.1:2,udp:127.0.0.1:3"
-    assert main(["upload", str(tmp_path / "missing.json"), "--vehicles", urls, "--quiet"]) == 2
+    assert main(["upload", str(tmp_path / "missing.json"), "--vehicles", urls, "--origin", ORIGIN, "--quiet"]) == 2
     assert "plan" in capsys.readouterr().err
     broken = synthetic_plan()
     del broken["trajectories"]["follower_2"]
     (tmp_path / "broken.json").write_text(json.dumps(broken))
-    assert main(["upload", str(tmp_path / "broken.json"), "--vehicles", urls, "--quiet"]) == 2
+    assert main(["upload", str(tmp_path / "broken.json"), "--vehicles", urls, "--origin", ORIGIN, "--quiet"]) == 2
     assert "follower_2" in capsys.readouterr().err
     (tmp_path / "file").write_text("x")
-    args = ["upload", str(tmp_path / "missing.json"), "--vehicles", urls, "--tlog-dir", str(tmp_path / "file")]
+    args = ["upload", str(tmp_path / "missing.json"), "--vehicles", urls, "--origin", ORIGIN, "--tlog-dir", str(tmp_path / "file")]
     good = tmp_path / "plan.json"
     good.write_text(json.dumps(synthetic_plan()))
     args[1] = str(good)
@@ -204,7 +207,7 @@ def test_bad_plan_file_exits_2_naming_the_problem(tmp_path: Path, capsys: pytest
 def test_download_writes_plan_with_fence_and_waypoints_files_matching_the_vehicle(
     fleet: FleetThread, plan_path: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    assert main(["upload", str(plan_path), "--vehicles", fleet.urls, "--fence", "--quiet"]) == 0
+    assert main(["upload", str(plan_path), "--vehicles", fleet.urls, "--origin", ORIGIN, "--fence", "--quiet"]) == 0
     url = fleet.urls.split(",")[1]
     plan_out, wpl_out = tmp_path / "follower_1.plan", tmp_path / "follower_1.waypoints"
     assert main(["download", "--vehicle", url, "--out", str(plan_out), "--fence"]) == 0

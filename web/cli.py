@@ -38,7 +38,8 @@ def add_serve_parser(subparsers: Any) -> argparse.ArgumentParser:
     src.add_argument("--sitl", type=int, metavar="N", help="simulate N=3 ArduPlanes in-process (default)")
     sv.add_argument("--token", help="require 'Authorization: Bearer TOKEN' on POST/PUT/DELETE")
     sv.add_argument("--speedup", type=_speedup, default=20.0, help="simulated-time speed-up with --sitl")
-    sv.add_argument("--origin", help="LAT,LON,ALT of the local frame's origin with --vehicles")
+    sv.add_argument("--origin", help="LAT,LON,ALT of the local frame's origin with --vehicles for scenarios without "
+                         "geo.origin (must agree with it when they have one; no default)")
     sv.add_argument("--runs-dir", default="runs", help="where run directories are written (default runs/)")
     sv.add_argument("--allowed-origin", action="append", default=[], metavar="URL",
                     help="another site (scheme://host[:port]) whose pages may send commands and open /live; "
@@ -85,7 +86,6 @@ def cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
     from gcs.geo.local_frame import GeoOrigin
-    from gcs.search.demo import DEFAULT_ORIGIN
     from web.app import create_app
     from web.fleet import FleetProvider, SitlFleetProvider, UrlFleet
 
@@ -93,7 +93,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise _cli_error(f"--host: {args.host!r} is not a loopback address; serving it needs --token T")
     fleet: FleetProvider
     if args.vehicles:
-        origin = DEFAULT_ORIGIN
+        origin = None  # each scenario's geo.origin; --origin for scenarios without one (no default)
         if args.origin:
             try:
                 origin = GeoOrigin.parse(args.origin)

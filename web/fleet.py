@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from gcs.geo.local_frame import GeoOrigin
+from gcs.geo.origin import origin_of, resolve_origin
 from gcs.link.connection import LinkUrl
 from gcs.search.demo import (
     DEFAULT_ORIGIN,
@@ -78,7 +79,10 @@ class FleetProvider(Protocol):
     """What the run service needs from a fleet."""
 
     kind: str
-    origin: GeoOrigin
+
+    def origin_for(self, scenario: Scenario | None) -> GeoOrigin:
+        """Where ``scenario``'s local frame is on Earth (raises ``ValueError``, one line, when unknown)."""
+        ...
 
     async def prepare(self, scenario: Scenario | None, fresh: bool) -> list[str]:
         """Vehicle URLs for ``scenario`` (``fresh``: new vehicles at the start, when the fleet can)."""
@@ -141,7 +145,7 @@ class SitlFleetProvider:
         self.cut = cut
         self.stub_profile = stub_profile
         self.cut_done = False
-        self.origin = DEFAULT_ORIGIN
+        self.origin = DEFAULT_ORIGIN  # where the simulated fleet flies a scenario without geo.origin
         self.fleet: SitlFleet | None = None
         self.scenario_name: str | None = None
         self.starts = 0
@@ -161,7 +165,7 @@ class SitlFleetProvider:
             loss=self.loss,
             latency_s=self.latency_ms / 1000.0,
             targets=targets,
-            origin=self.origin,
+            origin=self.origin_for(scenario),
             seed=self.seed + self.starts,
             starts=fleet_starts(scenario, 120.0),
             params=airframe_for(scenario),
@@ -173,6 +177,10 @@ class SitlFleetProvider:
         self.fleet, self.scenario_name = fleet, scenario.name
         self.starts += 1
         return self.urls()
+
+    def origin_for(self, scenario: Scenario | None) -> GeoOrigin:
+        """The scenario's ``geo.origin``; simulated aircraft can fly anywhere, so else ArduPilot SITL's CMAC."""
+        return (origin_of(scenario) if scenario is not None else None) or self.origin
 
     def urls(self) -> list[str]:
         assert self.fleet is not None
@@ -224,7 +232,7 @@ class UrlFleet:
 
     kind = "vehicles"
 
-    def __init__(self, urls: Sequence[str], origin: GeoOrigin = DEFAULT_ORIGIN) -> None:
+    def __init__(self, urls: Sequence[str], origin: GeoOrigin | None = None) -> None:
         urls = [u.strip() for u in urls if u.strip()]
         if len(urls) != N_VEHICLES:
             raise ValueError(f"vehicles: expected {N_VEHICLES} URLs (leader, follower 1, follower 2), got {len(urls)}")
@@ -234,7 +242,12 @@ class UrlFleet:
             except ValueError as exc:
                 raise ValueError(f"vehicles: {exc}") from None
         self._urls = list(urls)
-        self.origin = origin
+        self.origin = origin  # ``serve --origin``: used when a scenario has no geo.origin, checked when it has
+
+    def origin_for(self, scenario: Scenario | None) -> GeoOrigin:
+        """The scenario's ``geo.origin`` and/or ``--origin`` (they must agree); neither is refused."""
+        where = f"scenario {scenario.name!r}" if scenario is not None else "the panel (no scenario yet)"
+        return resolve_origin(origin_of(scenario) if scenario is not None else None, self.origin, where)
 
     async def prepare(self, scenario: Scenario | None, fresh: bool) -> list[str]:
         return list(self._urls)

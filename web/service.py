@@ -41,7 +41,8 @@ from pydantic import ValidationError
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from shapely.geometry import Polygon
 
-from gcs.geo.local_frame import LocalFrame
+from gcs.geo.local_frame import GeoOrigin, LocalFrame
+from gcs.geo.origin import with_origin
 from gcs.link.connection import LinkError, LinkState, MavLink
 from gcs.mission.build import MissionOptions, build_fence, build_vehicle_mission
 from gcs.mission.transfer import download, upload
@@ -255,6 +256,7 @@ class RunService:
         self._events_lock = threading.Lock()
         # engine-owned
         self._urls: list[str] = []
+        self._origin: GeoOrigin | None = None  # the connected vehicles' local frame (set per scenario)
         self._links: list[MavLink] = []
         self._monitors: list[VehicleMonitor] = []
         self._unsubs: list[Any] = []
@@ -517,7 +519,7 @@ class RunService:
 
     async def _connect(self, urls: Sequence[str], tlog_dir: Path | None) -> None:
         await self._disconnect()
-        frame = LocalFrame(self.fleet.origin)
+        frame = LocalFrame(self._connected_origin())
         links: list[MavLink] = []
         if tlog_dir is not None:
             tlog_dir.mkdir(parents=True, exist_ok=True)
@@ -550,9 +552,15 @@ class RunService:
 
         return on_state
 
+    def _connected_origin(self) -> GeoOrigin:
+        assert self._origin is not None, "the origin is set by _ensure_vehicles before any link opens"
+        return self._origin
+
     async def _ensure_vehicles(self, scenario: Scenario, fresh: bool, tlog_dir: Path | None) -> None:
+        origin = self.fleet.origin_for(scenario)  # before any vehicle is touched: no origin, no flight
         urls = await self.fleet.prepare(scenario, fresh=fresh)
-        if fresh or urls != self._urls or not self._links or tlog_dir is not None:
+        moved, self._origin = origin != self._origin, origin
+        if fresh or moved or urls != self._urls or not self._links or tlog_dir is not None:
             await self._connect(urls, tlog_dir)
 
     # ------------------------------------------------------------------ vehicles
@@ -757,7 +765,9 @@ class RunService:
             if info.cancel_requested:
                 raise asyncio.CancelledError
             opts = self.fleet.run_options(RunOptions(optimizer=info.optimizer, seed=info.seed))
-            run = SearchRun(sc, self._links, LocalFrame(self.fleet.origin), opts, on_event=self._on_run_event)
+            origin = self._connected_origin()
+            run = SearchRun(with_origin(sc, origin), self._links, LocalFrame(origin), opts,
+                            on_event=self._on_run_event)
             b0 = BeliefGrid.from_scenario(sc)
             self._belief, self._belief_idx, self._belief_last = b0, [0, 0, 0], 0.0
             self._belief_scale = float(b0.cells().max())
@@ -902,7 +912,7 @@ class RunService:
         assert plan is not None
         try:
             await self._ensure_vehicles(job.scenario, fresh=False, tlog_dir=None)
-            frame = LocalFrame(self.fleet.origin)
+            frame = LocalFrame(self._connected_origin())
             opts = MissionOptions(speed_tolerance_m_s=2.0)
             fence_items: list[MissionItemInt] = []
             if up.fence:

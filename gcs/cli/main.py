@@ -22,6 +22,7 @@ from gcs.cli.argtypes import CliError
 from gcs.files.atomic import atomic_write_text
 from gcs.files.plan import plan_json_schema, write_plan
 from gcs.files.scenario import ScenarioError, load_scenario, scenario_json_schema
+from gcs.geo.origin import OriginError, origin_of, resolve_origin, with_origin
 
 EXIT_USAGE = 2
 
@@ -113,7 +114,7 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     return 0
 
 
-SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
+SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
 
 
 def _scenario_path(text: str) -> Path:
@@ -166,11 +167,22 @@ def _refuse_unflyable_pattern(scenario: Any, optimizer: str) -> None:
             raise CliError(f"--optimizer {optimizer}: {exc}") from None
 
 
+def _origin(scenario: Any, flag: Any, where: str) -> Any:
+    """The scenario's ``geo.origin`` or ``--origin`` (both: they must agree); neither is refused (exit 2)."""
+    try:
+        return resolve_origin(origin_of(scenario), flag, where)
+    except OriginError as exc:
+        raise CliError(str(exc)) from None
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from gcs.search.demo import DemoOptions, ProgressPrinter, demo
     from gcs.search.runner import RunError, RunOptions
 
-    scenario = load_scenario(_scenario_path(args.scenario))
+    path = _scenario_path(args.scenario)
+    scenario = load_scenario(path)
+    origin = _origin(scenario, args.origin, str(path))
+    scenario = with_origin(scenario, origin)
     run_dir = _run_dir(args.run_dir, scenario.name)
     _refuse_unflyable_pattern(scenario, args.optimizer)
     if not args.headless:
@@ -185,7 +197,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
                       formation_law=args.formation_law)
     dopts = DemoOptions(speedup=args.speedup, loss=args.loss, seed=args.seed, cut_vehicle=args.cut_vehicle,
                         cut_at_wall_s=args.cut_at_s, cut_duration_s=args.cut_duration_s,
-                        stub_profile=args.stub_profile)
+                        stub_profile=args.stub_profile, origin=origin)
     print(f"mts-gcs demo: {scenario.name}, 3 simulated ArduPlanes ({args.stub_profile} profile) at speed-up "
           f"{args.speedup:g}, run dir {run_dir}",
           file=sys.stderr)
@@ -201,6 +213,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     from gcs.search.runner import RunError, RunOptions
 
     scenario = load_scenario(args.scenario)
+    origin = _origin(scenario, args.origin, str(args.scenario))
     urls = [str(u) for u in args.vehicles]
     if len(urls) != 3:
         raise CliError(f"--vehicles: expected 3 comma-separated URLs (leader, follower 1, follower 2), got {len(urls)}")
@@ -211,7 +224,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
                       max_mission_items=args.max_mission_items, upload_failure_limit=args.upload_failure_limit,
                       link_loss_limit_s=args.link_loss_limit_s, formation_law=args.formation_law)
     try:
-        return _run_search(lambda: fly(scenario, urls, args.origin, run_dir, opts, on_event=printer,
+        return _run_search(lambda: fly(scenario, urls, origin, run_dir, opts, on_event=printer,
                                        on_run=lambda r: setattr(printer, "run", r)), run_dir)
     except RunError as exc:
         raise CliError(str(exc)) from None
@@ -280,6 +293,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="what the simulated autopilots behave like: ArduPlane (normalised downloads, home as "
                          "item 0, 655-item capacity, 1 Hz until asked, own boot clocks; booted long ago) or the "
                          "kind stub (default arduplane)")  # fmt: skip
+    dm.add_argument("--origin", type=argtypes.origin, metavar="LAT,LON,ALT",
+                    help="where the simulated fleet flies when the scenario has no geo.origin (must agree with it "
+                         "when it has one)")
     _add_run_limits(dm)
     dm.set_defaults(func=cmd_demo)
 
@@ -287,7 +303,9 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("scenario")
     fl.add_argument("--vehicles", type=argtypes.link_urls, required=True,
                     help="URL1,URL2,URL3 (udp:HOST:PORT, udpin:..., tcp:...)")
-    fl.add_argument("--origin", type=argtypes.origin, required=True, help="LAT,LON,ALT of the local frame's origin")
+    fl.add_argument("--origin", type=argtypes.origin, metavar="LAT,LON,ALT",
+                    help="the local frame's origin when the scenario has no geo.origin (must agree with it "
+                         "when it has one)")
     fl.add_argument("--seed", type=argtypes.seed, default=1)
     fl.add_argument("--optimizer", choices=RUN_OPTIMIZERS, default="acor",
                     help="acor or pso (receding horizon, with the stall detector) or a fixed pattern flown "
@@ -304,6 +322,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_upload_parser(sub)
     add_download_parser(sub)
+    from gcs.cli.geo import add_export_parser, add_scenario_parser
+
+    add_scenario_parser(sub)
+    add_export_parser(sub)
     from web.cli import add_serve_parser
 
     add_serve_parser(sub)

@@ -4,7 +4,7 @@
 with its sub-parsers; each sets ``func`` (returning the exit status)::
 
     mts-gcs upload plan.json --vehicles udp:127.0.0.1:14550,udp:127.0.0.1:14551,udp:127.0.0.1:14552
-        [--origin LAT,LON,ALT] [--fence] [--altitude-m 120] [--tlog-dir DIR] ...
+        [--origin LAT,LON,ALT (only when the plan records none)] [--fence] [--altitude-m 120] [--tlog-dir DIR] ...
     mts-gcs download --vehicle udp:127.0.0.1:14550 --out leader.plan [--fence]
 
 ``upload`` builds one mission per plan vehicle (``leader``, ``follower_1``,
@@ -12,7 +12,7 @@ with its sub-parsers; each sets ``func`` (returning the exit status)::
 concurrently with one progress bar per vehicle, downloads each list again
 and compares it item by item, and prints one result line per vehicle.  Exit
 status: 0 when every vehicle holds exactly its mission, 1 otherwise, 2 for
-bad input (a flag, the plan file), which names the flag or field.
+bad input (a flag, the plan file, a missing or conflicting origin), which names the flag or field.
 
 ``download`` writes a QGroundControl ``.plan`` (mission and, with
 ``--fence``, the fence) or a ``QGC WPL 110`` ``.waypoints`` file (mission
@@ -57,7 +57,7 @@ EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_USAGE = 2
 
-#: ArduPilot SITL's default home (CMAC, Canberra), also the default of ``mts-gcs sitl``.
+#: ArduPilot SITL's default home (CMAC, Canberra), the default of ``mts-gcs sitl``; never a default here.
 DEFAULT_ORIGIN = GeoOrigin(-35.363262, 149.165237, 584.0)
 
 _RETRYABLE_DOWNLOAD = frozenset({Result.TIMEOUT, Result.DENIED, Result.CANCELLED, Result.ERROR, Result.BUSY})
@@ -90,9 +90,9 @@ def add_upload_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--vehicles", type=argtypes.link_urls, required=True, metavar="URL,URL,...",
                    help="one link URL per plan vehicle: udp:HOST:PORT (send to the vehicle), "
                         "udpin:HOST:PORT (listen) or tcp:HOST:PORT")  # fmt: skip
-    p.add_argument("--origin", type=argtypes.origin, default=DEFAULT_ORIGIN, metavar="LAT,LON,ALT",
-                   help="geodetic origin of the plan's local frame; ALT = home altitude AMSL "
-                        "(default: ArduPilot SITL's CMAC home)")  # fmt: skip
+    p.add_argument("--origin", type=argtypes.origin, default=None, metavar="LAT,LON,ALT",
+                   help="geodetic origin of the plan's local frame (ALT = home altitude AMSL) when the plan "
+                        "records none; must agree with the plan's when it does (no default)")  # fmt: skip
     p.add_argument("--fence", action="store_true", help="also upload the geofence (area + grown obstacles)")
     p.add_argument("--altitude-m", type=argtypes.positive_float, default=120.0,
                    help="cruise altitude above home (default 120)")  # fmt: skip
@@ -149,7 +149,16 @@ def _build_missions(
         raise _UsageError(f"plan: {exc}") from None
     except OSError as exc:
         raise _UsageError(f"plan: {args.plan}: {exc.strerror or exc}") from None
-    frame = LocalFrame(args.origin)
+    from gcs.files.plan import plan_origin
+    from gcs.geo.origin import resolve_origin
+
+    if len(args.vehicles) != len(plan["vehicles"]):
+        raise _UsageError(f"--vehicles: expected {len(plan['vehicles'])} URLs (one per plan vehicle: "
+                          f"{', '.join(plan['vehicles'])}), got {len(args.vehicles)}")
+    try:
+        frame = LocalFrame(resolve_origin(plan_origin(plan, str(args.plan)), args.origin, str(args.plan)))
+    except ValueError as exc:
+        raise _UsageError(str(exc)) from None
     try:
         missions = missions_from_plan(plan, frame, MissionOptions(altitude_m=args.altitude_m))
         fence = fence_from_plan(plan, frame) if args.fence else None

@@ -14,6 +14,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict
 
 from gcs.files.atomic import atomic_write_text
+from gcs.geo.local_frame import GeoOrigin
 from planner.search import VEHICLES, MissionPlan
 
 FORMAT = "mts-gcs-plan"
@@ -61,6 +62,16 @@ class BeliefRecord(BaseModel):
     mass: float
 
 
+class OriginRecord(BaseModel):
+    """WGS84 point of the plan's local ``(0, 0)``, copied from ``scenario.geo.origin``."""
+
+    model_config = ConfigDict(extra="forbid")
+    lat_deg: float
+    lon_deg: float
+    alt_m: float = 0.0
+    projection: str = "aeqd"
+
+
 class PlanFile(BaseModel):
     """The ``plan.json`` format (version 1)."""
 
@@ -81,6 +92,7 @@ class PlanFile(BaseModel):
     duration_s: float
     remaining_mass: list[float]
     stop_reason: str = ""  # target detected | time cap reached | N segments planned | no feasible segment ...
+    origin: OriginRecord | None = None  # where on Earth the local frame is (None: the scenario had no geo block)
 
 
 def plan_to_dict(plan: MissionPlan) -> dict[str, Any]:
@@ -124,6 +136,8 @@ def plan_to_dict(plan: MissionPlan) -> dict[str, Any]:
         "duration_s": plan.duration_s,
         "remaining_mass": np.round(plan.remaining_mass, 8).tolist(),
         "stop_reason": plan.stop_reason,
+        "origin": None if plan.scenario.geo is None else {**plan.scenario.geo.origin.model_dump(),
+                                                          "projection": plan.scenario.geo.projection},
     }
 
 
@@ -147,6 +161,27 @@ def read_plan(path: str | Path) -> dict[str, Any]:
         raise ValueError(f"{p}: format: expected {FORMAT!r}")
     PlanFile.model_validate(d)
     return d
+
+
+def plan_origin(d: dict[str, Any], where: str = "plan.json") -> GeoOrigin | None:
+    """The origin a plan dict records (top-level ``origin``, else ``scenario.geo.origin``), or ``None``.
+
+    Raises
+    ------
+    ValueError
+        When the two records disagree (a hand-edited file).
+    """
+    from gcs.geo.origin import OriginError, origin_from_dict, resolve_origin
+
+    top = d.get("origin")
+    mine = None if top is None else GeoOrigin(top["lat_deg"], top["lon_deg"], top.get("alt_m", 0.0))
+    echo = origin_from_dict(d.get("scenario"), where)
+    if mine is not None and echo is not None:
+        try:
+            resolve_origin(echo, mine, f"{where} scenario")
+        except OriginError:
+            raise OriginError(f"{where}: origin and scenario.geo.origin disagree; fix the file") from None
+    return mine or echo
 
 
 def plan_json_schema() -> dict[str, Any]:

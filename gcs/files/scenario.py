@@ -1,7 +1,10 @@
 """Reading scenario files: JSON -> validated :class:`planner.scenario.Scenario`.
 
 Every problem is reported as one :class:`ScenarioError` whose message names the
-file and the field (``uav.speed_m_s: Input should be greater than 0``).
+file and the field (``uav.speed_m_s: Input should be greater than 0``).  Fields
+given in lon/lat (``area.polygon_lonlat``, ``start.lat_deg``, ...) are converted
+to local metres first (:mod:`gcs.geo.scenario_lonlat`), so the validated
+scenario carries its ``geo.origin``.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from typing import Any
 import numpy as np
 from pydantic import ValidationError
 
+from gcs.geo.scenario_lonlat import LonLatError, lonlat_to_local
 from planner.scenario import Scenario
 
 
@@ -36,6 +40,10 @@ def parse_scenario(data: Any, base_dir: Path | None = None, source: str = "scena
     """Validate a scenario dict; a grid prior given by ``path`` is loaded from ``base_dir``."""
     if not isinstance(data, dict):
         raise ScenarioError(f"{source}: expected a JSON object at the top level")
+    try:
+        data = lonlat_to_local(data)  # lon/lat fields -> metres, with the origin in geo (gcs.geo)
+    except LonLatError as exc:
+        raise ScenarioError(f"{source}: {exc}") from None
     prior = data.get("prior")
     if isinstance(prior, dict) and prior.get("kind") == "grid" and isinstance(prior.get("path"), str):
         p = Path(prior["path"])

@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from gcs.geo.local_frame import GeoOrigin, LocalFrame
+from gcs.geo.origin import origin_of, with_origin
 from gcs.link.connection import MavLink
 from gcs.protocol import TransferConfig
 from gcs.search.runner import RunEvent, RunOptions, RunRecord, SearchRun
@@ -80,6 +81,7 @@ class DemoOptions:
     rate_hz: float | None = None
     lookahead_wall_s: float = 8.0  # at least this many wall seconds of flight uploaded ahead (sim_run_options)
     stub_profile: str = "arduplane"  # what the simulated autopilots behave like (STUB_PROFILES)
+    origin: GeoOrigin | None = None  # where the simulated fleet flies (None: the scenario's geo.origin, else CMAC)
 
     def __post_init__(self) -> None:
         stub_behaviour(self.stub_profile)  # refuses an unknown name
@@ -141,6 +143,7 @@ async def fly(
     """Fly the search against existing vehicles at ``urls`` and write the run directory."""
     (run_dir / "tlogs").mkdir(parents=True, exist_ok=True)
     frame = LocalFrame(origin)
+    scenario = with_origin(scenario, origin)  # the run directory's scenario.json records where it flew
     links = [MavLink(u, name=n, tlog=run_dir / "tlogs" / f"{n}.tlog") for u, n in zip(urls, VEHICLES, strict=True)]
     async with contextlib.AsyncExitStack() as stack:
         for link in links:
@@ -217,13 +220,14 @@ async def demo(
 ) -> tuple[RunRecord, dict[str, Any]]:
     """Start the simulated fleet, fly the search against it, stop everything."""
     targets = ((scenario.target.x_m, scenario.target.y_m),) if scenario.target else ()
+    origin = demo_options.origin or origin_of(scenario) or DEFAULT_ORIGIN  # the CLI refuses a missing one
     sopt = SitlOptions(
         speedup=demo_options.speedup,
         rate_hz=demo_options.rate_hz or max(10.0, 1.2 * demo_options.speedup),
         loss=demo_options.loss,
         latency_s=demo_options.latency_ms / 1000.0,
         targets=targets,
-        origin=DEFAULT_ORIGIN,
+        origin=origin,
         seed=demo_options.seed,
         starts=fleet_starts(scenario, options.mission.altitude_m),
         params=airframe_for(scenario),
@@ -240,7 +244,7 @@ async def demo(
                 await cut_link_after_auto(run, fleet, demo_options.cut_vehicle, demo_options.cut_at_wall_s,
                                           demo_options.cut_duration_s)
 
-        return await fly(scenario, urls, DEFAULT_ORIGIN, run_dir, options, on_event, on_run, cut)
+        return await fly(scenario, urls, origin, run_dir, options, on_event, on_run, cut)
 
 
 def format_result(summary: dict[str, Any]) -> str:
