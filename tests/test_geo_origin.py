@@ -132,3 +132,20 @@ def test_demo_with_origin_flies_the_fleet_there_and_the_run_directory_records_it
     assert np.hypot(x[0] - d["start"]["x_m"], y[0] - d["start"]["y_m"]) < 200.0
     # ... and flies inside the area, i.e. in Switzerland, not near Canberra
     assert np.all((x > -1000) & (x < d["area"]["width_m"] + 1000) & (y > -1000) & (y < d["area"]["height_m"] + 1000))
+    # the run directory goes back onto a map: flown tracks from the tlogs, detection, events
+    from gcs.geo import geojson as gj
+
+    out = tmp_path / "run.geojson"
+    assert main(["export", str(run_dir), "--format", "geojson", "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert gj.validate(doc) == []
+    tracks = [f for f in doc["features"] if f["properties"]["role"] == "track"]
+    assert sorted(f["properties"]["vehicle"] for f in tracks) == ["follower_1", "follower_2", "leader"]
+    lead = next(f for f in tracks if f["properties"]["vehicle"] == "leader")["geometry"]["coordinates"]
+    assert lead[0] == pytest.approx([pos[0, 2], pos[0, 1]], abs=1e-7)  # lon, lat of the first report
+    events = [f for f in doc["features"] if f["properties"]["role"] == "event"]
+    assert events and all(f["properties"]["timing"] in ("detection", "tlog start") for f in events)
+    if rc == 0:
+        det = next(f for f in doc["features"] if f["properties"]["role"] == "detection")["geometry"]["coordinates"]
+        tx, ty = frame.to_local(det[1], det[0])
+        assert np.hypot(tx - d["target"]["x_m"], ty - d["target"]["y_m"]) <= 1.5 * d["uav"]["sensor_radius_m"]
