@@ -40,6 +40,9 @@ def add_serve_parser(subparsers: Any) -> argparse.ArgumentParser:
     sv.add_argument("--speedup", type=_speedup, default=20.0, help="simulated-time speed-up with --sitl")
     sv.add_argument("--origin", help="LAT,LON,ALT of the local frame's origin with --vehicles for scenarios without "
                          "geo.origin (must agree with it when they have one; no default)")
+    sv.add_argument("--tiles", metavar="URL",
+                    help="map tiles under the panel's layers, a URL template with {z}/{x}/{y} (default: none, a "
+                         "plain lat/lon graticule; the panel then needs no network)")
     sv.add_argument("--runs-dir", default="runs", help="where run directories are written (default runs/)")
     sv.add_argument("--allowed-origin", action="append", default=[], metavar="URL",
                     help="another site (scheme://host[:port]) whose pages may send commands and open /live; "
@@ -77,7 +80,7 @@ def _make_settings(**kw: Any) -> Settings:
     except ValidationError as err:
         e = err.errors()[0]
         loc = ".".join(str(p) for p in e["loc"])
-        flag = {"allowed_origins": "allowed-origin"}.get(loc, loc.replace("_", "-"))
+        flag = {"allowed_origins": "allowed-origin", "tiles_url": "tiles"}.get(loc, loc.replace("_", "-"))
         raise _cli_error(f"--{flag}: {e['msg'].removeprefix('Value error, ')}"
                          if loc else e["msg"].removeprefix("Value error, ")) from None
 
@@ -108,7 +111,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             raise _cli_error(f"--sitl: expected 3 (leader and two followers), got {args.sitl}")
         fleet = SitlFleetProvider(speedup=args.speedup)
     settings = _make_settings(host=args.host, port=args.port, token=args.token, runs_dir=Path(args.runs_dir),
-                              allowed_origins=tuple(args.allowed_origin))
+                              allowed_origins=tuple(args.allowed_origin), tiles_url=args.tiles)
     sock = _bind(args.host, args.port)
     app = create_app(settings, fleet)
     print(f"mts-gcs serve: panel and API at {_url(sock)} (docs at {_url(sock)}docs), {fleet.kind} fleet"

@@ -75,6 +75,8 @@ class ScenarioMap(BaseModel):
     geofence_m: list[list[float]]
     start: dict[str, float]
     prior: BeliefPublic
+    geo: dict[str, Any] | None = Field(None, description="local metres -> WGS84 cubic fit for the map "
+                                                         "(web/geo_view.py); null when it has no origin")
 
 
 # ---------------------------------------------------------------- plans
@@ -260,6 +262,7 @@ class ConfigPublic(BaseModel):
     live_hz: float
     vehicles: list[str]
     version: str
+    tiles_url: str | None = None
 
 
 class ErrorItem(BaseModel):

@@ -55,6 +55,7 @@ from planner.search import VEHICLES
 from web.engine import Engine
 from web.errors import Conflict, Invalid, NotFound, VehicleTimeout
 from web.fleet import FleetProvider
+from web.geo_view import display_fit
 from web.planning import PlanJob, Planner, finite_or_none, segment_summary
 from web.settings import Settings
 
@@ -461,10 +462,19 @@ class RunService:
                            [0.0, sc.area.height_m]],
             "start": sc.start.model_dump(),
             "prior": self._belief_dict(cells, sc, "prior", scenario_id, None, float(cells.max())),
+            "geo": self._geo_view(sc),
         }
         safe: dict[str, Any] = json_safe(out)
         self._map_cache[scenario_id] = safe
         return safe
+
+    def _geo_view(self, sc: Scenario) -> dict[str, Any] | None:
+        """The map's local -> lat/lon transform, or ``None`` when the fleet cannot place the scenario."""
+        try:
+            origin = self.fleet.origin_for(sc)
+        except ValueError:
+            return None  # real vehicles and no origin: the panel shows metres, a run start is refused
+        return display_fit(origin, sc.area.width_m, sc.area.height_m)
 
     @staticmethod
     def _belief_dict(cells: np.ndarray, sc: Scenario, source: str, scenario_id: str, run_id: str | None,
@@ -1063,7 +1073,8 @@ class RunService:
 
     def config_public(self) -> dict[str, Any]:
         return {"auth_required": self.settings.token is not None, "fleet": json_safe(self.fleet.describe()),
-                "live_hz": self.settings.live_hz, "vehicles": list(VEHICLES), "version": _version()}
+                "live_hz": self.settings.live_hz, "vehicles": list(VEHICLES), "version": _version(),
+                "tiles_url": self.settings.tiles_url}
 
 
 def _write_outputs(record: Any, run_dir: Path, figures: bool) -> dict[str, Any]:

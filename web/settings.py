@@ -69,6 +69,9 @@ class Settings(BaseModel):
         Browser origins (``scheme://host[:port]``) besides the server's own that may send commands
         and open ``/live`` (e.g. a panel behind a proxy that rewrites ``Host``); see
         :class:`web.app.SameOrigin`.
+    tiles_url
+        Optional slippy-map tile URL template (``{z}/{x}/{y}``) the panel's map shows under the layers;
+        without it the map draws a plain lat/lon graticule and needs no network at all.
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -86,6 +89,17 @@ class Settings(BaseModel):
     max_plan_jobs: Annotated[int, Field(ge=1)] = 100
     run_figures: bool = True
     allowed_origins: tuple[str, ...] = ()
+    tiles_url: str | None = None
+
+    @field_validator("tiles_url")
+    @classmethod
+    def _tiles(cls, v: str | None) -> str | None:
+        if v is None:
+            return v
+        if not v.startswith(("http://", "https://")) or not all(k in v for k in ("{z}", "{x}", "{y}")) or len(v) > 500:
+            raise ValueError("tiles_url: expected an http(s) URL template with {z}, {x} and {y} "
+                             f"(e.g. https://tile.openstreetmap.org/{{z}}/{{x}}/{{y}}.png), got {v!r}")
+        return v
 
     @field_validator("token")
     @classmethod

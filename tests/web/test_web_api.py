@@ -32,13 +32,17 @@ def test_config_reports_the_sitl_fleet_and_no_auth(client: TestClient) -> None:
 
 def test_panel_and_its_assets_are_served_without_any_cdn(client: TestClient) -> None:
     html = client.get("/").text
-    assert "<svg id=\"map\"" in html and "/static/app.js" in html
-    for asset in ("/static/app.js", "/static/style.css"):
+    assert "<div id=\"map\"" in html and "/static/app.js" in html
+    # Leaflet is vendored (web/static/vendor/leaflet, from npm), never a CDN
+    for asset in ("/static/app.js", "/static/map.js", "/static/style.css", "/static/vendor/leaflet/leaflet.js",
+                  "/static/vendor/leaflet/leaflet.css"):
         r = client.get(asset)
-        assert r.status_code == 200 and len(r.text) > 1000
+        assert r.status_code == 200 and len(r.text) > 1000, asset
+    assert "Leaflet 1.9.4" in client.get("/static/vendor/leaflet/leaflet.js").text[:200]
     # nothing is fetched from elsewhere (the SVG namespace URI is not a fetch)
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", html)
-    assert not re.search(r"""(fetch|WebSocket|import)\(\s*["'`]https?://""", client.get("/static/app.js").text)
+    for js in ("/static/app.js", "/static/map.js"):
+        assert not re.search(r"""(fetch|WebSocket|import)\(\s*["'`]https?://""", client.get(js).text)
     assert client.get("/openapi.json").json()["info"]["title"] == "mts-gcs"
 
 

@@ -8,7 +8,6 @@ without it this test fails, it is never skipped.  The screenshot is written to
 from __future__ import annotations
 
 import contextlib
-import math
 import os
 import shutil
 import socket
@@ -19,12 +18,16 @@ from pathlib import Path
 
 import httpx
 
+from gcs.geo.local_frame import GeoOrigin, LocalFrame
+
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run"]
 ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "tests" / "artifacts"
-SEEDS = (3, 5, 1)  # a run that ends without detection (planner dead end) is retried with the next seed
+SEEDS = (3, 5, 1)
+#: scenario-2's geo.origin (CMAC): the frame the panel's map must reproduce
+FRAME = LocalFrame(GeoOrigin(-35.363262, 149.165237, 584.0))  # a run that ends without detection (planner dead end) is retried with the next seed
 
 MODES_AUTO = """() => [...document.querySelectorAll('#vehicle-table td.mode')]
                  .filter(td => td.textContent === 'AUTO').length === 3"""
@@ -72,10 +75,18 @@ def _wait_healthy(url: str, proc: subprocess.Popen[str], timeout_s: float = 40.0
     raise AssertionError(f"mts-gcs serve not answering at {url} after {timeout_s} s")
 
 
-def _markers(page) -> dict[str, tuple[float, float]]:
-    return page.evaluate("""() => Object.fromEntries([...document.querySelectorAll('#markers .vehicle')]
-        .filter(g => g.getAttribute('visibility') === 'visible')
-        .map(g => [g.dataset.name, [Number(g.dataset.x), Number(g.dataset.y)]]))""")
+def _markers(page) -> dict[str, tuple[float, float, float, float]]:
+    """Visible vehicle markers on the Leaflet map: name -> (lat, lon, x_m, y_m) as the panel placed them."""
+    return page.evaluate("""() => Object.fromEntries([...document.querySelectorAll('#map .vehicle')]
+        .filter(g => g.dataset.visible === '1')
+        .map(g => [g.dataset.name, [Number(g.dataset.lat), Number(g.dataset.lon),
+                                    Number(g.dataset.x), Number(g.dataset.y)]]))""")
+
+
+def _geodesic_m(a: tuple[float, ...], b: tuple[float, ...]) -> float:
+    from pyproj import Geod
+
+    return float(Geod(ellps="WGS84").inv(a[1], a[0], b[1], b[0])[2])
 
 
 def test_panel_in_headless_chromium_shows_three_moving_vehicles_auto_progress_and_the_detection(tmp_path: Path) -> None:
@@ -95,7 +106,14 @@ def test_panel_in_headless_chromium_shows_three_moving_vehicles_auto_progress_an
             page.goto(url)
             page.wait_for_selector("#scenario option[value='scenario-2']", state="attached")
             page.select_option("#scenario", "scenario-2")
-            page.wait_for_selector("#obstacles polygon", state="attached")
+            page.wait_for_selector("#map path.obstacle", state="attached")
+            # the Leaflet map: a scale bar, a graticule (no --tiles), the lat/lon under the cursor
+            assert page.query_selector("#map .leaflet-control-scale") is not None
+            assert page.eval_on_selector_all("#map path.graticule", "els => els.length") >= 4
+            box = page.query_selector("#map").bounding_box()
+            page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+            readout = page.inner_text("#latlon-readout")
+            assert readout.endswith("E") and "° S" in readout, readout  # scenario-2 lies at CMAC, Canberra
             # a refused command is shown, naming the field
             page.fill("#seed", "-1")
             page.click("#btn-plan")
@@ -113,14 +131,17 @@ def test_panel_in_headless_chromium_shows_three_moving_vehicles_auto_progress_an
                 page.wait_for_timeout(2000)
                 after = _markers(page)
                 assert set(before) == set(after) == {"leader", "follower_1", "follower_2"}
-                moved = {n: math.dist(before[n], after[n]) for n in before}
+                moved = {n: _geodesic_m(before[n], after[n]) for n in before}  # on the ellipsoid, from lat/lon
                 assert all(d > 100.0 for d in moved.values()), moved  # ~57 m/s x 50 speed-up
+                # the markers stand where the local frame puts the vehicles' positions (the JS fit, < 0.05 m)
+                for n, (lat, lon, x, y) in after.items():
+                    assert _geodesic_m((lat, lon), FRAME.to_wgs84(x, y)) < 0.05, (n, lat, lon, x, y)
                 missions = page.eval_on_selector_all("#vehicle-table td.mission .mtext", "els => els.map(e => e.textContent)")
                 assert len(missions) == 3
                 for text in missions:
                     seq, total = (int(v) for v in text.split("/"))
                     assert total > 2 and 1 <= seq < total, missions
-                assert page.eval_on_selector_all("#planned polyline", "els => els.length") >= 3
+                assert page.eval_on_selector_all("#map path.planned", "els => els.length") >= 3
                 if seed == SEEDS[0]:  # abort asks first; cancelling keeps the run going
                     page.click("#btn-abort")
                     assert page.is_visible("#confirm-abort")
@@ -186,7 +207,7 @@ def test_panel_with_a_server_token_gets_live_frames_only_once_the_token_is_enter
 
 LOST_ROW = """() => { const tr = document.querySelector('#vehicle-table tr[data-name="follower_1"]');
                       return tr && tr.classList.contains('lost') && tr.querySelector('td.link').textContent === 'lost'
-                        && document.querySelector('#markers .vehicle[data-name="follower_1"]').classList.contains('lost'); }"""
+                        && document.querySelector('#map .vehicle[data-name="follower_1"]').classList.contains('lost'); }"""
 BACK_ROW = """() => { const tr = document.querySelector('#vehicle-table tr[data-name="follower_1"]');
                       return !tr.classList.contains('lost') && tr.querySelector('td.link').textContent === 'up'
                         && !!document.querySelector('#event-log li.link_regained'); }"""

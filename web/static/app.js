@@ -1,10 +1,10 @@
-// mts-gcs operator panel: REST for commands, the /live WebSocket for state. No libraries, works offline.
+// mts-gcs operator panel: REST for commands, the /live WebSocket for state. Leaflet (vendored) for the map, works offline.
 "use strict";
 (() => {
   const VEH = ["leader", "follower_1", "follower_2"];
   const COLORS = { leader: "#ff9f1c", follower_1: "#3fa7ff", follower_2: "#4cd97b" };
   const ACTIVE = ["starting", "connecting", "planning", "uploading", "flying", "paused", "writing"];
-  const SVGNS = "http://www.w3.org/2000/svg";
+  const SVGNS = "http://www.w3.org/2000/svg"; // the charts; the map is Leaflet (map.js)
   const $ = (id) => document.getElementById(id);
 
   const state = {
@@ -60,91 +60,30 @@
     try { hideError(); await fn(); } catch (err) { showError(err.message || String(err)); }
   }
 
-  // ------------------------------------------------------------------ colour map (plasma-like)
-  const STOPS = [[13, 8, 135], [126, 3, 168], [204, 71, 120], [248, 149, 64], [240, 249, 33]];
-  function colour(t) {
-    t = Math.max(0, Math.min(1, t));
-    const x = t * (STOPS.length - 1), i = Math.min(Math.floor(x), STOPS.length - 2), f = x - i;
-    return STOPS[i].map((c, k) => Math.round(c + f * (STOPS[i + 1][k] - c)));
-  }
+  // ------------------------------------------------------------------ map (Leaflet, web/static/map.js)
   function drawHeat(b) {
     if (!b || !state.map) return;
-    const cv = document.createElement("canvas");
-    cv.width = b.nx; cv.height = b.ny;
-    const ctx = cv.getContext("2d");
-    const img = ctx.createImageData(b.nx, b.ny);
-    const scale = b.scale > 0 ? b.scale : 1;
-    state.beliefScale = scale;
-    for (let j = 0; j < b.ny; j++) {
-      const row = b.cells[j];
-      const r = b.ny - 1 - j; // row 0 is south: bottom of the image
-      for (let i = 0; i < b.nx; i++) {
-        const v = Math.sqrt(Math.max(0, row[i]) / scale);
-        const [cr, cg, cb] = colour(v);
-        const o = 4 * (r * b.nx + i);
-        img.data[o] = cr; img.data[o + 1] = cg; img.data[o + 2] = cb; img.data[o + 3] = v < 0.02 ? 60 : 255;
-      }
-    }
-    ctx.putImageData(img, 0, 0);
-    $("heat").setAttribute("href", cv.toDataURL());
+    state.beliefScale = b.scale > 0 ? b.scale : 1;
+    MtsMap.setBelief(b);
     $("mass-now").textContent = `mass ${fmt(b.mass, 3)}`;
   }
 
-  // ------------------------------------------------------------------ map
   async function loadMap(id) {
     if (!id || state.mapFor === id) return;
     state.mapFor = id;
     const m = await api("GET", `/scenarios/${encodeURIComponent(id)}/map`);
     state.map = m;
-    const W = m.width_m, H = m.height_m, pad = 0.02 * Math.max(W, H);
-    const svg = $("map");
-    svg.setAttribute("viewBox", `${-pad} ${-pad} ${W + 2 * pad} ${H + 2 * pad}`);
-    $("world").setAttribute("transform", `translate(0,${H}) scale(1,-1)`);
-    const heat = $("heat");
-    heat.setAttribute("width", W); heat.setAttribute("height", H);
-    const ns = { "vector-effect": "non-scaling-stroke" };
-    clear($("geofence"));
-    svgEl("polygon", { ...ns, points: ptsAttr(m.geofence_m), fill: "none", stroke: "#e5484d", "stroke-width": 2, "stroke-dasharray": "8 5" }, $("geofence"));
-    clear($("obstacles")); clear($("grown")); clear($("labels"));
-    for (const ob of m.obstacles) {
-      svgEl("polygon", { ...ns, points: ptsAttr(ob.polygon_m), fill: "#4a4f57", "fill-opacity": 0.9, stroke: "#70777f", "stroke-width": 1 }, $("obstacles"));
-      const cx = ob.polygon_m.reduce((s, p) => s + p[0], 0) / ob.polygon_m.length;
-      const cy = ob.polygon_m.reduce((s, p) => s + p[1], 0) / ob.polygon_m.length;
-      const t = svgEl("text", { x: cx, y: H - cy, "text-anchor": "middle", "font-size": Math.max(W, H) / 55, opacity: 0.8 }, $("labels"));
-      t.textContent = ob.name;
-    }
-    for (const g of m.grown_obstacles_m) {
-      svgEl("polygon", { ...ns, points: ptsAttr(g), fill: "#f0a04b", "fill-opacity": 0.12, stroke: "#f0a04b", "stroke-width": 1.5, "stroke-dasharray": "5 4" }, $("grown"));
-    }
-    clear($("start"));
-    const s = m.start, L = Math.max(W, H) / 40, h = (s.heading_deg * Math.PI) / 180;
-    svgEl("circle", { ...ns, cx: s.x_m, cy: s.y_m, r: L / 4, fill: "none", stroke: "#fff", "stroke-width": 1.5 }, $("start"));
-    svgEl("line", { ...ns, x1: s.x_m, y1: s.y_m, x2: s.x_m + L * Math.cos(h), y2: s.y_m + L * Math.sin(h), stroke: "#fff", "stroke-width": 1.5 }, $("start"));
-    const st = svgEl("text", { x: s.x_m + L / 3, y: H - s.y_m - L / 3, "font-size": Math.max(W, H) / 60 }, $("labels"));
-    st.textContent = "start";
-    // vehicle markers: sensor disk + heading arrow
-    clear($("markers"));
-    const size = Math.max(W, H) / 70;
-    for (const name of VEH) {
-      const g = svgEl("g", { class: "vehicle", "data-name": name, visibility: "hidden" }, $("markers"));
-      svgEl("circle", { ...ns, r: m.sensor_radius_m, fill: COLORS[name], "fill-opacity": 0.18, stroke: COLORS[name], "stroke-width": 1 }, g);
-      svgEl("path", { ...ns, d: `M ${size} 0 L ${-size * 0.7} ${size * 0.6} L ${-size * 0.35} 0 L ${-size * 0.7} ${-size * 0.6} Z`, fill: COLORS[name], stroke: "#000", "stroke-width": 1 }, g);
-    }
+    MtsMap.setScenario(m);
     if (!state.run || !isActive(state.run.phase) || state.run.scenario_id !== id) drawHeat(m.prior);
-    $("map-info").textContent = `${m.name}: ${(W / 1000).toFixed(1)} × ${(H / 1000).toFixed(1)} km, ${m.nx}×${m.ny} cells, Rs ${m.sensor_radius_m} m`;
+    const W = m.width_m, H = m.height_m;
+    const where = m.geo ? `origin ${m.geo.origin.lat_deg.toFixed(5)}, ${m.geo.origin.lon_deg.toFixed(5)}` : "no geo origin (local metres)";
+    $("map-info").textContent = `${m.name}: ${(W / 1000).toFixed(1)} × ${(H / 1000).toFixed(1)} km, ${m.nx}×${m.ny} cells, Rs ${m.sensor_radius_m} m, ${where}`;
     redrawTracks();
     drawPlanned();
     drawTarget();
   }
 
-  function redrawTracks() {
-    const g = $("tracks");
-    clear(g);
-    for (const name of VEH) {
-      const pts = state.trackPts[name] || [];
-      svgEl("polyline", { id: `track-${name}`, "vector-effect": "non-scaling-stroke", points: ptsAttr(pts), fill: "none", stroke: COLORS[name], "stroke-opacity": 0.6, "stroke-width": 2, "stroke-linejoin": "round" }, g);
-    }
-  }
+  function redrawTracks() { MtsMap.setTracks(state.trackPts); }
   function addTracks(t) {
     if (t.reset) { state.trackPts = {}; }
     let changed = t.reset;
@@ -153,62 +92,35 @@
       if (!state.trackPts[name]) state.trackPts[name] = [];
       if (add.length) { state.trackPts[name].push(...add); changed = true; }
     }
-    if (!changed) return;
-    for (const name of VEH) {
-      const pl = $(`track-${name}`);
-      if (pl) pl.setAttribute("points", ptsAttr(state.trackPts[name] || []));
-    }
+    if (changed) redrawTracks();
   }
 
   function drawPlanned() {
-    const g = $("planned");
-    clear(g);
-    const ns = { "vector-effect": "non-scaling-stroke", fill: "none", "stroke-width": 2.2, "stroke-dasharray": "6 5" };
+    const lines = [];
     const runSegs = state.planned && state.planned.segments && state.planned.segments.length ? state.planned.segments : null;
     if (runSegs) {
       const cur = state.run && state.run.current_segment !== null ? state.run.current_segment : -1;
       for (const seg of runSegs) {
-        const opacity = seg.index >= cur ? 1.0 : 0.3;
         for (const name of VEH) {
           const p = seg.paths[name];
-          if (p && p.length) svgEl("polyline", { ...ns, class: "planned", "data-segment": seg.index, points: ptsAttr(p), stroke: COLORS[name], "stroke-opacity": opacity }, g);
+          if (p && p.length) lines.push({ name, pts: p, opacity: seg.index >= cur ? 1.0 : 0.3, segment: seg.index });
         }
       }
     } else if (state.preview && state.preview.scenario_id === state.mapFor) {
       for (const name of VEH) {
         const p = state.preview.paths[name];
-        if (p && p.length) svgEl("polyline", { ...ns, class: "planned preview", points: ptsAttr(p), stroke: COLORS[name], "stroke-opacity": 0.7 }, g);
+        if (p && p.length) lines.push({ name, pts: p, opacity: 0.7, preview: true });
       }
     }
+    MtsMap.setPlanned(lines);
   }
 
   function drawTarget() {
-    const g = $("target");
-    clear(g);
     const det = state.run && state.run.detection;
-    if (!det || !state.map || state.run.scenario_id !== state.mapFor) return;
-    const [x, y] = det.position_m, L = Math.max(state.map.width_m, state.map.height_m) / 45;
-    const star = [];
-    for (let k = 0; k < 10; k++) {
-      const a = Math.PI / 2 + (k * Math.PI) / 5, r = k % 2 ? L * 0.4 : L;
-      star.push([x + r * Math.cos(a), y + r * Math.sin(a)]);
-    }
-    svgEl("polygon", { id: "target-marker", "vector-effect": "non-scaling-stroke", points: ptsAttr(star), fill: "#ffe27a", stroke: "#000", "stroke-width": 1.5 }, g);
+    MtsMap.setTarget(det && state.map && state.run.scenario_id === state.mapFor ? det.position_m : null);
   }
 
-  function updateMarkers(vehicles) {
-    for (const v of vehicles) {
-      const g = document.querySelector(`#markers .vehicle[data-name="${v.name}"]`);
-      if (!g) continue;
-      if (v.x_m === null || v.y_m === null) { g.setAttribute("visibility", "hidden"); continue; }
-      g.classList.toggle("lost", v.link === "lost"); // last known position, greyed while the link is down
-      const deg = v.heading_deg === null ? 0 : v.heading_deg;
-      g.setAttribute("transform", `translate(${v.x_m.toFixed(1)},${v.y_m.toFixed(1)}) rotate(${deg.toFixed(1)})`);
-      g.setAttribute("visibility", "visible");
-      g.dataset.x = v.x_m.toFixed(1);
-      g.dataset.y = v.y_m.toFixed(1);
-    }
-  }
+  function updateMarkers(vehicles) { MtsMap.setVehicles(vehicles); }
 
   // ------------------------------------------------------------------ vehicle table
   function bar(frac, cls) {
@@ -445,6 +357,7 @@
     updateTable(VEH.map((name) => ({ name, link: "none", mode: null, armed: null, mission_seq: null, mission_total: null, alt_m: null, speed_m_s: null, heartbeat_age_s: null, upload_progress: null, x_m: null, y_m: null })));
     await guarded(async () => {
       state.config = await api("GET", "/config");
+      MtsMap.create("map", state.config);
       if (state.config.auth_required) {
         $("token-box").classList.remove("hidden");
         $("token").value = localStorage.getItem("mts-gcs-token") || "";
