@@ -4,7 +4,8 @@ Every problem is reported as one :class:`ScenarioError` whose message names the
 file and the field (``uav.speed_m_s: Input should be greater than 0``).  Fields
 given in lon/lat (``area.polygon_lonlat``, ``start.lat_deg``, ...) are converted
 to local metres first (:mod:`gcs.geo.scenario_lonlat`), so the validated
-scenario carries its ``geo.origin``.
+scenario carries its ``geo.origin``; a ``{"kind": "raster"}`` prior (CSV/PNG with
+lon/lat bounds) is resampled onto the grid (:mod:`gcs.geo.raster_prior`).
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ def parse_scenario(data: Any, base_dir: Path | None = None, source: str = "scena
         data = lonlat_to_local(data)  # lon/lat fields -> metres, with the origin in geo (gcs.geo)
     except LonLatError as exc:
         raise ScenarioError(f"{source}: {exc}") from None
+    data = _raster_prior(data, base_dir, source)
     prior = data.get("prior")
     if isinstance(prior, dict) and prior.get("kind") == "grid" and isinstance(prior.get("path"), str):
         p = Path(prior["path"])
@@ -62,6 +64,30 @@ def parse_scenario(data: Any, base_dir: Path | None = None, source: str = "scena
         return Scenario.model_validate(data)
     except ValidationError as err:
         raise ScenarioError(f"{source}: {_format_validation_error(err)}") from None
+
+
+def _raster_prior(data: dict[str, Any], base_dir: Path | None, source: str) -> dict[str, Any]:
+    """A ``{"kind": "raster"}`` prior resampled onto the grid (:mod:`gcs.geo.raster_prior`)."""
+    prior = data.get("prior")
+    if not (isinstance(prior, dict) and prior.get("kind") == "raster"):
+        return data
+    from gcs.geo.raster_prior import RasterError, raster_prior_values
+
+    geo = data.get("geo")
+    o = geo.get("origin") if isinstance(geo, dict) else None
+    if not isinstance(o, dict):
+        raise ScenarioError(f"{source}: geo.origin: a raster prior needs the scenario's WGS84 origin")
+    area = data.get("area")
+    if not (isinstance(area, dict) and all(k in area for k in ("width_m", "height_m", "nx", "ny"))):
+        raise ScenarioError(f"{source}: area: a raster prior needs width_m, height_m, nx and ny")
+    try:
+        from gcs.geo.local_frame import GeoOrigin
+
+        origin = GeoOrigin(o["lat_deg"], o["lon_deg"], o.get("alt_m", 0.0))
+        values = raster_prior_values(prior, area, origin, base_dir)
+    except (RasterError, ValueError, TypeError, KeyError) as exc:
+        raise ScenarioError(f"{source}: {exc}") from None
+    return {**data, "prior": {"kind": "grid", "values": values}}
 
 
 def load_scenario(path: str | Path) -> Scenario:
