@@ -150,7 +150,7 @@ class VehicleMonitor:
 
     name: str
     link: MavLink
-    frame: LocalFrame
+    frame: LocalFrame | None  # None: real vehicles before any origin is known (no local position yet)
     x_m: float | None = None
     y_m: float | None = None
     alt_m: float | None = None
@@ -164,9 +164,11 @@ class VehicleMonitor:
     def on_msg(self, msg: Any) -> None:
         t = msg.get_type()
         if t == "GLOBAL_POSITION_INT":
+            self.alt_m = msg.relative_alt / 1000.0
+            if self.frame is None:
+                return
             x, y = self.frame.to_local(msg.lat / 1e7, msg.lon / 1e7)
             self.x_m, self.y_m = float(x), float(y)
-            self.alt_m = msg.relative_alt / 1000.0
             # vx north, vy east (cm/s); heading from east, counter-clockwise
             self.heading_rad = (math.atan2(msg.vx, msg.vy) if (msg.vx or msg.vy)
                                 else math.radians(90.0 - msg.hdg / 100.0))
@@ -320,6 +322,8 @@ class RunService:
 
     async def _startup(self) -> None:
         if self.fleet.kind != "sitl":
+            with contextlib.suppress(ValueError):  # serve --origin, if given: positions before any scenario
+                self._origin = self.fleet.origin_for(None)
             try:
                 urls = await self.fleet.prepare(None, fresh=False)
                 await self._connect(urls, None)
@@ -529,7 +533,7 @@ class RunService:
 
     async def _connect(self, urls: Sequence[str], tlog_dir: Path | None) -> None:
         await self._disconnect()
-        frame = LocalFrame(self._connected_origin())
+        frame = LocalFrame(self._origin) if self._origin is not None else None
         links: list[MavLink] = []
         if tlog_dir is not None:
             tlog_dir.mkdir(parents=True, exist_ok=True)
@@ -562,8 +566,15 @@ class RunService:
 
         return on_state
 
+    def _check_origin(self, scenario: Scenario) -> None:
+        """422 before anything starts when the fleet cannot place ``scenario`` on Earth (no/conflicting origin)."""
+        try:
+            self.fleet.origin_for(scenario)
+        except ValueError as exc:
+            raise Invalid([(("body", "scenario_id"), str(exc))]) from None
+
     def _connected_origin(self) -> GeoOrigin:
-        assert self._origin is not None, "the origin is set by _ensure_vehicles before any link opens"
+        assert self._origin is not None, "the origin is set by _ensure_vehicles before a run or upload"
         return self._origin
 
     async def _ensure_vehicles(self, scenario: Scenario, fresh: bool, tlog_dir: Path | None) -> None:
@@ -753,6 +764,7 @@ class RunService:
         entry = self.scenario(scenario_id)
         if optimizer not in RUN_OPTIMIZERS:
             raise Invalid([(("body", "optimizer"), f"expected one of {', '.join(RUN_OPTIMIZERS)}, got {optimizer!r}")])
+        self._check_origin(entry.scenario)
         with self.lock:
             self._check_idle("start")
             self._runs += 1
@@ -896,6 +908,7 @@ class RunService:
         job = self.plan(plan_id)
         if job.status != "done" or job.result is None:
             raise Conflict(f"plan {plan_id!r} is {job.status}; upload needs a finished plan")
+        self._check_origin(job.scenario)
         with self.lock:
             self._check_idle("upload")
             up = UploadJob(uuid.uuid4().hex[:12], plan_id, fence, vehicles={n: VehicleUpload(n) for n in VEHICLES})

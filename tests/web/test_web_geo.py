@@ -47,3 +47,22 @@ def test_serve_refuses_a_tile_url_without_scheme_or_placeholders(tiles: str, cap
     assert main(["serve", "--tiles", tiles]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("mts-gcs: error: --tiles: ") and "{z}, {x} and {y}" in err[0]
+
+
+def test_real_vehicles_without_any_origin_refuse_the_run_with_422_before_touching_a_link(tmp_path: Path) -> None:
+    from fastapi.testclient import TestClient
+    from webtest_helpers import small_scenario
+
+    from web.app import create_app
+    from web.fleet import UrlFleet
+    from web.settings import Settings
+
+    fleet = UrlFleet(["udp:127.0.0.1:9", "udp:127.0.0.1:19", "udp:127.0.0.1:29"])  # serve --vehicles, no --origin
+    with TestClient(create_app(Settings(runs_dir=tmp_path / "runs", run_figures=False), fleet)) as c:
+        sid = c.post("/scenarios", json=small_scenario("no-origin")).json()["id"]
+        r = c.post("/run", json={"scenario_id": sid, "seed": 1})
+        assert r.status_code == 422, r.text
+        assert "has no geo.origin and no --origin" in str(r.json()["detail"])
+        assert c.get("/scenarios/" + sid + "/map").json()["geo"] is None  # drawn in metres, said so
+        assert c.get("/run").json()["phase"] in ("idle", None)
+        assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())
