@@ -1,6 +1,6 @@
 """``mts-gcs`` command line.
 
-Commands: ``plan``, ``montecarlo``, ``schema`` (and the MAVLink commands as
+Commands: ``plan``, ``montecarlo``, ``schema``, ``scenario from-geojson``, ``export`` (and the MAVLink commands as
 they are built).  Bad input exits with status 2 and one line naming the field,
 without a traceback and without writing any file.
 """

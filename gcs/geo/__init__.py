@@ -1,1 +1,1 @@
-"""Geography: the local east/north metre frame and WGS84 latitude/longitude."""
+"""Geography: the local east/north metre frame, WGS84 origins, lon/lat scenarios, GeoJSON/KML in and out."""

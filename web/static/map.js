@@ -181,8 +181,8 @@ window.MtsMap = (() => {
       el.classList.toggle("lost", v.link === "lost"); // last known position, greyed while the link is down
       el.querySelector("svg").style.transform = `rotate(${-(v.heading_deg || 0)}deg)`;
       el.dataset.visible = "1";
-      el.dataset.lat = p[0].toFixed(7); el.dataset.lon = p[1].toFixed(7);
-      el.dataset.x = v.x_m.toFixed(1); el.dataset.y = v.y_m.toFixed(1);
+      el.dataset.lat = p[0].toFixed(9); el.dataset.lon = p[1].toFixed(9);
+      el.dataset.x = v.x_m.toFixed(3); el.dataset.y = v.y_m.toFixed(3);
     }
   }
 
