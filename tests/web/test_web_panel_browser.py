@@ -244,3 +244,30 @@ def test_panel_shows_a_cut_link_in_the_table_map_and_log_and_the_altitude(tmp_pa
         assert http.post("/run/abort").status_code == 200
         assert errors == [], errors
         browser.close()
+
+
+def test_panel_map_with_a_tile_url_requests_tiles_from_it_and_draws_no_graticule(tmp_path: Path) -> None:
+    """``serve --tiles URL``: Leaflet asks the URL template for tiles (here nobody answers: nothing leaves the host)."""
+    assert Path(CHROMIUM).is_file(), f"{CHROMIUM} missing: install Debian's chromium (apt-get install -y chromium)"
+    from playwright.sync_api import sync_playwright
+    from webtest_helpers import LiveServer
+
+    from web.fleet import SitlFleetProvider
+    from web.settings import Settings
+
+    tiles = "http://127.0.0.1:9/tiles/{z}/{x}/{y}.png"  # port 9 (discard): refused at once, offline-safe
+    with LiveServer(Settings(runs_dir=tmp_path / "runs", run_figures=False, tiles_url=tiles),
+                    SitlFleetProvider(speedup=20.0)) as srv, sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        page = browser.new_page(viewport={"width": 1200, "height": 800})
+        errors: list[str] = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(srv.url)
+        page.wait_for_selector("#map path.obstacle", state="attached", timeout=20_000)
+        page.wait_for_selector("#map img.leaflet-tile", state="attached", timeout=10_000)
+        srcs = page.eval_on_selector_all("#map img.leaflet-tile", "els => els.map(e => e.src)")
+        assert srcs and all(s.startswith("http://127.0.0.1:9/tiles/") and s.endswith(".png") for s in srcs), srcs[:3]
+        assert page.eval_on_selector_all("#map path.graticule", "els => els.length") == 0
+        assert page.query_selector("#map .leaflet-control-scale") is not None
+        assert errors == [], errors
+        browser.close()
