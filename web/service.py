@@ -41,7 +41,8 @@ from pydantic import ValidationError
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from shapely.geometry import Polygon
 
-from gcs.geo.local_frame import LocalFrame
+from gcs.geo.local_frame import GeoOrigin, LocalFrame
+from gcs.geo.origin import with_origin
 from gcs.link.connection import LinkError, MavLink
 from gcs.link.state import LinkState
 from gcs.mission.build import build_vehicle_mission
@@ -57,6 +58,7 @@ from planner.search import VEHICLES
 from web.engine import Engine
 from web.errors import Conflict, Invalid, NotFound, VehicleTimeout
 from web.fleet import FleetProvider
+from web.geo_view import display_fit
 from web.planning import PlanJob, Planner, finite_or_none, segment_summary
 from web.settings import Settings
 
@@ -151,7 +153,7 @@ class VehicleMonitor:
 
     name: str
     link: MavLink
-    frame: LocalFrame
+    frame: LocalFrame | None  # None: real vehicles before any origin is known (no local position yet)
     x_m: float | None = None
     y_m: float | None = None
     alt_m: float | None = None
@@ -165,9 +167,11 @@ class VehicleMonitor:
     def on_msg(self, msg: Any) -> None:
         t = msg.get_type()
         if t == "GLOBAL_POSITION_INT":
+            self.alt_m = msg.relative_alt / 1000.0
+            if self.frame is None:
+                return
             x, y = self.frame.to_local(msg.lat / 1e7, msg.lon / 1e7)
             self.x_m, self.y_m = float(x), float(y)
-            self.alt_m = msg.relative_alt / 1000.0
             # vx north, vy east (cm/s); heading from east, counter-clockwise
             self.heading_rad = (math.atan2(msg.vx, msg.vy) if (msg.vx or msg.vy)
                                 else math.radians(90.0 - msg.hdg / 100.0))
@@ -258,6 +262,7 @@ class RunService:
         self._events_lock = threading.Lock()
         # engine-owned
         self._urls: list[str] = []
+        self._origin: GeoOrigin | None = None  # the connected vehicles' local frame (set per scenario)
         self._links: list[MavLink] = []
         self._monitors: list[VehicleMonitor] = []
         self._unsubs: list[Any] = []
@@ -320,6 +325,8 @@ class RunService:
 
     async def _startup(self) -> None:
         if self.fleet.kind != "sitl":
+            with contextlib.suppress(ValueError):  # serve --origin, if given: positions before any scenario
+                self._origin = self.fleet.origin_for(None)
             try:
                 urls = await self.fleet.prepare(None, fresh=False)
                 await self._connect(urls, None)
@@ -462,10 +469,19 @@ class RunService:
                            [0.0, sc.area.height_m]],
             "start": sc.start.model_dump(),
             "prior": self._belief_dict(cells, sc, "prior", scenario_id, None, float(cells.max())),
+            "geo": self._geo_view(sc),
         }
         safe: dict[str, Any] = json_safe(out)
         self._map_cache[scenario_id] = safe
         return safe
+
+    def _geo_view(self, sc: Scenario) -> dict[str, Any] | None:
+        """The map's local -> lat/lon transform, or ``None`` when the fleet cannot place the scenario."""
+        try:
+            origin = self.fleet.origin_for(sc)
+        except ValueError:
+            return None  # real vehicles and no origin: the panel shows metres, a run start is refused
+        return display_fit(origin, sc.area.width_m, sc.area.height_m)
 
     @staticmethod
     def _belief_dict(cells: np.ndarray, sc: Scenario, source: str, scenario_id: str, run_id: str | None,
@@ -520,7 +536,7 @@ class RunService:
 
     async def _connect(self, urls: Sequence[str], tlog_dir: Path | None) -> None:
         await self._disconnect()
-        frame = LocalFrame(self.fleet.origin)
+        frame = LocalFrame(self._origin) if self._origin is not None else None
         links: list[MavLink] = []
         if tlog_dir is not None:
             tlog_dir.mkdir(parents=True, exist_ok=True)
@@ -553,9 +569,22 @@ class RunService:
 
         return on_state
 
+    def _check_origin(self, scenario: Scenario) -> None:
+        """422 before anything starts when the fleet cannot place ``scenario`` on Earth (no/conflicting origin)."""
+        try:
+            self.fleet.origin_for(scenario)
+        except ValueError as exc:
+            raise Invalid([(("body", "scenario_id"), str(exc))]) from None
+
+    def _connected_origin(self) -> GeoOrigin:
+        assert self._origin is not None, "the origin is set by _ensure_vehicles before a run or upload"
+        return self._origin
+
     async def _ensure_vehicles(self, scenario: Scenario, fresh: bool, tlog_dir: Path | None) -> None:
+        origin = self.fleet.origin_for(scenario)  # before any vehicle is touched: no origin, no flight
         urls = await self.fleet.prepare(scenario, fresh=fresh)
-        if fresh or urls != self._urls or not self._links or tlog_dir is not None:
+        moved, self._origin = origin != self._origin, origin
+        if fresh or moved or urls != self._urls or not self._links or tlog_dir is not None:
             await self._connect(urls, tlog_dir)
 
     # ------------------------------------------------------------------ vehicles
@@ -738,6 +767,7 @@ class RunService:
         entry = self.scenario(scenario_id)
         if optimizer not in RUN_OPTIMIZERS:
             raise Invalid([(("body", "optimizer"), f"expected one of {', '.join(RUN_OPTIMIZERS)}, got {optimizer!r}")])
+        self._check_origin(entry.scenario)
         with self.lock:
             self._check_idle("start")
             self._runs += 1
@@ -760,7 +790,9 @@ class RunService:
             if info.cancel_requested:
                 raise asyncio.CancelledError
             opts = self.fleet.run_options(RunOptions(optimizer=info.optimizer, seed=info.seed))
-            run = SearchRun(sc, self._links, LocalFrame(self.fleet.origin), opts, on_event=self._on_run_event)
+            origin = self._connected_origin()
+            run = SearchRun(with_origin(sc, origin), self._links, LocalFrame(origin), opts,
+                            on_event=self._on_run_event)
             b0 = BeliefGrid.from_scenario(sc)
             self._belief, self._belief_idx, self._belief_last = b0, [0, 0, 0], 0.0
             self._belief_scale = float(b0.cells().max())
@@ -879,6 +911,7 @@ class RunService:
         job = self.plan(plan_id)
         if job.status != "done" or job.result is None:
             raise Conflict(f"plan {plan_id!r} is {job.status}; upload needs a finished plan")
+        self._check_origin(job.scenario)
         with self.lock:
             self._check_idle("upload")
             up = UploadJob(uuid.uuid4().hex[:12], plan_id, fence, vehicles={n: VehicleUpload(n) for n in VEHICLES})
@@ -905,7 +938,7 @@ class RunService:
         assert plan is not None
         try:
             await self._ensure_vehicles(job.scenario, fresh=False, tlog_dir=None)
-            frame = LocalFrame(self.fleet.origin)
+            frame = LocalFrame(self._connected_origin())
             opts = MissionOptions(speed_tolerance_m_s=2.0)
             fence_items: list[MissionItemInt] = []
             if up.fence:
@@ -1056,7 +1089,8 @@ class RunService:
 
     def config_public(self) -> dict[str, Any]:
         return {"auth_required": self.settings.token is not None, "fleet": json_safe(self.fleet.describe()),
-                "live_hz": self.settings.live_hz, "vehicles": list(VEHICLES), "version": _version()}
+                "live_hz": self.settings.live_hz, "vehicles": list(VEHICLES), "version": _version(),
+                "tiles_url": self.settings.tiles_url}
 
 
 def _write_outputs(record: Any, run_dir: Path, figures: bool) -> dict[str, Any]:
