@@ -115,6 +115,9 @@ _COMPONENT_ID = 1
 _MAX_STEPS_PER_ADVANCE = 4000
 _MIN_PHYSICS_WAKE_S = 0.002
 _MAX_SLEEP_S = 0.1
+#: iterations in a row with a wake-up already due before the fleet yields a physics wake-up instead
+#: of zero (a due time that never fires must not freeze a simulated clock, see ``SitlFleet._run``)
+_MAX_SPINS = 64
 
 _REQUESTABLE = {
     mavlink2.MAVLINK_MSG_ID_HEARTBEAT: "heartbeat",
@@ -479,7 +482,18 @@ class VehicleEndpoint:
         return self._base_steps * self._opt.physics_dt_s + (now_s - self._base_wall_s) * self._rate
 
     def _wall_of_sim(self, sim_s: float) -> float:
-        return self._base_wall_s + (sim_s - self._base_steps * self._opt.physics_dt_s) / self._rate
+        """Earliest wall time at which :meth:`_sim_now` reaches ``sim_s``.
+
+        Rounded up to the float that gets there: otherwise a wake-up computed from a simulated
+        due time can land one ulp short of it, nothing fires, and on a simulated clock (which does
+        not move while the fleet spins, :mod:`gcs.search.simtime`) the fleet would spin for ever.
+        """
+        wall = self._base_wall_s + (sim_s - self._base_steps * self._opt.physics_dt_s) / self._rate
+        for _ in range(8):
+            if not math.isfinite(wall) or self._sim_now(wall) >= sim_s:
+                break
+            wall = math.nextafter(wall, math.inf)
+        return wall
 
     def advance(self, now_s: float) -> None:
         """Run physics up to ``now_s``, handle due input, timers and telemetry."""
@@ -833,6 +847,7 @@ class SitlFleet:
 
     async def _run(self) -> None:
         slow = self.options.slow_until_auto
+        spins = 0
         while True:
             now = self.now_s()
             if slow and all(ep.sim.mode == FlightMode.AUTO for ep in self.endpoints):
@@ -852,9 +867,14 @@ class SitlFleet:
                 except Exception:  # never let one vehicle stop the fleet
                     _LOG.exception("sysid %d: endpoint error", endpoint.system_id)
             delay = wake - self.now_s()
-            if delay <= 0.0:
+            if delay <= 0.0 and spins < _MAX_SPINS:
+                spins += 1
                 await asyncio.sleep(0)
                 continue
+            if delay <= 0.0:  # something is due but does not fire: let time move (a simulated clock would not)
+                _LOG.debug("sitl fleet: a wake-up stays due at %.6f s; sleeping one physics wake-up", now)
+                delay = _MIN_PHYSICS_WAKE_S
+            spins = 0
             self._wake.clear()
             # asyncio.timeout (not wait_for): on 3.11 wait_for can swallow a cancel that arrives in
             # the same iteration as the wake-up, and stop() would then wait forever

@@ -135,13 +135,14 @@ def _run_dir(arg: str | None, scenario_name: str) -> Path:
     return Path("runs") / f"{scenario_name}-{stamp}"
 
 
-def _run_search(coro_factory: Any, run_dir: Path) -> int:
+def _run_search(coro_factory: Any, run_dir: Path, sim_time: bool = False) -> int:
     import asyncio
 
+    from gcs.search import simtime
     from gcs.search.demo import format_result
 
     try:
-        record, summary = asyncio.run(coro_factory())
+        record, summary = simtime.run(coro_factory()) if sim_time else asyncio.run(coro_factory())
     except KeyboardInterrupt:
         print(f"mts-gcs: interrupted; vehicles told to loiter, outputs in {run_dir}", file=sys.stderr)
         return 130
@@ -173,6 +174,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     scenario = load_scenario(_scenario_path(args.scenario))
     run_dir = _run_dir(args.run_dir, scenario.name)
     _refuse_unflyable_pattern(scenario, args.optimizer)
+    if args.sim_time and not args.headless:
+        raise CliError("--sim-time: expected together with --headless (the web panel runs on the wall clock)")
     if not args.headless:
         from web.cli import serve_demo
 
@@ -187,11 +190,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
                         cut_at_wall_s=args.cut_at_s, cut_duration_s=args.cut_duration_s,
                         stub_profile=args.stub_profile)
     print(f"mts-gcs demo: {scenario.name}, 3 simulated ArduPlanes ({args.stub_profile} profile) at speed-up "
-          f"{args.speedup:g}, run dir {run_dir}",
+          f"{args.speedup:g}{' on a simulated clock' if args.sim_time else ''}, run dir {run_dir}",
           file=sys.stderr)
     try:
         return _run_search(lambda: demo(scenario, run_dir, opts, dopts, on_event=printer,
-                                        on_run=lambda r: setattr(printer, "run", r)), run_dir)
+                                        on_run=lambda r: setattr(printer, "run", r)), run_dir, args.sim_time)
     except RunError as exc:
         raise CliError(str(exc)) from None
 
@@ -267,6 +270,9 @@ def build_parser() -> argparse.ArgumentParser:
     dm.add_argument("--scenario", default="scenario-2", help="shipped scenario name or JSON path")
     dm.add_argument("--speedup", type=argtypes.positive_float, default=20.0)
     dm.add_argument("--headless", action="store_true", help="no web panel")
+    dm.add_argument("--sim-time", action="store_true",
+                    help="with --headless: run the stub fleet and the GCS in lockstep on a simulated clock "
+                         "(deterministic for a seed at any machine speed; planning takes no simulated time)")
     dm.add_argument("--seed", type=argtypes.seed, default=1)
     dm.add_argument("--optimizer", choices=RUN_OPTIMIZERS, default="acor",
                     help="acor or pso (receding horizon, with the stall detector) or a fixed pattern flown "

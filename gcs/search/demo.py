@@ -18,6 +18,15 @@ an own boot clock per vehicle.  Its boot-stage delays (no fix for 9 s, prearm
 refusals, boot ``NO_SPACE``) are off: an aircraft airborne at the scenario's
 start has long since booted.  ``--stub-profile kind`` keeps the kind stub.
 
+Clocks: by default everything runs on the wall clock (the stub at ``speedup`` simulated
+seconds per wall second), as against real vehicles.  :func:`run_demo` with ``sim_time=True``
+(``mts-gcs demo --headless --sim-time``, the closed-loop e2e tests) runs the same coroutine on
+a :class:`~gcs.search.simtime.SimTimeLoop`: the stub, the links and the runner in lockstep on a
+simulated clock (the stub still at ``speedup`` simulated seconds per loop second, so every
+timing keeps its meaning), planning taking zero loop time, the ``.tlog`` stamps on that clock.
+A run is then the same for a seed at any machine speed or load; ``summary.json`` says which
+clock a run used (``"clock": "wall"`` or ``"simulated"``).
+
 This module and :mod:`gcs.cli.main` are the composition roots: the only ``gcs``
 modules that may import :mod:`sitl_stub` (or :mod:`web`), and none of
 ``gcs`` may import them back (``tests/test_import_graph.py``).
@@ -27,6 +36,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import math
 import sys
 from collections.abc import Callable, Sequence
@@ -34,9 +44,12 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, TextIO
 
+from gcs.files.atomic import atomic_write_text
 from gcs.geo.local_frame import GeoOrigin, LocalFrame
 from gcs.link.connection import MavLink
+from gcs.link.tlog import TlogWriter
 from gcs.protocol import TransferConfig
+from gcs.search import simtime
 from gcs.search.runner import RunEvent, RunOptions, RunRecord, SearchRun
 from gcs.study.run_outputs import write_run_outputs
 from planner.problem import MissionContext
@@ -138,11 +151,24 @@ async def fly(
     on_run: Callable[[SearchRun], None] | None = None,
     during: Callable[[SearchRun], Any] | None = None,
 ) -> tuple[RunRecord, dict[str, Any]]:
-    """Fly the search against existing vehicles at ``urls`` and write the run directory."""
+    """Fly the search against existing vehicles at ``urls`` and write the run directory.
+
+    On a :class:`~gcs.search.simtime.SimTimeLoop` the ``.tlog`` files are stamped on its
+    simulated clock (so a recomputation from them pairs the same instants as the run did) and
+    ``summary.json`` gets ``"clock": "simulated"``; otherwise ``"wall"``.
+    """
     (run_dir / "tlogs").mkdir(parents=True, exist_ok=True)
     frame = LocalFrame(origin)
-    links = [MavLink(u, name=n, tlog=run_dir / "tlogs" / f"{n}.tlog") for u, n in zip(urls, VEHICLES, strict=True)]
+    loop = asyncio.get_running_loop()
+    sim = isinstance(loop, simtime.SimTimeLoop)
+    tlogs = [run_dir / "tlogs" / f"{n}.tlog" for n in VEHICLES]
+    writers = [TlogWriter(p, clock=loop.unix_time) for p in tlogs] if isinstance(loop, simtime.SimTimeLoop) else []
+    # (own writers on the simulated clock; MavLink opens and closes its own on the wall clock otherwise)
+    links = [MavLink(u, name=n, tlog=writers[i] if writers else tlogs[i])
+             for i, (u, n) in enumerate(zip(urls, VEHICLES, strict=True))]
     async with contextlib.AsyncExitStack() as stack:
+        for w in writers:
+            stack.callback(w.close)
         for link in links:
             await stack.enter_async_context(link)
         run = SearchRun(scenario, links, frame, options, on_event=on_event)
@@ -161,6 +187,10 @@ async def fly(
                 if link.tlog is not None:
                     link.tlog.flush()
             summary = write_run_outputs(run.record, run_dir)
+            summary["clock"] = "simulated" if sim else "wall"
+            on_disk = json.loads((run_dir / "summary.json").read_text())
+            on_disk["clock"] = summary["clock"]
+            atomic_write_text(run_dir / "summary.json", json.dumps(on_disk, indent=2) + "\n")
     return run.record, summary
 
 
@@ -243,6 +273,27 @@ async def demo(
         return await fly(scenario, urls, DEFAULT_ORIGIN, run_dir, options, on_event, on_run, cut)
 
 
+def run_demo(
+    scenario: Scenario,
+    run_dir: Path,
+    options: RunOptions,
+    demo_options: DemoOptions,
+    *,
+    sim_time: bool = False,
+    sim_limit_s: float | None = None,
+    on_event: Callable[[RunEvent], None] | None = None,
+    on_run: Callable[[SearchRun], None] | None = None,
+) -> tuple[RunRecord, dict[str, Any]]:
+    """Run :func:`demo` to its end on a fresh loop: the wall clock, or simulated time (``sim_time``).
+
+    ``sim_limit_s`` bounds the simulated seconds (a hang guard, :class:`~gcs.search.simtime.SimTimeLimit`).
+    """
+    coro = demo(scenario, run_dir, options, demo_options, on_event=on_event, on_run=on_run)
+    if sim_time:
+        return simtime.run(coro, limit_s=sim_limit_s)
+    return asyncio.run(coro)
+
+
 def format_result(summary: dict[str, Any]) -> str:
     det = summary.get("detection")
     form = summary.get("formation_from_telemetry") or {}
@@ -260,7 +311,9 @@ def format_result(summary: dict[str, Any]) -> str:
         found = f"completed ({summary['end_reason']}; no hidden target)"
     else:
         found = f"not found ({summary['end_reason']})"
+    # on a simulated clock the run's own duration is in simulated (loop) seconds, not wall time
+    clock = "simulated run time" if summary.get("clock") == "simulated" else "wall"
     extra = f", formation error p95 {derr:.1f} % of d_LF" if derr is not None and math.isfinite(derr) else ""
     return (f"{summary['scenario']}: {found}; {summary['segments']} segments, flight {summary['flight_time_s']:.0f} s, "
-            f"wall {summary['wall_time_s']:.1f} s{extra}; incursions "
+            f"{clock} {summary['wall_time_s']:.1f} s{extra}; incursions "
             f"{sum(summary['obstacle_or_geofence_incursions'].values())}")
