@@ -1,8 +1,10 @@
-"""IAMSAR baselines flown closed-loop: runner + 3 simulated ArduPlanes over real UDP on 127.0.0.1 (issue 10)."""
+"""IAMSAR baselines flown closed-loop: runner + 3 simulated ArduPlanes over real UDP on 127.0.0.1 (issue 10).
+
+In simulated time (:mod:`gcs.search.simtime`): the same outcome for the seed at any machine load.
+"""
 
 from __future__ import annotations
 
-import asyncio
 import json
 import os
 from pathlib import Path
@@ -12,7 +14,7 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 
 from gcs.files.scenario import load_scenario  # noqa: E402
-from gcs.search.demo import DemoOptions, demo  # noqa: E402
+from gcs.search.demo import DemoOptions, run_demo  # noqa: E402
 from gcs.search.runner import RunOptions  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -22,8 +24,8 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_demo_flies_an_iamsar_baseline_segment_by_segment_and_finds_scenario2s_target(tmp_path: Path,
                                                                                        name: str) -> None:
     sc = load_scenario(ROOT / "scenarios" / "scenario-2.json")
-    record, summary = asyncio.run(demo(sc, tmp_path, RunOptions(optimizer=name, seed=1),
-                                       DemoOptions(speedup=50.0, seed=1)))
+    record, summary = run_demo(sc, tmp_path, RunOptions(optimizer=name, seed=1), DemoOptions(speedup=50.0, seed=1),
+                               sim_time=True, sim_limit_s=1200.0)
     # both patterns start at the prior's datum, where scenario II's target lies (planned: found at ~220 s)
     assert summary["found"], summary["end_reason"]
     assert sum(summary["obstacle_or_geofence_incursions"].values()) == 0

@@ -1,4 +1,11 @@
-"""Closed-loop search end to end: GCS runner + 3 simulated ArduPlanes over real UDP on 127.0.0.1."""
+"""Closed-loop search end to end: GCS runner + 3 simulated ArduPlanes over real UDP on 127.0.0.1.
+
+Every run here is in simulated time (:mod:`gcs.search.simtime`, ``run_demo(sim_time=True)``):
+the stub, the links and the runner in lockstep on one virtual clock, so each outcome is the same
+for its seed on a quiet or a loaded machine (``tests/test_simtime_e2e.py`` checks two runs agree).
+The stub still runs at its speed-up (simulated seconds per loop second), so every timing keeps the
+meaning it had on the wall clock; planning takes zero loop time.
+"""
 
 from __future__ import annotations
 
@@ -17,10 +24,13 @@ from pymavlink import mavutil  # noqa: E402
 from gcs.files.scenario import load_scenario  # noqa: E402
 from gcs.geo.local_frame import GeoOrigin, LocalFrame  # noqa: E402
 from gcs.link.connection import MavLink  # noqa: E402
-from gcs.search.demo import DemoOptions, demo  # noqa: E402
+from gcs.search import simtime  # noqa: E402
+from gcs.search.demo import DemoOptions, demo, run_demo  # noqa: E402
 from gcs.search.runner import RunError, RunOptions, SearchRun  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+#: hang guard of every run, in simulated (loop) seconds
+LIMIT_S = 1200.0
 
 
 def _scenario2():
@@ -30,12 +40,14 @@ def _scenario2():
 def _assert_search_ok(summary: dict, d_lf: float) -> None:
     assert summary["found"], summary["end_reason"]
     assert sum(summary["obstacle_or_geofence_incursions"].values()) == 0
-    assert summary["formation_from_telemetry"]["distance_error_m"]["p95"] < 0.15 * d_lf
+    # 0.15 d_LF on the wall clock; in simulated time 0.08 (measured 2.9 % loss-free, 1.6 % after a cut)
+    assert summary["formation_from_telemetry"]["distance_error_m"]["p95"] < 0.08 * d_lf
 
 
 def test_demo_scenario2_headless_finds_the_target_keeping_formation_and_flying_between_segments(tmp_path) -> None:
     sc = _scenario2()
-    record, summary = asyncio.run(demo(sc, tmp_path, RunOptions(seed=1), DemoOptions(speedup=50.0, seed=1)))
+    record, summary = run_demo(sc, tmp_path, RunOptions(seed=1), DemoOptions(speedup=50.0, seed=1), sim_time=True,
+                              sim_limit_s=LIMIT_S)
     _assert_search_ok(summary, sc.formation_distance_m)
     assert summary["segments"] >= 2
     assert all(v == 0 for v in summary["mission_current_regressions"].values())
@@ -65,15 +77,17 @@ def _position_reports_in_tlog(path: Path) -> int:
 
 def test_demo_with_10_percent_loss_and_a_5_s_link_cut_still_finds_the_target(tmp_path) -> None:
     sc = _scenario2()
-    record, summary = asyncio.run(demo(
+    record, summary = run_demo(
         sc, tmp_path, RunOptions(seed=1),
         DemoOptions(speedup=50.0, seed=2, loss=0.10, cut_vehicle=2, cut_at_wall_s=0.2, cut_duration_s=5.0),
-    ))
+        sim_time=True, sim_limit_s=LIMIT_S,
+    )
     # what the issue asks of this run: still found, the cut visible, the other tlogs complete (the
     # formation and incursion figures are reported in summary.json; under loss + cut they are not
-    # held to the loss-free bounds: 5.7-16 % p95 over 5 runs)
+    # held to the loss-free bounds: 5.7-16 % p95 over 5 runs on the wall clock, 1.7 % in simulated time,
+    # so the bound is the wall clock's loss-free one, 0.15 d_LF, instead of 0.5)
     assert summary["found"], summary["end_reason"]
-    assert summary["formation_from_telemetry"]["distance_error_m"]["p95"] < 0.5 * sc.formation_distance_m
+    assert summary["formation_from_telemetry"]["distance_error_m"]["p95"] < 0.15 * sc.formation_distance_m
     kinds = [(e["kind"], e["vehicle"]) for e in summary["link_events"]]
     assert ("link_lost", "follower_2") in kinds  # the cut is visible in summary.json
     assert not any(v in ("leader", "follower_1") for _, v in kinds)
@@ -85,16 +99,18 @@ def test_demo_with_10_percent_loss_and_a_5_s_link_cut_still_finds_the_target(tmp
 
 def test_vehicle_whose_link_returns_is_resumed_and_the_search_still_finds_the_target(tmp_path) -> None:
     sc = _scenario2()
-    record, summary = asyncio.run(demo(
+    record, summary = run_demo(
         sc, tmp_path, RunOptions(seed=1),
         DemoOptions(speedup=15.0, seed=3, cut_vehicle=1, cut_at_wall_s=1.0, cut_duration_s=5.0),
-    ))
+        sim_time=True, sim_limit_s=LIMIT_S,
+    )
     _assert_search_ok(summary, sc.formation_distance_m)
     kinds = [(e["kind"], e["vehicle"]) for e in summary["link_events"]]
     assert ("link_lost", "follower_1") in kinds and ("link_regained", "follower_1") in kinds
     lost = next(e["wall_s"] for e in summary["link_events"] if e["kind"] == "link_lost")
     back = next(e["wall_s"] for e in summary["link_events"] if e["kind"] == "link_regained")
-    assert 3.0 < back - lost + 3.0 < 8.0  # cut 5 s = lost after 3 s of silence, back when it ends
+    # cut 5 s = lost after 3 s of silence, back at the first heartbeat after it ends (was 0 .. 5 s on the wall clock)
+    assert 1.9 < back - lost < 3.0
     # the vehicle kept flying and reported again after its link came back
     assert max(record.vehicles["follower_1"].track.t_s) > record.search_start_s + 1.2 * 15.0 * 6.0 * 0.5
 
@@ -104,12 +120,12 @@ def test_cancelled_run_tells_vehicles_to_loiter_and_writes_summary_with_found_fa
 
     async def main() -> None:
         task = asyncio.ensure_future(demo(sc, tmp_path, RunOptions(seed=1), DemoOptions(speedup=20.0)))
-        await asyncio.sleep(6.0)
+        await asyncio.sleep(6.0)  # simulated seconds
         task.cancel()
         with pytest.raises(asyncio.CancelledError):
             await task
 
-    asyncio.run(main())
+    simtime.run(main(), limit_s=LIMIT_S)
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["found"] is False
     assert summary["end_reason"] == "cancelled by the operator"
@@ -158,7 +174,7 @@ def test_fly_refuses_a_vehicle_that_is_not_a_fixed_wing_ardupilot(tmp_path) -> N
             for s in socks:
                 s.close()
 
-    msg = asyncio.run(main())
+    msg = simtime.run(main(), limit_s=LIMIT_S)
     assert "fixed-wing ArduPilot" in msg and "type 2" in msg and "leader" in msg
 
 
@@ -173,10 +189,10 @@ def test_vehicles_that_run_out_of_uploaded_segments_hold_then_fly_on_without_goi
     """
     sc = _scenario2()
     dry = RunOptions(seed=4, lookahead_segments=1, lookahead_s=0.0, lookahead_cycles=0.0)
-    # 10 ms of radio latency makes every upload of the growing mission take seconds: the vehicles
-    # reach their final loiter before the next segment is on board, however fast the CPU is
-    record, summary = asyncio.run(demo(sc, tmp_path, dry, DemoOptions(speedup=200.0, seed=4, latency_ms=10.0,
-                                                                      lookahead_wall_s=0.0)))
+    # 10 ms of radio latency makes every upload of the growing mission take seconds of loop time: the
+    # vehicles reach their final loiter before the next segment is on board (planning takes none)
+    record, summary = run_demo(sc, tmp_path, dry, DemoOptions(speedup=200.0, seed=4, latency_ms=10.0,
+                                                              lookahead_wall_s=0.0), sim_time=True, sim_limit_s=LIMIT_S)
     assert any(summary["loitered_before_end"].values()), "the look-ahead did not run dry: nothing was tested"
     assert summary["found"], summary["end_reason"]
     assert all(v == 0 for v in summary["mission_current_regressions"].values())
