@@ -13,7 +13,8 @@ the plan, items compared with :func:`gcs.mission.compare.compare_items`),
 ``fly`` of ``scenarios/arduplane.json`` (>= 20 segments, ``completed``,
 summary.json agreeing with :func:`arduplane_sitl.tlog_figures` from the
 tlogs), then a fresh fleet flies more than 3600 s of search without
-``NO_SPACE``.
+``NO_SPACE``, in simulated time (:mod:`gcs.search.simtime`: fleet and GCS in
+this process on one simulated clock), where its verdict is asserted too.
 
 Nothing here asserts a duration or a rate: the waits end on conditions and the
 timeouts are hang guards only.  What a slow machine can change (the planner
@@ -43,7 +44,6 @@ from arduplane_sitl import (
     mts_gcs,
     origin_flag,
     origin_for,
-    run_cli,
     tlog_figures,
     to_local,
 )
@@ -52,10 +52,14 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from gcs.files.qgc_plan import read_qgc_plan  # noqa: E402
+from gcs.files.scenario import load_scenario  # noqa: E402
 from gcs.geo.local_frame import GeoOrigin, LocalFrame  # noqa: E402
 from gcs.mission.build import MissionOptions, fence_from_plan, missions_from_plan  # noqa: E402
 from gcs.mission.compare import compare_items  # noqa: E402
 from gcs.protocol.items import MissionItemInt  # noqa: E402
+from gcs.search import simtime  # noqa: E402
+from gcs.search.demo import fly  # noqa: E402
+from gcs.search.runner import RunOptions  # noqa: E402
 from sitl_stub.arduplane import ArduPlaneBehaviour  # noqa: E402
 from sitl_stub.server import SitlFleet, SitlOptions  # noqa: E402
 from sitl_stub.vehicle import AirframeParams, StartState  # noqa: E402
@@ -72,8 +76,7 @@ RTL = 11
 #: the profile with every ArduPlane number (boot NO_SPACE 2 s, prearm 20 s, fix 9 s, 1 Hz, capacity 655)
 PROFILE = ArduPlaneBehaviour()
 #: stub speed-ups: the fly test at twice the SITL test's x8 (its 300 s look-ahead covers 20 of its 24
-#: segments, so it never waits on the planner); the long flight fast enough to fit the file in ~3 min
-#: wall (a loaded machine then falls behind and the vehicles hold at a loiter, which d) does not assert)
+#: segments, so it never waits on the planner); the long flight (simulated time) at 50 simulated s per loop s
 SPEEDUP = 16.0
 LONG_SPEEDUP = 50.0
 LONG_ITERATIONS = 15
@@ -106,6 +109,17 @@ class StubFleet:
         self.thread.join(10)
 
 
+def stub_options(scenario: dict[str, Any], origin: tuple[float, float, float], speedup: float, seed: int,
+                 slow_until_auto: bool = False) -> SitlOptions:
+    """The fleet's options: grounded at the SITL tests' homes, the full ArduPlane profile on."""
+    homes = formation_homes(scenario, origin, behind_m=BEHIND_M)
+    xy = to_local(np.array([h[0] for h in homes]), np.array([h[1] for h in homes]), origin)
+    heading = math.radians(scenario["start"]["heading_deg"])
+    starts = tuple(StartState(x_m=float(x), y_m=float(y), heading_rad=heading) for x, y in xy)
+    return SitlOptions(speedup=speedup, origin=GeoOrigin(*origin), starts=starts, seed=seed,
+                       params=arduplane_airframe(scenario), arduplane=PROFILE, slow_until_auto=slow_until_auto)
+
+
 @contextlib.contextmanager
 def stub_fleet(scenario: dict[str, Any], origin: tuple[float, float, float], speedup: float,
                seed: int, slow_until_auto: bool = False) -> Iterator[StubFleet]:
@@ -115,12 +129,7 @@ def stub_fleet(scenario: dict[str, Any], origin: tuple[float, float, float], spe
     started right after the fleet meets the boot stages (9 s without a fix, 20 s of prearm
     refusals) as it meets them on ArduPlane SITL, which boots when its client connects.
     """
-    homes = formation_homes(scenario, origin, behind_m=BEHIND_M)
-    xy = to_local(np.array([h[0] for h in homes]), np.array([h[1] for h in homes]), origin)
-    heading = math.radians(scenario["start"]["heading_deg"])
-    starts = tuple(StartState(x_m=float(x), y_m=float(y), heading_rad=heading) for x, y in xy)
-    opts = SitlOptions(speedup=speedup, origin=GeoOrigin(*origin), starts=starts, seed=seed,
-                       params=arduplane_airframe(scenario), arduplane=PROFILE, slow_until_auto=slow_until_auto)
+    opts = stub_options(scenario, origin, speedup, seed, slow_until_auto)
     loop = asyncio.new_event_loop()
     thread = threading.Thread(target=loop.run_forever, name="stub-fleet", daemon=True)
     thread.start()
@@ -269,31 +278,38 @@ def long_variant(tmp_path: Path) -> Path:
     return out
 
 
-def test_fly_more_than_3600_s_of_search_on_the_stub_arduplanes_without_no_space(tmp_path: Path) -> None:
-    """As ``test_arduplane_long.py``, minus what depends on the machine's speed.
+def test_fly_more_than_3600_s_of_search_on_the_stub_arduplanes_without_no_space_or_holding(tmp_path: Path) -> None:
+    """As ``test_arduplane_long.py``, in simulated time (:mod:`gcs.search.simtime`).
 
-    At speed-up 50 the GCS must plan and upload a segment (missions of up to ~550
-    items) every ~0.5 s of wall time; on a loaded machine it falls behind and the
-    vehicles hold at their last loiter (the run then truthfully ends ``degraded``).
-    That changes neither the vehicle time flown (the time cap is in vehicle time)
-    nor what the capacity assertions check, so the verdict is not asserted here:
-    ``test_arduplane_long.py`` asserts it on real ArduPlane at speed-up 16.
+    The stub fleet and :func:`gcs.search.demo.fly` share one simulated clock in this process
+    (real UDP, real pymavlink), so planning and uploading the missions of up to ~550 items cost
+    the vehicles no flight however loaded the machine is.  On the wall clock at speed-up 50 a
+    loaded machine fell behind and the vehicles held at their last loiter, so the verdict could
+    not be asserted; here it is: the run is not degraded and no vehicle holds before the end.
     """
     path = long_variant(tmp_path)
     scenario = json.loads(path.read_text())
     origin = origin_for(scenario)
     run_dir = tmp_path / "run"
     capacity = PROFILE.mission_capacity
-    with stub_fleet(scenario, origin, LONG_SPEEDUP, seed=3, slow_until_auto=True) as f:
-        # the window bounded by the stub's capacity, as a user who knows the autopilot's 655 would
-        r = run_cli(["fly", str(path), "--vehicles", ",".join(f.urls), *origin_flag(origin),
-                     "--max-mission-items", str(capacity), "--run-dir", str(run_dir)],
-                    timeout_s=900)  # hang guard only
+    opts = stub_options(scenario, origin, LONG_SPEEDUP, seed=3, slow_until_auto=True)
+
+    async def main() -> dict[str, Any]:
+        async with SitlFleet(n=3, base_port=0, options=opts) as fleet:
+            urls = [f"udp:127.0.0.1:{p}" for p in fleet.ports]
+            # the window bounded by the stub's capacity, as a user who knows the autopilot's 655 would
+            _, summary = await fly(load_scenario(path), urls, GeoOrigin(*origin), run_dir,
+                                   RunOptions(seed=1, max_mission_items=capacity))
+            return summary
+
+    simtime.run(main(), limit_s=3600.0)  # hang guard: simulated loop seconds (the flight is ~75 of them)
     summary = json.loads((run_dir / "summary.json").read_text())
-    tail = r.tail
-    assert not r.timed_out, f"no end after 900 s wall ({summary['flight_time_s']:.0f} s of flight): {tail}"
-    assert summary["flight_time_s"] >= 3600.0, tail
-    assert summary["end_reason"].startswith("time cap reached"), tail
+    assert summary["clock"] == "simulated"
+    assert summary["flight_time_s"] >= 3600.0, summary["end_reason"]
+    assert summary["end_reason"].startswith("time cap reached"), summary["end_reason"]
+    # no hidden target: the time cap ends it "not_found"; never "degraded" (the wall clock's loaded-machine outcome)
+    assert summary["verdict"] != "degraded" and summary["verdict_reasons"] == [], summary.get("verdict_reasons")
+    assert not any(summary["loitered_before_end"].values()), summary["loitered_before_end"]
     for name in NAMES:
         no_space, largest, modes = mission_answers(run_dir / "tlogs" / f"{name}.tlog")
         assert no_space == 0, f"{name}: {no_space} NO_SPACE answers in flight (largest upload {largest} items)"
@@ -302,8 +318,8 @@ def test_fly_more_than_3600_s_of_search_on_the_stub_arduplanes_without_no_space(
         assert modes[:1] == [AUTO] and RTL not in modes, f"{name}: modes in flight {modes}"
     # without the window the followers' missions would have outgrown the capacity
     assert sum(summary["mission_window_rolls"].values()) >= 1, summary["mission_window_rolls"]
-    print(f"\nstub long: {summary['segments']} segments, {summary['flight_time_s']:.0f} s flight, "
-          f"{summary['wall_time_s']:.1f} s wall, verdict {summary.get('verdict')}, items max "
+    print(f"\nstub long (simulated time): {summary['segments']} segments, {summary['flight_time_s']:.0f} s flight, "
+          f"{summary['wall_time_s']:.1f} s loop time, verdict {summary.get('verdict')}, items max "
           f"{summary['mission_items_max']}, rolls {summary['mission_window_rolls']}, "
           f"held {summary['loitered_before_end']}; boot stages seen (zero positions, arm refusals) "
           f"{[boot_stages_seen(run_dir / 'tlogs' / f'{n}.tlog') for n in NAMES]}")
