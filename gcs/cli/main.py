@@ -113,7 +113,7 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     return 0
 
 
-SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
+SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
 
 
 def _scenario_path(text: str) -> Path:
