@@ -140,3 +140,11 @@ def test_a_stub_wake_up_from_a_simulated_due_time_is_never_short_of_it() -> None
     ep.set_rate(3.7, 50.0)
     for sim_s in np.linspace(3.7, 400.0, 5001):
         assert ep._sim_now(ep._wall_of_sim(float(sim_s))) >= sim_s
+
+
+def test_demo_sim_time_without_headless_is_refused_in_one_line_with_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
+    from gcs.cli.main import main
+
+    assert main(["demo", "--sim-time"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--sim-time" in err and "--headless" in err, err
