@@ -67,6 +67,22 @@ def test_demo_scenario2_headless_finds_the_target_keeping_formation_and_flying_b
         assert n >= len(record.vehicles[name].track.t_s) > 20
 
 
+def test_demo_at_speedup_1_on_a_simulated_clock_keeps_formation_within_4_percent_of_d_lf(tmp_path) -> None:
+    """Lockstep at real-time rates: 10 Hz reports of vehicle time, every GCS timing in vehicle seconds.
+
+    Only a simulated clock makes this cheap (219 s of flight in ~17 s wall) and exact: on the wall
+    clock the same run takes 4 minutes, and at a speed-up the GCS sees fewer reports per second of flight.
+    """
+    sc = _scenario2()
+    _, summary = run_demo(sc, tmp_path, RunOptions(seed=1), DemoOptions(speedup=1.0, seed=1), sim_time=True,
+                          sim_limit_s=3600.0)
+    assert summary["found"], summary["end_reason"]
+    assert summary["verdict"] == "found" and not any(summary["loitered_before_end"].values())
+    assert sum(summary["obstacle_or_geofence_incursions"].values()) == 0
+    assert all(v == 0 for v in summary["mission_current_regressions"].values())
+    assert summary["formation_from_telemetry"]["distance_error_m"]["p95"] < 0.04 * sc.formation_distance_m  # 1.3 %
+
+
 def _position_reports_in_tlog(path: Path) -> int:
     log = mavutil.mavlink_connection(str(path))
     n = 0
