@@ -41,6 +41,22 @@ _start = argtypes.numbers(("X_M", "Y_M", "HEADING_DEG"))
 _direction = argtypes.number(minimum=-360.0, maximum=360.0)
 
 
+def add_wind_arguments(p: argparse.ArgumentParser) -> None:
+    """``--wind-m-s``, ``--wind-from-deg``, ``--gust-m-s`` (``mts-gcs sitl`` and ``mts-gcs demo``)."""
+    p.add_argument("--wind-m-s", type=argtypes.non_negative_float, default=0.0,
+                   help="constant wind speed, m/s (default 0: calm)")
+    p.add_argument("--wind-from-deg", type=_direction, default=0.0,
+                   help="direction the wind blows from, degrees clockwise from north (default 0)")
+    p.add_argument("--gust-m-s", type=argtypes.non_negative_float, default=0.0,
+                   help="RMS of the gusts per axis on top of the constant wind, m/s (default 0)")
+
+
+def wind_from_args(args: argparse.Namespace) -> WindField:
+    """The :class:`WindField` of :func:`add_wind_arguments`' flags (gust phases seeded by ``--seed``)."""
+    return WindField(speed_m_s=args.wind_m_s, from_deg=args.wind_from_deg, gust_m_s=args.gust_m_s,
+                     seed=args.seed or 0)
+
+
 def add_sitl_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``sitl`` sub-command to ``subparsers`` (from ``add_subparsers()``)."""
     p: argparse.ArgumentParser = subparsers.add_parser(
@@ -87,12 +103,7 @@ def add_sitl_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--arduplane", action="store_true",
                    help="behave like ArduPlane SITL: 1 Hz streams until asked, no fix for 9 s, own boot clocks, "
                         "prearm refusals for 20 s, 655-item capacity, normalised downloads")  # fmt: skip
-    p.add_argument("--wind-m-s", type=argtypes.non_negative_float, default=0.0,
-                   help="constant wind speed, m/s (default 0: calm)")
-    p.add_argument("--wind-from-deg", type=_direction, default=0.0,
-                   help="direction the wind blows from, degrees clockwise from north (default 0)")
-    p.add_argument("--gust-m-s", type=argtypes.non_negative_float, default=0.0,
-                   help="RMS of the gusts per axis on top of the constant wind, m/s (default 0)")
+    add_wind_arguments(p)
     p.add_argument("--duration-s", type=argtypes.positive_float, default=None, help="stop after this many wall seconds")
     p.set_defaults(func=run_sitl)
     return p
@@ -120,8 +131,7 @@ def options_from_args(args: argparse.Namespace) -> SitlOptions:
         airborne=airborne,
         altitude_m=args.airborne_alt_m if airborne else 0.0,
     )
-    wind = WindField(speed_m_s=args.wind_m_s, from_deg=args.wind_from_deg, gust_m_s=args.gust_m_s,
-                     seed=args.seed or 0)
+    wind = wind_from_args(args)
     params = AirframeParams(
         sensor_radius_m=args.sensor_radius_m, mission_end=MissionEndAction(args.mission_end), wind=wind
     )

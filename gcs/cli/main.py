@@ -23,6 +23,7 @@ from gcs.files.atomic import atomic_write_text
 from gcs.files.plan import plan_json_schema, write_plan
 from gcs.files.scenario import ScenarioError, load_scenario, scenario_json_schema
 from gcs.geo.origin import OriginError, origin_of, resolve_origin, with_origin
+from sitl_stub.cli import add_wind_arguments, wind_from_args
 
 EXIT_USAGE = 2
 
@@ -200,7 +201,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
                       formation_law=args.formation_law)
     dopts = DemoOptions(speedup=args.speedup, loss=args.loss, seed=args.seed, cut_vehicle=args.cut_vehicle,
                         cut_at_wall_s=args.cut_at_s, cut_duration_s=args.cut_duration_s,
-                        stub_profile=args.stub_profile, origin=origin)
+                        stub_profile=args.stub_profile, origin=origin, wind=wind_from_args(args),
+                        arduplane_dynamics=args.arduplane_dynamics)
     print(f"mts-gcs demo: {scenario.name}, 3 simulated ArduPlanes ({args.stub_profile} profile) at speed-up "
           f"{args.speedup:g}{' on a simulated clock' if args.sim_time else ''}, run dir {run_dir}",
           file=sys.stderr)
@@ -295,6 +297,9 @@ def build_parser() -> argparse.ArgumentParser:
     dm.add_argument("--cut-vehicle", type=int, choices=[0, 1, 2], help="cut this vehicle's link once")
     dm.add_argument("--cut-at-s", type=argtypes.positive_float, default=3.0, help="wall seconds before the cut")
     dm.add_argument("--cut-duration-s", type=argtypes.positive_float, default=5.0)
+    add_wind_arguments(dm)
+    dm.add_argument("--arduplane-dynamics", action="store_true",
+                    help="the simulated aircraft answer speed and bank demands as ArduPlane SITL does (TECS, roll lag)")
     dm.add_argument("--stub-profile", choices=["arduplane", "kind"], default="arduplane",
                     help="what the simulated autopilots behave like: ArduPlane (normalised downloads, home as "
                          "item 0, 655-item capacity, 1 Hz until asked, own boot clocks; booted long ago) or the "

@@ -40,7 +40,7 @@ import json
 import math
 import sys
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -56,7 +56,8 @@ from gcs.study.run_outputs import write_run_outputs
 from planner.problem import MissionContext
 from planner.scenario import Scenario
 from planner.search import VEHICLES, initial_fleet_state
-from sitl_stub.arduplane import ArduPlaneBehaviour
+from sitl_stub.arduplane import ArduPlaneBehaviour, arduplane_dynamics
+from sitl_stub.dynamics import WindField
 from sitl_stub.server import SitlFleet, SitlOptions
 from sitl_stub.vehicle import AirframeParams, StartState
 
@@ -95,6 +96,8 @@ class DemoOptions:
     lookahead_wall_s: float = 8.0  # at least this many wall seconds of flight uploaded ahead (sim_run_options)
     stub_profile: str = "arduplane"  # what the simulated autopilots behave like (STUB_PROFILES)
     origin: GeoOrigin | None = None  # where the simulated fleet flies (None: the scenario's geo.origin, else CMAC)
+    wind: WindField = field(default_factory=WindField)  # the simulated air mass (calm by default)
+    arduplane_dynamics: bool = False  # ArduPlane SITL's speed (TECS) and roll response, as `sitl --arduplane`
 
     def __post_init__(self) -> None:
         stub_behaviour(self.stub_profile)  # refuses an unknown name
@@ -141,6 +144,12 @@ def airframe_for(scenario: Scenario) -> AirframeParams:
     return AirframeParams(cruise_speed_m_s=scenario.uav.speed_m_s, min_speed_m_s=lo, max_speed_m_s=hi,
                           max_bank_deg=55.0, sensor_radius_m=scenario.uav.sensor_radius_m,
                           speed_time_constant_s=1.0)
+
+
+def demo_airframe(scenario: Scenario, demo_options: DemoOptions) -> AirframeParams:
+    """The simulated airframe of ``demo``: :func:`airframe_for` in ``demo_options``' wind and dynamics."""
+    params = replace(airframe_for(scenario), wind=demo_options.wind)
+    return arduplane_dynamics(params) if demo_options.arduplane_dynamics else params
 
 
 async def fly(
@@ -260,7 +269,7 @@ async def demo(
         origin=origin,
         seed=demo_options.seed,
         starts=fleet_starts(scenario, options.mission.altitude_m),
-        params=airframe_for(scenario),
+        params=demo_airframe(scenario, demo_options),
         slow_until_auto=True,
         transfer=SIM_AUTOPILOT_TRANSFER,
         arduplane=stub_behaviour(demo_options.stub_profile),
