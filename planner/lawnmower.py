@@ -319,7 +319,10 @@ def _swath_m(sensor_radius_m: float, distance_m: float, psi_deg: float) -> float
     return 2.0 * sensor_radius_m + 2.0 * min(w, 2.0 * sensor_radius_m)
 
 
-def _layout(st: _Setup) -> LaneLayout:
+def _layout(st: _Setup, edge_to_edge_overlap: float | None = None) -> LaneLayout:
+    """The lane layout; with ``edge_to_edge_overlap`` the outer lanes sit at the guard limits instead
+    (their swaths reach the area edges) and the fewest lanes with at least that side-lap fill the gap
+    evenly (the sweep hand-over of :mod:`planner.handover`)."""
     ctx = st.ctx
     d, psi0, m = st.distance_m, st.psi0_deg, GUARD_MARGIN_M
     w0 = d * math.sin(math.radians(psi0))
@@ -331,11 +334,16 @@ def _layout(st: _Setup) -> LaneLayout:
             f"area: {st.across_len_m:g} m across the lanes is too narrow for the formation "
             f"(followers {w0:g} m to each side plus {m:g} m margin)"
         )
-    n_fit = int(math.floor((hi - lo) / spacing + 1e-9)) + 1
-    n_need = max(1, int(math.ceil((st.across_len_m - swath) / spacing - 1e-9)) + 1)
-    n_lines = min(n_fit, n_need)
-    first = 0.5 * (st.across_len_m - (n_lines - 1) * spacing)
-    offsets = first + spacing * np.arange(n_lines)
+    if edge_to_edge_overlap is not None:
+        n_lines = max(1, int(math.ceil((hi - lo) / (swath * (1.0 - edge_to_edge_overlap)) - 1e-9)) + 1)
+        spacing = (hi - lo) / (n_lines - 1) if n_lines > 1 else swath
+        offsets = lo + spacing * np.arange(n_lines) if n_lines > 1 else np.array([0.5 * (lo + hi)])
+    else:
+        n_fit = int(math.floor((hi - lo) / spacing + 1e-9)) + 1
+        n_need = max(1, int(math.ceil((st.across_len_m - swath) / spacing - 1e-9)) + 1)
+        n_lines = min(n_fit, n_need)
+        first = 0.5 * (st.across_len_m - (n_lines - 1) * spacing)
+        offsets = first + spacing * np.arange(n_lines)
 
     n_a = int(math.ceil(st.along_len_m / _CHECK_STEP_M)) + 1
     along = np.linspace(0.0, st.along_len_m, n_a)

@@ -282,6 +282,8 @@ class Planning(_Model):
     # stall detector (planner.stall): recover when the mass fell <= this fraction over this many segments; 0: off
     stall_window_segments: Annotated[int, Field(ge=0, le=100)] = 3
     stall_min_drop_fraction: Annotated[float, Field(ge=0, lt=1)] = 0.02
+    # hand over to a sweep of the remaining belief once MTS segments stop beating it (planner.handover)
+    sweep_handover: bool = True
     sensor_samples_per_cell: Annotated[int, Field(ge=1, le=16)] | None = None
 
     @model_validator(mode="after")

@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -47,11 +47,15 @@ from planner.problem import N_VAR, EvalResult, FleetState, MissionContext, Segme
 from planner.scenario import Scenario
 from planner.stall import stall_recovery_for
 
+if TYPE_CHECKING:
+    from planner.handover import SweepHandover
+
 FloatArray = NDArray[np.float64]
 OptimizerName = Literal["acor", "pso"]
 VEHICLES = ("leader", "follower_1", "follower_2")
 MAX_ALTERNATIVES = 8  # other feasible candidates of a segment considered by a backtrack
 MAX_REPLANS = 3  # next-segment optimisations a backtrack may spend
+EXHAUSTED_FRACTION = 1e-12  # the plan ends when no more than this share of the prior's mass is left
 
 
 class NoFeasibleStart(ValueError):
@@ -178,12 +182,36 @@ def plan_mission(
     stall = stall_recovery_for(scenario, ctx.waypoint_max_m)
     if stall is not None:
         stall.segment_done(belief0.mass)
+    handover = _handover(ctx)
+    if handover is not None:
+        handover.restart(state.t_s, belief.mass)
     while len(segments) < max_segments and state.t_s < stop.time_cap_s:
+        if belief.mass <= EXHAUSTED_FRACTION * belief0.mass:
+            stop_reason = "belief exhausted (every sample point with probability searched)"
+            break
         index = len(segments)
         goal = None
         if stall is not None:
             goal = stall.goal_for_next_segment(belief, (float(state.leader[0]), float(state.leader[1])))
         opt = _optimise(ctx, state, belief, optimizer, rng, goal)
+        if handover is not None:
+            blind = None if opt is None else _make_step(ctx, state, belief, opt, opt.best, index, None,
+                                                        stop.time_cap_s)
+            sweep = handover.hand_over(state, belief, blind)
+            if sweep is not None:  # planner.handover: sweep the remaining belief instead
+                flown, belief, detection, state = handover.fly(sweep, state, belief, index, target, max_segments)
+                if flown:
+                    segments.extend(flown)
+                    handover.restart(state.t_s, belief.mass)
+                    if stall is not None:
+                        stall.segment_done(belief.mass)
+                    last = None
+                    while on_segment is not None and emitted < len(segments) - 1:
+                        on_segment(segments[emitted])
+                        emitted += 1
+                    if detection is not None:
+                        break
+                    continue
         if opt is None and last is not None and index not in backtracked:
             # dead end: re-choose the previous segment among its optimiser's other feasible candidates
             backtracked.add(index)
@@ -194,6 +222,8 @@ def plan_mission(
                 belief, detection, state = alt.belief, alt.detection, alt.next_state
                 if stall is not None and stall.detector.history:
                     stall.detector.history[-1] = belief.mass
+                if handover is not None and len(handover.history) > 1:
+                    handover.history[-1] = (state.t_s, belief.mass)
                 if detection is not None:
                     break
         if opt is None:
@@ -205,6 +235,8 @@ def plan_mission(
         last = _Choice(state, belief, opt, opt.best, index)
         seg, belief, detection, state = step.segment, step.belief, step.detection, step.next_state
         segments.append(seg)
+        if handover is not None:
+            handover.segment_accepted(state.t_s, belief.mass)
         if stall is not None:
             stall.segment_done(belief.mass)
         # a segment is reported once the next one is found (a backtrack may still replace it)
@@ -224,6 +256,12 @@ def plan_mission(
         else:
             stop_reason = "time cap reached"
     return assemble_plan(scenario, optimizer, seed, ctx, belief0, belief, segments, detection, stop_reason)
+
+
+def _handover(ctx: MissionContext) -> SweepHandover | None:
+    from planner.handover import SweepHandover  # planner.handover builds on planner.lawnmower, which imports us
+
+    return SweepHandover.for_context(ctx)
 
 
 def _no_start_message(scenario: Scenario) -> str:

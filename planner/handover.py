@@ -1,0 +1,364 @@
+"""Sweep hand-over: a rollout over "sweep the remaining belief" that MTS segments must beat (issue 10).
+
+The receding-horizon planner is greedy over one segment (plus the cost-to-go
+tail).  While the belief is concentrated that wins by far; once what is left
+is diffuse (the tails of a ring prior, a uniform prior, the scraps between
+earlier segments) it wanders, and a parallel sweep covers the rest faster.
+This module makes the choice explicit and principled, as a one-step
+*rollout* (Bertsekas) with the sweep as base policy:
+
+* :meth:`SweepHandover.option` plans a parallel sweep of the *remaining*
+  belief from a fleet state - the lawnmower's lanes
+  (:mod:`planner.lawnmower`, same formation, swath, Dubins turns and guard
+  checks) clipped to where the remaining belief lies along each lane (split
+  at long searched gaps), lanes nearest the formation first - and scores it
+  with the truncated expected detection time
+  ``C = dt * sum_{t_k <= t < cap} m(t)`` (``m`` = remaining mass, held after
+  the sweep ends; followers assumed in their slots).
+* Before a planned MTS segment is accepted, ``C(segment) + C(sweep after it)``
+  is compared with ``C(sweep now)``; when the segment does not improve on
+  sweeping now, the plan hands over: the sweep is flown (segments with
+  ``origin = "sweep"``).  The same sweep is flown when no feasible segment
+  exists at all (instead of ending the plan with "no feasible segment").
+
+By the rollout's cost-improvement property the mission's truncated expected
+time is no worse than sweeping the remaining belief at any decision point.
+The lanes cover the samples holding all but ``LEFT_OUT_FRACTION`` of the
+remaining mass.  Pure: no I/O; deterministic.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from planner.belief import BeliefGrid
+from planner.cost import remaining_mass_curve
+from planner.dubins import DubinsPaths, pose_at, shortest_paths, wrap_angle_rad
+from planner.formation import simulate_followers
+from planner.lawnmower import Lane, LaneLayout, _layout, _Leg, _Option, _Planner, _segment_costs, _Setup
+from planner.problem import FleetState, MissionContext
+from planner.search import Detection, SegmentPlan, SegmentStep, first_detection
+
+FloatArray = NDArray[np.float64]
+LEFT_OUT_FRACTION = 0.003
+"""Share of the remaining mass (the lightest samples) the sweep's lanes need not cover."""
+SPLIT_GAP_M = 4000.0
+"""A lane is split where the remaining belief along it has a gap longer than this (searched ground)."""
+MIN_SIDE_LAP = 0.03
+"""Side-lap of the hand-over's lanes (the baseline keeps 10 % and leaves the edge strips; here the
+outer lanes sit at the guard limits and the fewest lanes with at least 3 % = 45 m side-lap fill the
+gap, wider than the followers' lateral tracking error on straight lanes, ~10 m p95)."""
+ORIGIN = "sweep"
+RATE_WINDOW_SEGMENTS = 3
+"""MTS's detection rate is judged over this many segments (a transit of one or two segments is no reason)."""
+
+
+@dataclass(frozen=True)
+class SweepOption:
+    """A planned sweep of the remaining belief from ``t0_s`` and its truncated expected time."""
+
+    t0_s: float
+    legs: tuple[_Leg, ...]
+    cost_s: float  # dt * sum of the remaining mass from t0 to the cap (held after the sweep)
+    covered_mass: float  # mass the sweep observes before the cap
+    duration_s: float  # flight time of the sweep before the cap
+    full_duration_s: float  # flight time of the whole sweep (may exceed the time left)
+    layout_index: int = 0  # which of SweepHandover.layouts (lane direction)
+
+    @property
+    def rate(self) -> float:
+        """Mean detection rate of the sweep (mass per second)."""
+        return self.covered_mass / self.duration_s if self.duration_s > 0 else 0.0
+
+
+def _clip_lanes(st: _Setup, layout: LaneLayout, belief: BeliefGrid) -> tuple[tuple[Lane, ...], FloatArray]:
+    """The layout's lanes clipped to the remaining belief in each lane's share of the area, and their masses."""
+    v = belief.values
+    flat = np.sort(v.ravel())
+    total = float(flat.sum())
+    if not total > 0:
+        return (), np.empty(0)
+    cut = flat[int(np.searchsorted(np.cumsum(flat), LEFT_OUT_FRACTION * total, side="right"))
+               if LEFT_OUT_FRACTION > 0 else 0]
+    keep = v >= max(float(cut), 1e-300)
+    gx, gy = belief.sample_xy()
+    along, across = (gx[keep], gy[keep]) if st.axis == "x" else (gy[keep], gx[keep])
+    val = v[keep]
+    offsets = np.array(layout.line_offsets_m)
+    if offsets.size == 0:
+        return (), np.empty(0)
+    line = np.abs(across[:, None] - offsets[None, :]).argmin(axis=1)  # nearest lane line owns a sample
+    pad = st.ctx.sensor_radius_m
+    min_len = 2.0 * st.ctx.rmin_m
+    out: list[Lane] = []
+    masses: list[float] = []
+    for ln in layout.lanes:
+        own = line == ln.line
+        order = np.argsort(along[own], kind="stable")
+        sel, w = along[own][order], val[own][order]
+        inside = ((sel >= ln.along_start_m - pad - st.radius_m - st.distance_m)
+                  & (sel <= ln.along_end_m + pad + st.radius_m + st.distance_m))
+        sel, w = sel[inside], w[inside]
+        if sel.size == 0:
+            continue
+        breaks = np.flatnonzero(np.diff(sel) > SPLIT_GAP_M)
+        starts = np.concatenate([[sel[0]], sel[breaks + 1]])
+        ends = np.concatenate([sel[breaks], [sel[-1]]])
+        for a, b in zip(starts - pad, ends + pad, strict=True):
+            a, b = max(float(a), ln.along_start_m), min(float(b), ln.along_end_m)
+            if b - a < min_len:  # a short patch: a lane of the shortest length around it
+                mid = 0.5 * (a + b)
+                a = max(ln.along_start_m, min(mid - 0.5 * min_len, ln.along_end_m - min_len))
+                b = min(ln.along_end_m, a + min_len)
+            if b - a < min_len - 1e-6:
+                continue
+            out.append(Lane(len(out), ln.line, ln.across_m, a, b, ln.component))
+            masses.append(float(w[(sel >= a - pad) & (sel <= b + pad)].sum()))
+    return tuple(out), np.array(masses)
+
+
+class _RatePlanner(_Planner):
+    """The lawnmower's planner with lanes taken in decreasing order of remaining mass per metre flown.
+
+    Each candidate lane (either direction) is scored by its mass over the
+    connection (Dubins, from the current pose) plus the lane's length: the
+    greedy rate rule at the lane level, so the sweep starts where the belief
+    is and not merely at the nearest lane.  Connections are validated as the
+    lawnmower does (first valid in that order); transits between free regions
+    are the lawnmower's.
+    """
+
+    def __init__(self, st: _Setup, layout: LaneLayout, start: FloatArray, lane_mass: FloatArray) -> None:
+        super().__init__(st, layout, start)
+        self.lane_mass = lane_mass
+
+    def _by_rate(self, options: list[_Option]) -> list[_Option]:
+        out = []
+        for o in self.with_lengths(options):
+            metres = o.key[-1] + self.lanes[o.lane].length_m
+            out.append(replace(o, key=(-float(self.lane_mass[o.lane]) / max(metres, 1.0), o.key[-1], o.lane)))
+        return out
+
+    def _choose(self, kind: str, same_component: bool) -> bool:
+        st = self.st
+        comp = self.lanes[self.cur].component if self.cur >= 0 else -1
+        options: list[_Option] = []
+        for ln in self.lanes:
+            if self.visited[ln.index] or (same_component and ln.component != comp):
+                continue
+            for direction in (1, -1):
+                lane = self.lane_leg(ln.index, direction)
+                options.append(_Option((0.0,), (_Leg(self.pose, lane.start, st.psi0_deg, kind), lane),
+                                       ln.index, direction))
+        choice = self.first_valid(self._by_rate(options), self.psi) if options else None
+        if choice is None:
+            return False
+        self.apply(choice)
+        return True
+
+    def first_lane(self) -> bool:
+        return self._choose("approach", same_component=False)
+
+    def next_in_region(self) -> bool:
+        return self._choose("turn", same_component=True)
+
+
+def _sample(st: _Setup, legs: tuple[_Leg, ...], pose0: FloatArray, psi0_deg: float, n_max: int
+            ) -> tuple[FloatArray, FloatArray, NDArray[np.int64], DubinsPaths]:
+    """Leader poses ``(T, 3)`` and azimuth ``(T,)`` at ``dt`` along ``legs``, the leg of each step, the paths."""
+    dt, v = st.ctx.dt_s, st.speed_m_s
+    paths = shortest_paths(np.array([lg.start for lg in legs]), np.array([lg.goal for lg in legs]), st.radius_m)
+    cum = np.concatenate([[0.0], np.cumsum(paths.total_length_m)])
+    n = max(1, min(int(math.floor(cum[-1] / (v * dt) + 1e-9)) + 1, n_max))
+    s = np.arange(n) * v * dt
+    leg_of = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(legs) - 1)
+    sub = DubinsPaths(paths.start[leg_of], paths.goal[leg_of], paths.radius_m[leg_of], paths.word[leg_of],
+                      paths.lengths_m[leg_of])
+    leader = pose_at(sub, (s - cum[leg_of])[:, None])[:, 0]
+    leader[0] = pose0
+    bounds = np.searchsorted(leg_of, np.arange(len(legs) + 1))
+    psi = np.empty(n)
+    cur = psi0_deg
+    for j, lg in enumerate(legs):
+        a, b = int(bounds[j]), int(bounds[j + 1])
+        if a < b:
+            psi[a:b] = st.ramp_deg(cur, lg.psi_cmd_deg, np.arange(b - a) * dt)
+            cur = float(st.ramp_deg(cur, lg.psi_cmd_deg, (b - a) * dt))
+    return leader, psi, np.asarray(leg_of, dtype=np.int64), paths
+
+
+@dataclass
+class SweepHandover:
+    """Plans and scores sweeps of the remaining belief for one mission (module docstring)."""
+
+    ctx: MissionContext
+    layouts: tuple[tuple[_Setup, LaneLayout], ...]  # east-west and north-south lanes
+    time_cap_s: float
+    window_segments: int = RATE_WINDOW_SEGMENTS
+    history: list[tuple[float, float]] = field(default_factory=list)  # (t_s, mass) at MTS segment ends
+    _now: SweepOption | None = None  # cached sweep from the latest state
+
+    def restart(self, t_s: float, mass: float) -> None:
+        """Start judging MTS's rate afresh from here (mission start, after a sweep or a backtrack)."""
+        self.history = [(float(t_s), float(mass))]
+        self._now = None
+
+    def segment_accepted(self, t_s: float, mass: float) -> None:
+        """Record an MTS segment's end (time, remaining mass)."""
+        self.history.append((float(t_s), float(mass)))
+
+    def hand_over(self, state: FleetState, belief: BeliefGrid, step: SegmentStep | None) -> SweepOption | None:
+        """The sweep to fly instead of the planned segment ``step`` (flown without a target), or ``None``.
+
+        ``step`` None (no feasible segment): the sweep from ``state`` if any.
+        Otherwise both tests of the module docstring must say so: the rate
+        test (MTS's detection rate over its last ``window_segments`` segments,
+        the planned one included, below the sweep's mean rate; not before that
+        many segments) and the rollout test.
+        """
+        now = self._now if self._now is not None and self._now.t0_s == state.t_s else None
+        now = now or self.option(state, belief)
+        self._now = None
+        if now is None:
+            return None
+        if step is None:
+            return now
+        seg = step.segment
+        if now.full_duration_s + (seg.t_end_s - seg.t_start_s) > self.time_cap_s - state.t_s:
+            return now  # deadline: after this segment the sweep of what remains would no longer fit
+        pts = [*self.history, (seg.t_end_s, step.belief.mass)]
+        w = self.window_segments
+        if len(pts) <= w:
+            return None
+        (t0, m0), (t1, m1) = pts[-1 - w], pts[-1]
+        if t1 > t0 and (m0 - m1) / (t1 - t0) >= now.rate:
+            return None
+        after = self.option(step.next_state, step.belief)
+        left_s = max(0.0, self.time_cap_s - step.next_state.t_s)
+        rest = after.cost_s if after is not None else step.belief.mass * left_s
+        if self.segment_cost_s(belief, seg.trajectories) + rest >= now.cost_s:
+            return now
+        self._now = after
+        return None
+
+    @classmethod
+    def for_context(cls, ctx: MissionContext) -> SweepHandover | None:
+        """``None`` when the scenario switches the hand-over off or no lane layout fits the area."""
+        sc = ctx.scenario
+        if not sc.planning.sweep_handover:
+            return None
+        layouts = []
+        for axis in ("x", "y"):
+            try:
+                st = _Setup.build(sc, axis)
+                layouts.append((st, _layout(st, edge_to_edge_overlap=MIN_SIDE_LAP)))
+            except ValueError:
+                continue
+        return cls(ctx, tuple(layouts), sc.stop.time_cap_s) if layouts else None
+
+    def option(self, state: FleetState, belief: BeliefGrid) -> SweepOption | None:
+        """The cheaper of the two lane directions' sweeps of ``belief`` from ``state``; ``None``: nothing to fly."""
+        best: SweepOption | None = None
+        for k in range(len(self.layouts)):
+            opt = self._option(k, state, belief)
+            if opt is not None and (best is None or opt.cost_s < best.cost_s):
+                best = opt
+        return best
+
+    def _option(self, k: int, state: FleetState, belief: BeliefGrid) -> SweepOption | None:
+        st, layout = self.layouts[k]
+        left_s = self.time_cap_s - state.t_s
+        if left_s <= 0:
+            return None
+        lanes, lane_mass = _clip_lanes(st, layout, belief)
+        if not lanes:
+            return None
+        lay = LaneLayout(layout.lane_axis, layout.azimuth_deg, layout.swath_m, layout.spacing_m,
+                         layout.leader_radius_m, layout.skip_lanes, layout.line_offsets_m, lanes)
+        pl = _RatePlanner(st, lay, np.asarray(state.leader, dtype=np.float64).copy(), lane_mass)
+        pl.psi = float(state.azimuth_deg)
+        pl.max_length_m = math.inf  # the whole sweep: its length tells whether it still fits before the cap
+        try:
+            legs = tuple(pl.run())
+        except ValueError:
+            return None
+        if not legs:
+            return None
+        dt = self.ctx.dt_s
+        n_max = int(math.floor(left_s / dt + 1e-9)) + 1
+        leader, psi, _, _ = _sample(st, legs, state.leader, state.azimuth_deg, n_max)
+        slots = st.footprint_m(leader, psi)  # (T, 3, 2): leader and both slots
+        m = remaining_mass_curve(belief.values, belief.spacing_m, np.transpose(slots, (1, 0, 2)),
+                                 self.ctx.sensor_radius_m)
+        tail_steps = max(0.0, left_s / dt - m.size)
+        cost = dt * (float(m.sum()) + float(m[-1]) * tail_steps)
+        return SweepOption(state.t_s, legs, cost, belief.mass - float(m[-1]), (m.size - 1) * dt,
+                           pl.total_m / st.speed_m_s, k)
+
+    def segment_cost_s(self, belief: BeliefGrid, trajectories: dict[str, FloatArray]) -> float:
+        """``dt * sum`` of the remaining mass over a planned segment's steps (first row = its start)."""
+        pos = np.stack([trajectories[k][:, 1:3] for k in ("leader", "follower_1", "follower_2")])
+        m = remaining_mass_curve(belief.values, belief.spacing_m, pos, self.ctx.sensor_radius_m)
+        return self.ctx.dt_s * (belief.mass + float(m[1:-1].sum())) if m.size > 1 else 0.0
+
+    def fly(self, option: SweepOption, state: FleetState, belief: BeliefGrid, index0: int,
+            target: tuple[float, float] | None, max_segments: int
+            ) -> tuple[list[SegmentPlan], BeliefGrid, Detection | None, FleetState]:
+        """Fly ``option`` from ``state`` (followers simulated): one segment per leg, cut at the cap or a detection."""
+        ctx, st = self.ctx, self.layouts[option.layout_index][0]
+        dt, v = ctx.dt_s, st.speed_m_s
+        n_max = int(math.floor((self.time_cap_s - state.t_s) / dt + 1e-9)) + 1
+        leader, psi, leg_of, paths = _sample(st, option.legs, state.leader, state.azimuth_deg, n_max)
+        fol = simulate_followers(ctx.follower, leader[None], np.radians(psi)[None], state.followers, dt)[0]
+        t = state.t_s + np.arange(leader.shape[0]) * dt
+
+        def rows(states: FloatArray, speed: FloatArray | float) -> FloatArray:
+            out = np.empty((t.size, 5))
+            out[:, 0], out[:, 1:4], out[:, 4] = t, states[:, :3], speed
+            return out
+
+        full = {"leader": rows(leader, v), "follower_1": rows(fol[0], fol[0, :, 3]),
+                "follower_2": rows(fol[1], fol[1, :, 3])}
+        n = t.size
+        detection: Detection | None = None
+        if target is not None:
+            hit = first_detection(full, target, ctx.sensor_radius_m)
+            if hit is not None:
+                n = hit[0] + 1
+                row = full[hit[1]][hit[0]]
+                detection = Detection(float(row[0]), hit[1], (float(row[1]), float(row[2])))
+        bounds = np.searchsorted(leg_of, np.arange(len(option.legs) + 1))
+        segments: list[SegmentPlan] = []
+        prev = 0
+        for j, lg in enumerate(option.legs):
+            end = min(int(bounds[j + 1]), n - 1) if j < len(option.legs) - 1 else n - 1
+            if end <= prev:
+                if int(bounds[j]) >= n - 1:
+                    break
+                continue
+            if index0 + len(segments) >= max_segments:
+                break
+            sl = slice(prev, end + 1)
+            trajs = {k: a[sl] for k, a in full.items()}
+            seg_paths = DubinsPaths(paths.start[j:j + 1], paths.goal[j:j + 1], paths.radius_m[j:j + 1],
+                                    paths.word[j:j + 1], paths.lengths_m[j:j + 1])
+            j_, et, cb, tail = _segment_costs(ctx, belief, trajs, seg_paths, psi[sl])
+            belief = belief.observe(np.concatenate([a[:, 1:3] for a in trajs.values()]), ctx.sensor_radius_m)
+            segments.append(SegmentPlan(
+                index=index0 + len(segments), t_start_s=float(trajs["leader"][0, 0]),
+                t_end_s=float(trajs["leader"][-1, 0]), waypoint_m=(float(lg.goal[0]), float(lg.goal[1])),
+                final_heading_rad=float(wrap_angle_rad(lg.goal[2])), azimuth_deg=float(lg.psi_cmd_deg),
+                J=j_, ET=et, CB=cb, tail=tail, best_J_per_iteration=(), J_per_iteration=(), iterations_used=0,
+                converged_iteration=0, n_evaluations=0, trajectories=trajs, remaining_mass_end=belief.mass,
+                origin=ORIGIN,
+            ))
+            prev = end
+        last = prev
+        nxt = FleetState(float(t[last]), leader[last].copy(), fol[:, last].copy(), float(psi[last]))
+        if detection is not None and (not segments or segments[-1].t_end_s < detection.t_s):
+            detection = None  # cut off by the segment limit before the detection
+        return segments, belief, detection, nxt
