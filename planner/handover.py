@@ -53,6 +53,8 @@ MIN_SIDE_LAP = 0.03
 outer lanes sit at the guard limits and the fewest lanes with at least 3 % = 45 m side-lap fill the
 gap, wider than the followers' lateral tracking error on straight lanes, ~10 m p95)."""
 ORIGIN = "sweep"
+COVER_GOAL = 0.99
+"""Share of the prior's mass the mission should have searched by the time cap (the deadline test)."""
 RATE_WINDOW_SEGMENTS = 3
 """MTS's detection rate is judged over this many segments (a transit of one or two segments is no reason)."""
 
@@ -67,6 +69,7 @@ class SweepOption:
     covered_mass: float  # mass the sweep observes before the cap
     duration_s: float  # flight time of the sweep before the cap
     full_duration_s: float  # flight time of the whole sweep (may exceed the time left)
+    goal_s: float  # time after t0 at which COVER_GOAL of the prior's mass is found (inf: not by the cap)
     layout_index: int = 0  # which of SweepHandover.layouts (lane direction)
 
     @property
@@ -200,10 +203,13 @@ class SweepHandover:
     time_cap_s: float
     window_segments: int = RATE_WINDOW_SEGMENTS
     history: list[tuple[float, float]] = field(default_factory=list)  # (t_s, mass) at MTS segment ends
+    prior_mass: float = 1.0  # set by the first restart (the mission start)
     _now: SweepOption | None = None  # cached sweep from the latest state
 
     def restart(self, t_s: float, mass: float) -> None:
         """Start judging MTS's rate afresh from here (mission start, after a sweep or a backtrack)."""
+        if not self.history:
+            self.prior_mass = float(mass)
         self.history = [(float(t_s), float(mass))]
         self._now = None
 
@@ -261,15 +267,24 @@ class SweepHandover:
         return cls(ctx, tuple(layouts), sc.stop.time_cap_s) if layouts else None
 
     def option(self, state: FleetState, belief: BeliefGrid) -> SweepOption | None:
-        """The cheaper of the two lane directions' sweeps of ``belief`` from ``state``; ``None``: nothing to fly."""
-        best: SweepOption | None = None
-        for k in range(len(self.layouts)):
-            opt = self._option(k, state, belief)
-            if opt is not None and (best is None or opt.cost_s < best.cost_s):
-                best = opt
-        return best
+        """The sweep of ``belief`` to fly from ``state``; ``None``: nothing to fly.
 
-    def _option(self, k: int, state: FleetState, belief: BeliefGrid) -> SweepOption | None:
+        Candidates: both lane directions, lanes by mass rate or nearest first
+        (the boustrophedon, shorter in total).  Coverage first: among those
+        that fly all their lanes before the cap the cheapest (truncated
+        expected time); if none does, the shortest.
+        """
+        opts = [o for k in range(len(self.layouts)) for rate in (True, False)
+                if (o := self._option(k, state, belief, rate)) is not None]
+        if not opts:
+            return None
+        left_s = self.time_cap_s - state.t_s
+        fits = [o for o in opts if o.full_duration_s <= left_s]
+        if fits:
+            return min(fits, key=lambda o: o.cost_s)
+        return min(opts, key=lambda o: o.full_duration_s)
+
+    def _option(self, k: int, state: FleetState, belief: BeliefGrid, by_rate: bool) -> SweepOption | None:
         st, layout = self.layouts[k]
         left_s = self.time_cap_s - state.t_s
         if left_s <= 0:
@@ -279,7 +294,8 @@ class SweepHandover:
             return None
         lay = LaneLayout(layout.lane_axis, layout.azimuth_deg, layout.swath_m, layout.spacing_m,
                          layout.leader_radius_m, layout.skip_lanes, layout.line_offsets_m, lanes)
-        pl = _RatePlanner(st, lay, np.asarray(state.leader, dtype=np.float64).copy(), lane_mass)
+        start = np.asarray(state.leader, dtype=np.float64).copy()
+        pl = _RatePlanner(st, lay, start, lane_mass) if by_rate else _Planner(st, lay, start)
         pl.psi = float(state.azimuth_deg)
         pl.max_length_m = math.inf  # the whole sweep: its length tells whether it still fits before the cap
         try:
@@ -296,8 +312,10 @@ class SweepHandover:
                                  self.ctx.sensor_radius_m)
         tail_steps = max(0.0, left_s / dt - m.size)
         cost = dt * (float(m.sum()) + float(m[-1]) * tail_steps)
+        reach = np.flatnonzero(m <= (1.0 - COVER_GOAL) * self.prior_mass)
+        goal_s = float(reach[0]) * dt if reach.size else math.inf
         return SweepOption(state.t_s, legs, cost, belief.mass - float(m[-1]), (m.size - 1) * dt,
-                           pl.total_m / st.speed_m_s, k)
+                           pl.total_m / st.speed_m_s, goal_s, k)
 
     def segment_cost_s(self, belief: BeliefGrid, trajectories: dict[str, FloatArray]) -> float:
         """``dt * sum`` of the remaining mass over a planned segment's steps (first row = its start)."""

@@ -35,8 +35,11 @@ def test_stall_detector_refuses_bad_settings(window: int, frac: float) -> None:
 
 
 def _ring_with_mean_tail(stall_window: int) -> Scenario:
-    """The constructed stall: the former mean-distance tail circles over the ring's searched centre."""
-    s = ring_scenario(120.0, None, time_cap_s=3300.0)
+    """The constructed stall: the former mean-distance tail circles over the ring's searched centre.
+
+    The sweep hand-over is off: it would take over from the stalled planner before the detector fires.
+    """
+    s = ring_scenario(120.0, None, time_cap_s=3300.0, sweep_handover=False)
     pl = s.planning.model_copy(update={"stall_window_segments": stall_window})
     return s.model_copy(update={"planning": pl})
 
