@@ -1,30 +1,43 @@
-"""Sweep hand-over: a rollout over "sweep the remaining belief" that MTS segments must beat (issue 10).
+"""Sweep hand-over: MTS segments must beat sweeping the remaining belief (issue 10).
 
 The receding-horizon planner is greedy over one segment (plus the cost-to-go
 tail).  While the belief is concentrated that wins by far; once what is left
 is diffuse (the tails of a ring prior, a uniform prior, the scraps between
-earlier segments) it wanders, and a parallel sweep covers the rest faster.
-This module makes the choice explicit and principled, as a one-step
-*rollout* (Bertsekas) with the sweep as base policy:
+earlier segments) it wanders, and a parallel sweep covers the rest faster -
+and with the time cap set to a sweep's full-coverage time, only a sweep can
+still cover it all.  The choice is made explicit:
 
 * :meth:`SweepHandover.option` plans a parallel sweep of the *remaining*
-  belief from a fleet state - the lawnmower's lanes
-  (:mod:`planner.lawnmower`, same formation, swath, Dubins turns and guard
-  checks) clipped to where the remaining belief lies along each lane (split
-  at long searched gaps), lanes nearest the formation first - and scores it
-  with the truncated expected detection time
-  ``C = dt * sum_{t_k <= t < cap} m(t)`` (``m`` = remaining mass, held after
-  the sweep ends; followers assumed in their slots).
-* Before a planned MTS segment is accepted, ``C(segment) + C(sweep after it)``
-  is compared with ``C(sweep now)``; when the segment does not improve on
-  sweeping now, the plan hands over: the sweep is flown (segments with
-  ``origin = "sweep"``).  The same sweep is flown when no feasible segment
-  exists at all (instead of ending the plan with "no feasible segment").
+  belief from a fleet state: the lawnmower's machinery
+  (:mod:`planner.lawnmower`: same formation, swath, Dubins turns, guard
+  checks, gates), but the outer lanes at the guard limits so their swaths
+  reach the area edges (``MIN_SIDE_LAP``), each lane clipped to where the
+  samples holding all but ``LEFT_OUT_FRACTION`` of the remaining mass lie
+  (split at searched gaps longer than ``SPLIT_GAP_M``).  Four candidates:
+  east-west or north-south lanes, taken nearest first (the boustrophedon) or
+  by mass per metre flown (:class:`_RatePlanner`).  Coverage first: of those
+  that fly all their lanes before the cap the one with the least truncated
+  expected time ``C = dt * sum_{t0 <= t < cap} m(t)`` (``m`` = remaining mass,
+  held after the sweep; followers assumed in their slots), else the shortest.
+* :meth:`SweepHandover.hand_over` decides, for each planned MTS segment
+  (planned and judged without the hidden target), whether to fly the sweep
+  instead:
 
-By the rollout's cost-improvement property the mission's truncated expected
-time is no worse than sweeping the remaining belief at any decision point.
-The lanes cover the samples holding all but ``LEFT_OUT_FRACTION`` of the
-remaining mass.  Pure: no I/O; deterministic.
+  - **deadline**: after the segment the whole sweep would no longer fit
+    before the cap - hand over;
+  - otherwise only if both hold: **rate** - MTS's detection rate over its
+    last ``RATE_WINDOW_SEGMENTS`` segments (the planned one included) is
+    below the sweep's mean rate (Smith's ratio rule: the higher-rate
+    activity first; a transit of one or two segments is no reason), and
+    **rollout** - ``C(segment) + C(sweep after it) >= C(sweep now)`` (a
+    one-step rollout with the sweep as base policy, Bertsekas).
+
+  With no feasible segment at all the sweep is flown instead of ending the
+  plan with "no feasible segment".  After a sweep MTS resumes if time and
+  mass remain.
+
+Segments of a sweep have ``origin = "sweep"`` in ``plan.json``.  Pure: no I/O;
+deterministic (no random numbers).
 """
 
 from __future__ import annotations
@@ -270,19 +283,17 @@ class SweepHandover:
         """The sweep of ``belief`` to fly from ``state``; ``None``: nothing to fly.
 
         Candidates: both lane directions, lanes by mass rate or nearest first
-        (the boustrophedon, shorter in total).  Coverage first: among those
-        that fly all their lanes before the cap the cheapest (truncated
-        expected time); if none does, the shortest.
+        (the boustrophedon, shorter in total).  Coverage first: of those that
+        leave at most ``1 - COVER_GOAL`` of the prior's mass more unsearched at
+        the cap than the best-covering one, the cheapest (truncated expected time).
         """
         opts = [o for k in range(len(self.layouts)) for rate in (True, False)
                 if (o := self._option(k, state, belief, rate)) is not None]
         if not opts:
             return None
-        left_s = self.time_cap_s - state.t_s
-        fits = [o for o in opts if o.full_duration_s <= left_s]
-        if fits:
-            return min(fits, key=lambda o: o.cost_s)
-        return min(opts, key=lambda o: o.full_duration_s)
+        least = min(belief.mass - o.covered_mass for o in opts)
+        slack = (1.0 - COVER_GOAL) * self.prior_mass
+        return min((o for o in opts if belief.mass - o.covered_mass <= least + slack), key=lambda o: o.cost_s)
 
     def _option(self, k: int, state: FleetState, belief: BeliefGrid, by_rate: bool) -> SweepOption | None:
         st, layout = self.layouts[k]

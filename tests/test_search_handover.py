@@ -54,12 +54,13 @@ def test_a_uniform_prior_is_covered_98_percent_within_the_sweeps_full_coverage_t
     assert any(seg.origin == ORIGIN for seg in plan.segments)
 
 
-def test_the_ring1_plan_that_ended_with_no_feasible_segment_now_flies_to_the_time_cap() -> None:
+def test_the_ring1_plan_that_ended_with_no_feasible_segment_now_searches_until_no_probability_is_left() -> None:
     s = _scenario(RING1, RING1_START)
     plan = plan_mission(s, "acor", np.random.default_rng(0), seed=0)
     assert not plan.stop_reason.startswith("no feasible segment"), plan.stop_reason
-    assert plan.stop_reason == "time cap reached"
-    assert 1.0 - plan.final_belief.mass / plan.initial_belief.mass >= 0.99
+    assert plan.stop_reason.startswith("belief exhausted")
+    assert plan.final_belief.mass <= 1e-12 * plan.initial_belief.mass
+    assert plan.duration_s <= s.stop.time_cap_s
 
 
 def test_acor_plans_the_segments_while_the_belief_is_concentrated_then_hands_over_to_the_sweep() -> None:
