@@ -16,9 +16,10 @@ still cover it all.  The choice is made explicit:
   (split at searched gaps longer than ``SPLIT_GAP_M``).  Four candidates:
   east-west or north-south lanes, taken nearest first (the boustrophedon) or
   by mass per metre flown (:class:`_RatePlanner`).  Coverage first: of those
-  that fly all their lanes before the cap the one with the least truncated
-  expected time ``C = dt * sum_{t0 <= t < cap} m(t)`` (``m`` = remaining mass,
-  held after the sweep; followers assumed in their slots), else the shortest.
+  with which ``COVER_GOAL`` (99 %) of the prior's mass is searched by the cap
+  the one with the least truncated expected time
+  ``C = dt * sum_{t0 <= t < cap} m(t)`` (``m`` = remaining mass, held after
+  the sweep; followers assumed in their slots), else the one covering most.
 * :meth:`SweepHandover.hand_over` decides, for each planned MTS segment
   (planned and judged without the hidden target), whether to fly the sweep
   instead:
@@ -283,17 +284,19 @@ class SweepHandover:
         """The sweep of ``belief`` to fly from ``state``; ``None``: nothing to fly.
 
         Candidates: both lane directions, lanes by mass rate or nearest first
-        (the boustrophedon, shorter in total).  Coverage first: of those that
-        leave at most ``1 - COVER_GOAL`` of the prior's mass more unsearched at
-        the cap than the best-covering one, the cheapest (truncated expected time).
+        (the boustrophedon, shorter in total).  Coverage first: of those with
+        which ``COVER_GOAL`` of the prior's mass is searched by the cap the
+        cheapest (truncated expected time); if none reaches it, the one that
+        covers the most.
         """
         opts = [o for k in range(len(self.layouts)) for rate in (True, False)
                 if (o := self._option(k, state, belief, rate)) is not None]
         if not opts:
             return None
-        least = min(belief.mass - o.covered_mass for o in opts)
-        slack = (1.0 - COVER_GOAL) * self.prior_mass
-        return min((o for o in opts if belief.mass - o.covered_mass <= least + slack), key=lambda o: o.cost_s)
+        goal = [o for o in opts if math.isfinite(o.goal_s)]
+        if goal:
+            return min(goal, key=lambda o: o.cost_s)
+        return max(opts, key=lambda o: o.covered_mass)
 
     def _option(self, k: int, state: FleetState, belief: BeliefGrid, by_rate: bool) -> SweepOption | None:
         st, layout = self.layouts[k]
