@@ -53,7 +53,7 @@ from planner.belief import BeliefGrid
 from planner.cost import remaining_mass_curve
 from planner.dubins import DubinsPaths, pose_at, shortest_paths, wrap_angle_rad
 from planner.formation import simulate_followers
-from planner.lawnmower import Lane, LaneLayout, _layout, _Leg, _Option, _Planner, _segment_costs, _Setup
+from planner.lawnmower import Gate, Lane, LaneLayout, _layout, _Leg, _Option, _Planner, _segment_costs, _Setup
 from planner.problem import FleetState, MissionContext
 from planner.search import Detection, SegmentPlan, SegmentStep, first_detection
 
@@ -219,6 +219,7 @@ class SweepHandover:
     history: list[tuple[float, float]] = field(default_factory=list)  # (t_s, mass) at MTS segment ends
     prior_mass: float = 1.0  # set by the first restart (the mission start)
     _now: SweepOption | None = None  # cached sweep from the latest state
+    _gates: list[Gate] | None = None  # lawnmower._find_gates is slow; the same for both lane axes
 
     def restart(self, t_s: float, mass: float) -> None:
         """Start judging MTS's rate afresh from here (mission start, after a sweep or a backtrack)."""
@@ -310,6 +311,9 @@ class SweepHandover:
                          layout.leader_radius_m, layout.skip_lanes, layout.line_offsets_m, lanes)
         start = np.asarray(state.leader, dtype=np.float64).copy()
         pl = _RatePlanner(st, lay, start, lane_mass) if by_rate else _Planner(st, lay, start)
+        if self._gates is None:  # the gates depend on the obstacles only (not the lane axis): once per mission
+            self._gates = pl.gates()
+        pl._gates = self._gates
         pl.psi = float(state.azimuth_deg)
         pl.max_length_m = math.inf  # the whole sweep: its length tells whether it still fits before the cap
         try:

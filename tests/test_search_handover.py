@@ -79,7 +79,6 @@ def test_acor_plans_the_segments_while_the_belief_is_concentrated_then_hands_ove
 def test_sweep_segments_keep_every_vehicle_inside_the_area_with_curvature_at_most_one_over_rmin() -> None:
     s = _scenario(RING4, {"x_m": 15000.0, "y_m": 14000.0, "heading_deg": 0.0}, cap_s=4000.0)
     plan = plan_mission(s, "acor", np.random.default_rng(1), seed=1)
-    ctx = MissionContext.from_scenario(s)
     sweeps = [seg for seg in plan.segments if seg.origin == ORIGIN]
     assert sweeps
     for seg in sweeps:
@@ -90,8 +89,8 @@ def test_sweep_segments_keep_every_vehicle_inside_the_area_with_curvature_at_mos
             if tr.shape[0] < 3:
                 continue
             dpsi = np.abs(np.diff(np.unwrap(tr[:, 3])))
-            ds = np.maximum(tr[1:, 4] * ctx.dt_s, 1e-9)
-            assert (dpsi / ds).max() <= 1.0 / ctx.rmin_m * 1.02
+            ds = np.hypot(np.diff(tr[:, 1]), np.diff(tr[:, 2]))  # as tests/test_paper_scenarios.py does
+            assert (dpsi / ds).max() <= 1.0 / s.uav.min_turn_radius_m * 1.01, name
 
 
 def test_the_handover_decision_does_not_depend_on_the_hidden_target() -> None:
