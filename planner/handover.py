@@ -21,8 +21,9 @@ still cover it all.  The choice is made explicit:
   ``C = dt * sum_{t0 <= t < cap} m(t)`` (``m`` = remaining mass, held after
   the sweep; followers assumed in their slots), else the one covering most.
 * :meth:`SweepHandover.hand_over` decides, for each planned MTS segment
-  (planned and judged without the hidden target), whether to fly the sweep
-  instead:
+  (planned and judged without the hidden target) once more than 2 % of the
+  prior has been searched (``planner.search.armed``: a transit to the mass is
+  no reason to sweep), whether to fly the sweep instead:
 
   - **deadline**: after the segment the whole sweep would no longer fit
     before the cap - hand over;
@@ -217,14 +218,12 @@ class SweepHandover:
     time_cap_s: float
     window_segments: int = RATE_WINDOW_SEGMENTS
     history: list[tuple[float, float]] = field(default_factory=list)  # (t_s, mass) at MTS segment ends
-    prior_mass: float = 1.0  # set by the first restart (the mission start)
+    prior_mass: float = 1.0  # the prior's mass (COVER_GOAL is a share of it)
     _now: SweepOption | None = None  # cached sweep from the latest state
     _gates: list[Gate] | None = None  # lawnmower._find_gates is slow; the same for both lane axes
 
     def restart(self, t_s: float, mass: float) -> None:
-        """Start judging MTS's rate afresh from here (mission start, after a sweep or a backtrack)."""
-        if not self.history:
-            self.prior_mass = float(mass)
+        """Start judging MTS's rate afresh from here (when armed, after a sweep or a backtrack)."""
         self.history = [(float(t_s), float(mass))]
         self._now = None
 

@@ -55,6 +55,7 @@ OptimizerName = Literal["acor", "pso"]
 VEHICLES = ("leader", "follower_1", "follower_2")
 MAX_ALTERNATIVES = 8  # other feasible candidates of a segment considered by a backtrack
 MAX_REPLANS = 3  # next-segment optimisations a backtrack may spend
+ARM_FRACTION = 0.02  # the sweep hand-over is considered once this share of the prior is searched
 EXHAUSTED_FRACTION = 1e-12  # the plan ends when no more than this share of the prior's mass is left
 
 
@@ -182,9 +183,7 @@ def plan_mission(
     stall = stall_recovery_for(scenario, ctx.waypoint_max_m)
     if stall is not None:
         stall.segment_done(belief0.mass)
-    handover = _handover(ctx)
-    if handover is not None:
-        handover.restart(state.t_s, belief.mass)
+    handover: SweepHandover | None = None  # built once armed (planner.handover.armed)
     while len(segments) < max_segments and state.t_s < stop.time_cap_s:
         if belief.mass <= EXHAUSTED_FRACTION * belief0.mass:
             stop_reason = "belief exhausted (every sample point with probability searched)"
@@ -194,6 +193,8 @@ def plan_mission(
         if stall is not None:
             goal = stall.goal_for_next_segment(belief, (float(state.leader[0]), float(state.leader[1])))
         opt = _optimise(ctx, state, belief, optimizer, rng, goal)
+        if handover is None and scenario.planning.sweep_handover and (opt is None or armed(belief0, belief)):
+            handover = _handover(ctx, belief0.mass, state.t_s, belief.mass)
         if handover is not None:
             blind = None if opt is None else _make_step(ctx, state, belief, opt, opt.best, index, None,
                                                         stop.time_cap_s)
@@ -258,10 +259,24 @@ def plan_mission(
     return assemble_plan(scenario, optimizer, seed, ctx, belief0, belief, segments, detection, stop_reason)
 
 
-def _handover(ctx: MissionContext) -> SweepHandover | None:
+def _handover(ctx: MissionContext, prior_mass: float, t_s: float, mass: float) -> SweepHandover | None:
     from planner.handover import SweepHandover  # planner.handover builds on planner.lawnmower, which imports us
 
-    return SweepHandover.for_context(ctx)
+    h = SweepHandover.for_context(ctx)
+    if h is not None:
+        h.prior_mass = prior_mass
+        h.restart(t_s, mass)
+    return h
+
+
+def armed(belief0: BeliefGrid, belief: BeliefGrid) -> bool:
+    """Whether the sweep hand-over is considered yet: the mass has dropped by more than 2 % of the prior.
+
+    Before that the formation is still on its way to the mass (scenario II's
+    first segments): no reason to sweep, and nothing to plan a sweep for
+    (the hand-over's set-up and gate search cost more than the segments).
+    """
+    return belief0.mass - belief.mass > ARM_FRACTION * belief0.mass
 
 
 def _no_start_message(scenario: Scenario) -> str:
