@@ -56,7 +56,7 @@ VEHICLES = ("leader", "follower_1", "follower_2")
 MAX_ALTERNATIVES = 8  # other feasible candidates of a segment considered by a backtrack
 MAX_REPLANS = 3  # next-segment optimisations a backtrack may spend
 ARM_FRACTION = 0.02  # the sweep hand-over is considered once this share of the prior is searched
-EXHAUSTED_FRACTION = 1e-12  # the plan ends when no more than this share of the prior's mass is left
+EXHAUSTED_FRACTION = 1e-6  # the plan ends when at most this share of the prior is left (no practical chance)
 
 
 class NoFeasibleStart(ValueError):
@@ -186,7 +186,7 @@ def plan_mission(
     handover: SweepHandover | None = None  # built once armed (planner.handover.armed)
     while len(segments) < max_segments and state.t_s < stop.time_cap_s:
         if belief.mass <= EXHAUSTED_FRACTION * belief0.mass:
-            stop_reason = "belief exhausted (every sample point with probability searched)"
+            stop_reason = "belief exhausted (less than 1e-6 of the prior left unsearched)"
             break
         index = len(segments)
         goal = None

@@ -59,7 +59,7 @@ def test_the_ring1_plan_that_ended_with_no_feasible_segment_now_searches_until_n
     plan = plan_mission(s, "acor", np.random.default_rng(0), seed=0)
     assert not plan.stop_reason.startswith("no feasible segment"), plan.stop_reason
     assert plan.stop_reason.startswith("belief exhausted")
-    assert plan.final_belief.mass <= 1e-12 * plan.initial_belief.mass
+    assert plan.final_belief.mass <= 1e-6 * plan.initial_belief.mass
     assert plan.duration_s <= s.stop.time_cap_s
 
 
