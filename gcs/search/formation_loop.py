@@ -1,10 +1,15 @@
-"""The closed loop around :class:`gcs.search.formation_keeping.SlotKeeper`: reports in, DO_CHANGE_SPEED out.
+"""Formation keeping of the followers: reports in, airspeed commands (``DO_CHANGE_SPEED``) out. No I/O.
 
-Why separate from the runner: the controller is pure and unit-tested; this
-module only gathers its inputs from a running :class:`gcs.search.runner.SearchRun`
-(plan progress, reports, ``VFR_HUD`` and ``WIND``) and sends its commands, so
-the runner's ``_formation_keeper`` stays a one-line call and the old keeping
-law stays available next to it for comparison.
+Two laws, both called by :class:`gcs.search.controller.SearchController` every
+``formation_period_s`` on the vehicles' state (plan progress, reports, ``VFR_HUD``
+and ``WIND``); they return ``(follower, airspeed)`` pairs the driver sends:
+
+* ``lag`` (:class:`LagLaw`, the default): ``v_plan(tau_F) * (1 + K (tau_L - tau_F))``
+  clipped to the follower speed range, sent when it moved by 0.2 m/s;
+* ``slot`` (:class:`FormationLoop`): the PID of
+  :class:`gcs.search.formation_keeping.SlotKeeper` on the along-track slot error
+  (better on ArduPlane-like dynamics with 10 Hz positions; with positions seconds
+  apart, e.g. the stub at speed-up 50, it is worse).
 
 Per follower, on each new position report (vehicle time of that follower):
 
@@ -26,20 +31,20 @@ through the link's listener (no queue that could grow).
 
 from __future__ import annotations
 
-import asyncio
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.search.formation_keeping import KeepingParams, SlotKeeper, along_track_error_m
+from gcs.search.records import VehicleState
 
-if TYPE_CHECKING:
-    from gcs.search.runner import SearchRun, VehicleRuntime
+__all__ = ["FormationLoop", "LagLaw", "SlotInputs", "WindEstimate", "slot_inputs"]
 
-__all__ = ["FormationLoop", "SlotInputs", "WindEstimate", "slot_inputs"]
+SpeedCommands = list[tuple[str, float]]
+Emit = Callable[..., None]
 
 #: Older than this (vehicle seconds), a WIND or VFR_HUD value is not used.
 STALE_S = 5.0
@@ -98,7 +103,7 @@ class SlotInputs:
 
 
 def slot_inputs(tau_slot_s: float, tau_follower_s: float, rows: Any, anticipate_s: float) -> SlotInputs:
-    """From a follower's planned rows ``[t, x, y, heading, speed]`` (:class:`gcs.search.runner.PlanProgress`).
+    """From a follower's planned rows ``[t, x, y, heading, speed]`` (:class:`gcs.search.tracks.PlanProgress`).
 
     The planned speed profile steps at turn entries; the airframe needs about
     ``anticipate_s`` to follow, so the feed-forward (speed and wind course) is
@@ -112,15 +117,56 @@ def slot_inputs(tau_slot_s: float, tau_follower_s: float, rows: Any, anticipate_
                       float(rows[i, 3]))
 
 
+class LagLaw:
+    """The ``lag`` law: the follower's planned speed scaled by its plan lag behind the leader.
+
+    With ``tau_L`` the leader's and ``tau_F`` the follower's progress (plan time of the nearest
+    planned point), the follower is commanded ``v_plan(tau_F) + K * v_plan * (tau_L - tau_F)``,
+    clipped to the follower speed range: a follower that lags speeds up.  Once per new report.
+    """
+
+    def __init__(self, speed_range_m_s: tuple[float, float], gain_1_s: float, resend_m_s: float = 0.2) -> None:
+        self.lo, self.hi = float(speed_range_m_s[0]), float(speed_range_m_s[1])
+        self.gain_1_s = gain_1_s
+        self.resend_m_s = resend_m_s
+        self._seen: dict[str, int] = {}
+
+    def step(self, leader: VehicleState, followers: Sequence[VehicleState]) -> SpeedCommands:
+        out: SpeedCommands = []
+        tau_l = leader.progress.tau_s
+        for v in followers:
+            n = len(v.track.t_s)
+            if n == self._seen.get(v.name, 0) or not v.link_up:
+                continue
+            self._seen[v.name] = n
+            tau_f = v.progress.tau_s
+            v_plan = v.progress.planned_speed(tau_f)
+            cmd = float(np.clip(v_plan * (1.0 + self.gain_1_s * (tau_l - tau_f)), self.lo, self.hi))
+            if abs(cmd - v.last_speed_cmd) < self.resend_m_s:
+                continue
+            v.last_speed_cmd = cmd
+            v.speed_commands += 1
+            out.append((v.name, cmd))
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        return {"law": "lag"}
+
+
 class FormationLoop:
-    """Formation keeping of a :class:`SearchRun`'s followers (see the module docstring).
+    """The ``slot`` law for the followers ``vehicles[1:]`` (see the module docstring).
 
     Parameters
     ----------
-    run : SearchRun
-        The run; its followers are ``run.vehicles[1:]``.
+    vehicles : sequence of VehicleState
+        Leader first.
+    speed_range_m_s : (float, float)
+        The followers' airspeed limits, unless ``params`` is given.
+    vehicle_time_rate : callable
+        Vehicle seconds per GCS second (the leader's and the follower's reports are not simultaneous).
+    emit : callable
+        ``emit(kind, message, vehicle, **data)`` for the ``formation`` events.
     params : KeepingParams, optional
-        Default: the scenario's follower speed range as the airspeed limits.
     use_wind : bool
         Feed the along-track wind forward (``WIND``/``VFR_HUD``).  Off by
         default: measured on the stub in 5 m/s wind it made the distance error
@@ -132,37 +178,31 @@ class FormationLoop:
         airframe's speed lag: ArduPlane SITL ~6 s).
     """
 
-    def __init__(self, run: SearchRun, params: KeepingParams | None = None, use_wind: bool = False,
-                 anticipate_s: float = 6.0) -> None:
-        lo, hi = run.scenario.uav.speed_range_m_s
-        self.run = run
+    def __init__(self, vehicles: Sequence[VehicleState], speed_range_m_s: tuple[float, float],
+                 vehicle_time_rate: Callable[[], float], emit: Emit, params: KeepingParams | None = None,
+                 use_wind: bool = False, anticipate_s: float = 6.0) -> None:
+        lo, hi = speed_range_m_s
+        self.vehicles = list(vehicles)
+        self.vehicle_time_rate = vehicle_time_rate
+        self.emit = emit
         self.params = params if params is not None else KeepingParams(airspeed_min_m_s=lo, airspeed_max_m_s=hi)
         self.use_wind = use_wind
         self.anticipate_s = anticipate_s
-        followers = run.vehicles[1:]
+        followers = self.vehicles[1:]
         self.keepers = {v.name: SlotKeeper(self.params) for v in followers}
         self.air = {v.name: WindEstimate() for v in followers}
         self._seen = {v.name: 0 for v in followers}
         self._last_s = {v.name: math.nan for v in followers}
         self.max_abs_error_m = {v.name: 0.0 for v in followers}
         self.history: dict[str, list[tuple[float, float, float, float]]] = {v.name: [] for v in followers}
-        self._removers = [v.link.add_listener(self._listener(v)) for v in followers]
 
-    def _listener(self, v: VehicleRuntime) -> Any:
-        air = self.air[v.name]
+    def on_air(self, v: VehicleState, msg: Any) -> None:
+        """A follower's ``WIND`` or ``VFR_HUD`` (stamped with its latest report's vehicle time)."""
+        air = self.air.get(v.name)
+        if air is not None and msg.get_type() in ("WIND", "VFR_HUD"):
+            air.on_message(msg, v.track.t_s[-1] if v.track.t_s else 0.0)
 
-        def on_msg(msg: Any) -> None:
-            if msg.get_type() in ("WIND", "VFR_HUD"):
-                tr = v.track
-                air.on_message(msg, tr.t_s[-1] if tr.t_s else 0.0)
-        return on_msg
-
-    def close(self) -> None:
-        for remove in self._removers:
-            remove()
-        self._removers = []
-
-    def summary(self) -> dict[str, dict[str, Any]]:
+    def summary(self) -> dict[str, Any]:
         """Per follower: commands sent, unrecoverable episodes, largest |slot error| (m)."""
         out: dict[str, dict[str, Any]] = {}
         for n, k in self.keepers.items():
@@ -172,33 +212,28 @@ class FormationLoop:
                       "along_track_error_p95_m": (round(float(np.percentile(np.abs(h[:, 1]), 95)), 1)
                                                   if len(h) else None),
                       "history_t_s_error_m_airspeed_m_s_wind_m_s": [[round(x, 2) for x in r] for r in self.history[n]]}
-        return out
+        return {"law": "slot", "followers": out}
 
-    async def run_forever(self) -> None:
-        try:
-            while True:
-                await asyncio.sleep(self.run.opts.formation_period_s)
-                self.step()
-        finally:
-            self.close()
-
-    def step(self) -> None:
-        """Handle the followers' reports that came since the last step."""
-        lead = self.run.vehicles[0]
-        if not lead.track.t_s or lead.progress.rows.shape[0] == 0:
-            return
-        for v in self.run.vehicles[1:]:
+    def step(self, leader: VehicleState, followers: Sequence[VehicleState]) -> SpeedCommands:
+        """The followers' reports that came since the last step -> airspeed commands to send."""
+        out: SpeedCommands = []
+        if not leader.track.t_s or leader.progress.rows.shape[0] == 0:
+            return out
+        for v in followers:
             n = len(v.track.t_s)
-            if n == self._seen[v.name] or not v.link.is_up or v.link.target_system is None:
+            if n == self._seen[v.name] or not v.link_up:
                 continue
             self._seen[v.name] = n
             if v.progress.rows.shape[0] == 0:
                 continue
-            self._follower(v, lead)
+            cmd = self._follower(v, leader)
+            if cmd is not None:
+                out.append((v.name, cmd))
+        return out
 
-    def _follower(self, v: VehicleRuntime, lead: VehicleRuntime) -> None:
+    def _follower(self, v: VehicleState, lead: VehicleState) -> float | None:
         tr, keeper = v.track, self.keepers[v.name]
-        if v.last_speed_cmd == 0.0:  # the runner: a mission DO_CHANGE_SPEED replaced our command
+        if v.last_speed_cmd == 0.0:  # a mission DO_CHANGE_SPEED replaced our command
             keeper.force_resend()
         now_s = tr.t_s[-1]
         last = self._last_s[v.name]
@@ -206,7 +241,7 @@ class FormationLoop:
             self.keepers[v.name] = keeper = SlotKeeper(self.params)
         dt = now_s - last if math.isfinite(last) and now_s >= last else 0.0
         self._last_s[v.name] = now_s
-        ahead_s = min(max((tr.rx_s[-1] - lead.track.rx_s[-1]) * self.run.vehicle_time_rate(), 0.0), 1.0)
+        ahead_s = min(max((tr.rx_s[-1] - lead.track.rx_s[-1]) * self.vehicle_time_rate(), 0.0), 1.0)
         tau_slot = lead.progress.tau_s + ahead_s
         inp = slot_inputs(tau_slot, v.progress.tau_s, v.progress.rows, self.anticipate_s)
         error = inp.error_m
@@ -217,15 +252,13 @@ class FormationLoop:
         if len(hist) < MAX_HISTORY and (not hist or now_s - hist[-1][0] >= HISTORY_EVERY_S):
             hist.append((now_s, error, out.command_m_s, wind))
         if out.unrecoverable_started:
-            self.run._emit("formation", f"{v.name}: {error:+.0f} m from its slot at the airspeed limit; speed "
-                           "alone cannot bring it back", v.name, error_m=round(error, 1), unrecoverable=True)
+            self.emit("formation", f"{v.name}: {error:+.0f} m from its slot at the airspeed limit; speed "
+                      "alone cannot bring it back", v.name, error_m=round(error, 1), unrecoverable=True)
         elif out.unrecoverable_cleared:
-            self.run._emit("formation", f"{v.name}: back within {0.5 * self.params.unrecoverable_error_m:.0f} m "
-                           "of its slot", v.name, error_m=round(error, 1), unrecoverable=False)
+            self.emit("formation", f"{v.name}: back within {0.5 * self.params.unrecoverable_error_m:.0f} m "
+                      "of its slot", v.name, error_m=round(error, 1), unrecoverable=False)
         if out.send_airspeed_m_s is None:
-            return
+            return None
         v.last_speed_cmd = out.send_airspeed_m_s
         v.speed_commands += 1
-        v.link.send(mavlink2.MAVLink_command_long_message(
-            v.link.target_system, v.link.target_component, mavlink2.MAV_CMD_DO_CHANGE_SPEED, 0,
-            0.0, out.send_airspeed_m_s, -1.0, 0.0, 0.0, 0.0, 0.0))
+        return out.send_airspeed_m_s

@@ -21,7 +21,7 @@ from gcs.search.clock import loop_time
 
 if TYPE_CHECKING:
     from gcs.geo.local_frame import LocalFrame
-    from gcs.search.runner import RunOptions, RunRecord, VehicleRuntime
+    from gcs.search.records import RunOptions, RunRecord, VehicleRuntime
 
 
 class WindowedUploads:

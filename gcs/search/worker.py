@@ -1,0 +1,86 @@
+"""The planning worker: plans one segment in a separate process so the event loop keeps the links alive.
+
+Stateless between segments except for what :func:`_worker_init` builds from the scenario (and a
+fixed pattern, planned once): the stall detector's state lives in the controller
+(:mod:`gcs.search.stall`) and only the goal of a recovery segment travels here.  The time it
+returns is the worker's own planning time, for reporting; no decision of the loop is taken on it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.search.stall import PATTERNS, plan_pattern
+from planner.belief import BeliefGrid
+from planner.problem import FleetState, MissionContext
+from planner.scenario import Scenario
+from planner.search import SegmentStep, initial_fleet_state, plan_segment
+
+FloatArray = NDArray[np.float64]
+
+_WORKER: dict[str, Any] = {}
+
+
+def _worker_init(scenario_json: str) -> None:
+    scenario = Scenario.model_validate_json(scenario_json)
+    _WORKER.clear()  # a fresh run (or a test planning in process) never sees the previous run's pattern
+    _WORKER["ctx"] = MissionContext.from_scenario(scenario)
+    _WORKER["belief0"] = BeliefGrid.from_scenario(scenario)
+
+
+def _pattern_step(optimizer: str, index: int, seed: int) -> SegmentStep | None:
+    """Segment ``index`` of the fixed pattern ``optimizer`` (planned once, blind: without the hidden target).
+
+    ``None`` past its last segment, or when the pattern cannot even start.
+    """
+    ctx: MissionContext = _WORKER["ctx"]
+    key = f"pattern:{optimizer}"
+    if key not in _WORKER:
+        try:
+            _WORKER[key] = plan_pattern(ctx.scenario, optimizer, seed)
+        except ValueError:  # cannot even start: the run ends with "no feasible first segment"
+            _WORKER[key] = None  # (the CLI refuses such a run before connecting, naming why)
+    plan = _WORKER[key]
+    if plan is None or index >= len(plan.segments):
+        return None
+    seg = plan.segments[index]
+    end = seg.trajectories
+    nxt = FleetState(seg.t_end_s, end["leader"][-1, 1:4].copy(),
+                     np.stack([end["follower_1"][-1, 1:5], end["follower_2"][-1, 1:5]]), seg.azimuth_deg)
+    return SegmentStep(seg, _WORKER["belief0"], None, nxt)
+
+
+def _worker_plan(
+    state: FleetState, belief_values: FloatArray, optimizer: str, seed: int, index: int, time_cap_s: float,
+    goal_m: tuple[float, float] | None = None,
+) -> tuple[SegmentStep | None, float]:
+    """Plan segment ``index`` in the worker; ``goal_m`` (stall recovery, :mod:`gcs.search.stall`) is passed on."""
+    ctx: MissionContext = _WORKER["ctx"]
+    b0: BeliefGrid = _WORKER["belief0"]
+    belief = replace(b0, values=belief_values)
+    t0 = time.perf_counter()
+    if optimizer in PATTERNS:
+        return _pattern_step(optimizer, index, seed), time.perf_counter() - t0
+    step = None
+    for attempt in range(3):  # a stochastic optimiser may miss a narrow feasible set: retry with other draws
+        step = plan_segment(ctx, state, belief, optimizer, np.random.default_rng([seed, index, attempt]), index,
+                            None, time_cap_s, require_continuation=True, goal_m=goal_m)
+        if step is not None:
+            break
+    return step, time.perf_counter() - t0
+
+
+def _worker_warmup() -> bool:
+    ctx: MissionContext = _WORKER["ctx"]
+    state = initial_fleet_state(ctx, ctx.scenario)
+    from planner.problem import SegmentProblem
+
+    p = SegmentProblem(ctx, state, _WORKER["belief0"])
+    p.evaluate(p.random(4, np.random.default_rng(0)))
+    return True
+
