@@ -308,29 +308,40 @@ class SearchController(FlightMixin):
         self._tick(now_s)
         v = self.by_name[vehicle]
         hold_at = self._holding.pop(vehicle, None)
+        rejoining = False
         if ok:
             if hold_at is not None and self.phase in ("flying", "paused"):
                 seq = self.rejoin(v, v.seqmap.to_seq(hold_at))
                 if seq is not None:
                     self._out.append(SetCurrent(vehicle, seq))
+                    rejoining = True  # the cycle ends with the rejoin (a late one would send it back)
             if v.needs_resync:
                 self._emit("state", f"{v.name}: mission re-sent after the link came back (item {v.current_seq})",
                            v.name)
                 v.needs_resync = False
-        self.uploads_busy.discard(vehicle)
-        if not self.uploads_busy and index == self.upload_index:
-            if self.phase == "uploading":
-                self._startup_uploads_done()
-            else:
-                self.sizer.cycle_done(now_s - self._cycle_t0_s)
-                self._advance()
+        if not rejoining and index == self.upload_index:
+            self._settled(vehicle)
         return self.take_commands()
 
     def on_set_current_result(self, vehicle: str, seq: int, result: str, now_s: float) -> list[Command]:
         self._tick(now_s)
         self._emit("state", f"{vehicle}: held at its final loiter; rejoins its plan at item {seq} "
                    f"({result.lower()})", vehicle, seq=seq)
+        self._settled(vehicle)
         return self.take_commands()
+
+    def _settled(self, vehicle: str) -> None:
+        """``vehicle`` is done with this cycle's upload (and rejoin); the last one ends the cycle."""
+        if vehicle not in self.uploads_busy:
+            return
+        self.uploads_busy.discard(vehicle)
+        if self.uploads_busy:
+            return
+        if self.phase == "uploading":
+            self._startup_uploads_done()
+        else:
+            self.sizer.cycle_done(self.now_s - self._cycle_t0_s)
+            self._advance()
 
     # ------------------------------------------------------------------ planning
     def on_plan_ready(self, index: int, step: SegmentStep | None, planning_s: float, now_s: float) -> list[Command]:

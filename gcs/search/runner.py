@@ -127,6 +127,10 @@ class SearchRun(WindowedUploads):
         return self.ctl.phase == "paused"
 
     @property
+    def _stall(self) -> Any:
+        return self.ctl._stall
+
+    @property
     def _clock(self) -> Any:
         return self.ctl.sizer.clock
 
