@@ -237,6 +237,11 @@ def test_holds_when_lookahead_runs_dry_then_rejoins() -> None:
     rejoin = [x for x in cmds if isinstance(x, c.SetCurrent)]
     assert [x.vehicle for x in rejoin] == ["follower_2"]
     assert rejoin[0].seq > f2.segment_first_seq[5]  # ahead along the new segment, never back
+    assert h.ctl.uploads_busy == {"follower_2"}  # the cycle ends with the rejoin, not before
+    h.fly_to(35.0, ("leader", "follower_1"))
+    assert "Plan" not in _kinds(h.timer())
+    h.ctl.on_set_current_result("follower_2", rejoin[0].seq, "ACCEPTED", h.now)
+    assert not h.ctl.uploads_busy and any("rejoins its plan" in m for m in _events(h, "state"))
 
 
 def test_reaching_the_final_loiter_on_the_last_segment_is_no_hold() -> None:
