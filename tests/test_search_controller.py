@@ -287,8 +287,8 @@ def test_loiters_all_on_detection() -> None:
     from gcs.protocol.detection import DetectionReport
 
     lat, lon = FRAME.to_wgs84(3000.0, 10000.0)
-    h.ctl.on_detection("follower_1", DetectionReport(2, 41000, float(lat), float(lon)), h.now, h.now)
-    cmds = [x for x in h.timer() if not isinstance(x, c.ChangeSpeed)]
+    cmds = h.ctl.on_detection("follower_1", DetectionReport(2, 41000, float(lat), float(lon)), h.now, h.now)
+    cmds = [x for x in cmds if not isinstance(x, c.Emit)]
     assert _kinds(cmds) == ["SetMode", "Done"] and cmds[-2].mode == "LOITER"  # type: ignore[union-attr]
     assert h.record.found and h.record.end_reason == "target detected"
     assert h.record.detection is not None and h.record.detection["vehicle"] == "follower_1"

@@ -35,11 +35,14 @@ Rules
    segment, pattern complete).  The time cap in vehicle time ends the run whatever the plan says
    (a leader that held lags its plan).
 5. A vehicle that held at its final loiter rejoins its plan after the next upload at the waypoint
-   after its nearest one (``SetCurrent``).  A vehicle whose link came back gets its whole mission
-   again with the next upload.
-6. The first detection, or the operator's abort, ends the run at the next timer (uploads and
-   plans under way are dropped): everyone to ``LOITER`` (abort: ``RTL``).  Pause: everyone to
-   ``LOITER`` and nothing new is planned; resume: ``AUTO``.
+   after its nearest one (``SetCurrent``); the plan + upload cycle ends with that switch (a late
+   one would send it back).  Reaching the final loiter counts as a hold (``loiter`` event, the
+   verdict reads it) only while more segments were to come.  A vehicle whose link came back gets
+   its whole mission again with the next upload.
+6. The first detection, or the operator's abort, ends the run at once when flying (when it
+   comes earlier: as soon as the vehicles fly); a plan or upload under way is dropped; everyone
+   to ``LOITER`` (abort: ``RTL``).  Pause: everyone to ``LOITER`` and nothing new is planned;
+   resume: ``AUTO``.
 7. Formation keeping every ``formation_period_s`` while flying or paused
    (:mod:`gcs.search.formation_loop`): ``ChangeSpeed`` commands.
 8. The deadline is the next formation step or ``poll_s`` away, whichever comes first.
@@ -184,6 +187,8 @@ class SearchController(FlightMixin):
         self._tick(now_s)
         if self.intake.detection(self.by_name[vehicle], report, rx_s, now_s - self.t0_s):
             self.detected = True
+            if self.phase in ("flying", "paused"):
+                self._advance()  # at once: a plan or upload under way is dropped
         return self.take_commands()
 
     def on_link(self, vehicle: str, up: bool, now_s: float, lost_after_s: float = 0.0) -> list[Command]:

@@ -384,6 +384,8 @@ class SearchRun(WindowedUploads):
             for task in list(self._rate_tasks):
                 task.cancel()
             self.record.wall_time_s = loop_time() - self._t0
+            if self.record.formation_keeping:  # the vehicles flew: the keeping law's final figures
+                self.record.formation_keeping = self.ctl.formation.summary()
             self._set_verdict()
             self.phase = "done"
         return self.record
