@@ -283,8 +283,7 @@ class SearchController(FlightMixin):
             self.phase = "ending"
             self._out.append(Fail(RunError("the first segment could not be uploaded to every vehicle")))
             return
-        self.phase = "starting"
-        self._out.append(Start())
+        self._out.append(Start())  # the phase stays "uploading" until every vehicle is in AUTO (as the panel knows it)
 
     def on_started(self, leader_rx_s: float, now_s: float) -> list[Command]:
         """Every vehicle armed and in AUTO (``leader_rx_s``: the leader link's clock then)."""
