@@ -360,3 +360,15 @@ def test_a_one_step_segment_appends_no_waypoint_but_moves_the_loiter() -> None:
     h.ctl.append(replace(short, segment=seg))
     for v in h.vehicles:
         assert len(v.mission) == len(before[v.name]) and v.mission[:-1] == before[v.name][:-1]
+
+
+def test_slot_law_commands_a_lagging_follower_faster_and_reports_its_figures_at_the_end() -> None:
+    h = Harness(formation_law="slot")
+    h.start_flying()
+    h.fly_to(40.0, ("leader",))
+    h.fly_to(30.0, ("follower_1", "follower_2"))
+    speeds = {x.vehicle: x.airspeed_m_s for x in h.timer(0.2) if isinstance(x, c.ChangeSpeed)}
+    assert set(speeds) == {"follower_1", "follower_2"} and min(speeds.values()) > SPEED
+    h.ctl.on_abort(h.now)
+    fk = h.record.formation_keeping
+    assert fk["law"] == "slot" and fk["followers"]["follower_1"]["speed_commands"] == 1

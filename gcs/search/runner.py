@@ -46,6 +46,7 @@ from gcs.protocol.detection import DetectionDecoder
 from gcs.search import commands as c
 from gcs.search.clock import loop_time
 from gcs.search.controller import SearchController
+from gcs.search.fleet_modes import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_TYPE_FIXED_WING, FleetModes
 from gcs.search.intake import PositionMsg, ReportIntake
 from gcs.search.panel import snapshot, vehicle_states
 from gcs.search.records import RunError, RunEvent, RunOptions, RunRecord, VehicleRuntime, VehicleState
@@ -59,15 +60,14 @@ from planner.scenario import Scenario
 from planner.search import VEHICLES, SegmentPlan, SegmentStep
 
 FloatArray = NDArray[np.float64]
-MAV_TYPE_FIXED_WING = 1
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 
-__all__ = ["PlanProgress", "RunError", "RunEvent", "RunOptions", "RunRecord", "SearchRun", "VehicleRuntime",
+__all__ = ["MAV_AUTOPILOT_ARDUPILOTMEGA", "MAV_TYPE_FIXED_WING", "PlanProgress", "RunError",
+           "RunEvent", "RunOptions", "RunRecord", "SearchRun", "VehicleRuntime",
            "VehicleState", "VehicleTrack", "densify"]
 _REEXPORTED = (_WORKER, _pattern_step, _worker_init, _worker_plan)  # tests and simtime use them from here
 
 
-class SearchRun(WindowedUploads):
+class SearchRun(WindowedUploads, FleetModes):
     """One closed-loop search (see the module docstring)."""
 
     def __init__(
@@ -422,70 +422,6 @@ class SearchRun(WindowedUploads):
             link_loss_limit_s=self.opts.link_loss_limit_s)
         if self.record.verdict_reasons:
             self._emit("error", "run degraded: " + "; ".join(self.record.verdict_reasons))
-
-    async def _wait_vehicles(self) -> None:
-        async def one(v: VehicleRuntime) -> None:
-            try:
-                hb = await v.link.wait_heartbeat(timeout_s=self.opts.heartbeat_timeout_s)
-            except LinkError:
-                raise RunError(f"{v.name} ({v.link.url}): no heartbeat within "
-                               f"{self.opts.heartbeat_timeout_s:g} s") from None
-            if self.opts.require_fixed_wing and (
-                hb.type != MAV_TYPE_FIXED_WING or hb.autopilot != MAV_AUTOPILOT_ARDUPILOTMEGA
-            ):
-                raise RunError(
-                    f"{v.name} ({v.link.url}): expected a fixed-wing ArduPilot (MAV_TYPE 1, MAV_AUTOPILOT 3), "
-                    f"heartbeat says type {hb.type}, autopilot {hb.autopilot}"
-                )
-
-        await asyncio.gather(*(one(v) for v in self.vehicles))
-
-    async def _start_flying(self) -> None:
-        """Arm every vehicle (retrying while ArduPlane's PreArm refuses), then switch all to AUTO at once."""
-
-        async def arm(v: VehicleRuntime) -> None:
-            hb = v.link.heartbeat
-            if hb is None or hb.armed:
-                return
-            for _ in range(30):  # ArduPlane refuses to arm for ~15 s after boot (PreArm)
-                ack = await v.link.arm()
-                if ack.accepted:
-                    return
-                await asyncio.sleep(1.0)
-            raise RunError(f"{v.name}: arming refused ({ack.result_name})")
-
-        async def auto(v: VehicleRuntime) -> None:
-            ack = await v.link.set_mode("AUTO", timeout_s=0.3, retries=10)
-            if not ack.accepted:
-                raise RunError(f"{v.name}: AUTO refused ({ack.result_name})")
-
-        await asyncio.gather(*(arm(v) for v in self.vehicles))
-        await asyncio.gather(*(auto(v) for v in self.vehicles))  # together: the formation starts as one
-
-    async def _all_mode(self, mode: str, reason: str) -> bool:
-        ok = True
-
-        async def one(v: VehicleRuntime) -> None:
-            nonlocal ok
-            if not v.link.is_up:
-                ok = False
-                self._emit("error", f"{v.name}: link down, cannot command {mode}", v.name)
-                return
-            try:
-                ack = await v.link.set_mode(mode, timeout_s=0.5, retries=4)
-                if not ack.accepted:
-                    ok = False
-                    self._emit("error", f"{v.name}: {mode} refused ({ack.result_name})", v.name)
-            except Exception as exc:  # noqa: BLE001 - report and keep going
-                ok = False
-                self._emit("error", f"{v.name}: {mode} command failed: {exc}", v.name)
-
-        await asyncio.gather(*(one(v) for v in self.vehicles))
-        self._emit("state", f"all vehicles told to {mode} ({reason})")
-        return ok
-
-    async def _all_loiter(self, reason: str) -> None:
-        await self._all_mode("LOITER", reason)
 
     # -------------------------------------------------------------- state for the panel / API
     def vehicle_states(self) -> list[dict[str, Any]]:
