@@ -372,3 +372,35 @@ def test_slot_law_commands_a_lagging_follower_faster_and_reports_its_figures_at_
     h.ctl.on_abort(h.now)
     fk = h.record.formation_keeping
     assert fk["law"] == "slot" and fk["followers"]["follower_1"]["speed_commands"] == 1
+
+
+def test_controller_and_its_collaborators_import_no_io() -> None:
+    """No sockets, clock, asyncio, processes or links in the controller's modules (AST, not a runtime probe)."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "gcs" / "search"
+    pure = ["controller", "commands", "flight", "intake", "appending", "lookahead", "formation_loop",
+            "formation_keeping", "records", "tracks", "verdict", "stall"]
+    banned = ("asyncio", "socket", "time", "multiprocessing", "concurrent", "threading", "subprocess",
+              "gcs.link.connection", "gcs.search.clock", "gcs.search.runner", "gcs.mission.transfer",
+              "gcs.mission.fleet_upload", "gcs.search.uploads", "gcs.search.worker")
+    for name in pure:
+        tree = ast.parse((root / f"{name}.py").read_text())
+        for node in ast.walk(tree):
+            mods = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                    else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            for m in mods:
+                if isinstance(node, ast.ImportFrom) and _under_type_checking(tree, node):
+                    continue
+                assert not any(m == b or m.startswith(b + ".") for b in banned), f"{name}.py imports {m}"
+
+
+def _under_type_checking(tree: Any, node: Any) -> bool:
+    import ast
+
+    for n in ast.walk(tree):
+        if isinstance(n, ast.If) and isinstance(n.test, ast.Name) and n.test.id == "TYPE_CHECKING":
+            if any(node is x for x in ast.walk(n)):
+                return True
+    return False
