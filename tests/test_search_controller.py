@@ -404,3 +404,14 @@ def _under_type_checking(tree: Any, node: Any) -> bool:
             if any(node is x for x in ast.walk(n)):
                 return True
     return False
+
+
+def test_a_timer_a_hair_before_the_deadline_counts_so_the_deadline_moves_on() -> None:
+    """An event loop fires timers up to its clock resolution early; the deadline must still move ahead."""
+    h = Harness(formation_period_s=0.1, poll_s=0.5)
+    h.start_flying()
+    for _ in range(50):
+        deadline = h.ctl.next_deadline()
+        h.now = deadline - 1e-12  # fired one tick early
+        h.ctl.on_timer(h.now)
+        assert h.ctl.next_deadline() > h.now + 0.05

@@ -45,7 +45,8 @@ Rules
    resume: ``AUTO``.
 7. Formation keeping every ``formation_period_s`` while flying or paused
    (:mod:`gcs.search.formation_loop`): ``ChangeSpeed`` commands.
-8. The deadline is the next formation step or ``poll_s`` away, whichever comes first.
+8. The deadline is the next formation step or ``poll_s`` away, whichever comes first; a timer
+   within ``DUE_EARLY_S`` of it counts as on time.
 """
 
 from __future__ import annotations
@@ -82,7 +83,12 @@ from planner.problem import MissionContext
 from planner.scenario import Scenario
 from planner.search import SegmentStep, initial_fleet_state
 
-__all__ = ["SearchController"]
+__all__ = ["DUE_EARLY_S", "SearchController"]
+
+#: A deadline this close ahead counts as reached.  An event loop fires a timer up to its clock
+#: resolution early; on a simulated clock (which only moves when nothing is ready) a deadline one
+#: ulp ahead that is never taken as reached would make the driver wake at once, for ever.
+DUE_EARLY_S = 1e-6
 
 
 class SearchController(FlightMixin):
@@ -371,7 +377,7 @@ class SearchController(FlightMixin):
     # ------------------------------------------------------------------ flying
     def on_timer(self, now_s: float) -> list[Command]:
         self._tick(now_s)
-        if self.phase in ("flying", "paused") and now_s >= self._next_formation_s:
+        if self.phase in ("flying", "paused") and now_s + DUE_EARLY_S >= self._next_formation_s:
             self._next_formation_s = now_s + self.opts.formation_period_s
             for name, cmd in self.formation.step(self.vehicles[0], self.vehicles[1:]):
                 self._out.append(ChangeSpeed(name, cmd))
