@@ -18,7 +18,15 @@ measured error, returns what to send)::
     e_dot  = low-passed rate of e (m/s)
     v_air  = v_plan_ground - w_along            # feed-forward, airspeed
            + kp e + kd e_dot + ki integral(e)   # PID on the slot error
-    v_air  clipped to [airspeed_min, airspeed_max], rate-limited to rate_limit_m_s2
+    v_air  clipped to [airspeed_min, airspeed_max]; the PID part rate-limited to rate_limit_m_s2
+
+Why the rate limit leaves the feed-forward alone: the planned speed profile
+steps by 20-30 m/s at turn entries (57 m/s cruise, scenario II) and the
+airframe's own lag (TECS, 6 s) already smooths a step.  Limiting the whole
+command to 2 m/s2 on top of that lag made the follower miss every step: on the
+ArduPlane-dynamics stub, scenario II, 20 segments in simulated time, distance
+error p95 38 % of d_LF and slot error p95 384/487 m; with the feed-forward
+passed through, see the README (``benchmarks/formation_keeping.py``).
 
 The integral only integrates while the command is not saturated in the
 direction of the error (conditional integration: no wind-up against the
@@ -72,8 +80,9 @@ class KeepingParams:
     ki_1_s2 : float
         Airspeed per metre-second of integrated slot error.
     rate_limit_m_s2 : float
-        Largest change of the commanded airspeed per second (a step in the
-        command only makes TECS trade height for speed).
+        Largest change per second of the *feedback* part of the command (its
+        derivative term sees metre-level report noise).  The feed-forward is
+        not rate-limited: see the module docstring.
     send_threshold_m_s : float
         A new command is sent when it differs this much from the last one sent.
     rate_time_constant_s : float
@@ -160,6 +169,7 @@ class SlotKeeper:
         self._rate_m_s = 0.0
         self._integral_m_s = 0.0  # ki * integral(e): in m/s, so its bound is in the command's units
         self._cmd_m_s: float | None = None
+        self._fb_m_s: float | None = None  # the feedback part of the command (rate-limited)
         self._sent_m_s: float | None = None
         self._bad_since_s: float | None = None
         self.unrecoverable = False
@@ -213,12 +223,16 @@ class SlotKeeper:
         if dt > 0.0 and not (pushing_up or pushing_down):
             span = hi - lo
             self._integral_m_s = min(max(self._integral_m_s + p.ki_1_s2 * error_m * dt, -span), span)
-        target = min(max(ff + p.kp_1_s * error_m + p.kd * self._rate_m_s + self._integral_m_s, lo), hi)
-        if self._cmd_m_s is None:
-            cmd = target
+        # the rate limit acts on the feedback only: the feed-forward's steps (the planned speed
+        # profile at turn entries) must reach the airframe at once, its own speed lag smooths them
+        fb_target = min(max(ff + p.kp_1_s * error_m + p.kd * self._rate_m_s + self._integral_m_s, lo), hi) - ff
+        if self._fb_m_s is None:
+            fb = fb_target
         else:
             step = p.rate_limit_m_s2 * dt
-            cmd = min(max(target, self._cmd_m_s - step), self._cmd_m_s + step)
+            fb = min(max(fb_target, self._fb_m_s - step), self._fb_m_s + step)
+        self._fb_m_s = fb
+        cmd = min(max(ff + fb, lo), hi)
         self._cmd_m_s = cmd
         saturated = pushing_up or pushing_down
         send: float | None = None
