@@ -301,6 +301,20 @@ class Stop(_Model):
     time_cap_s: Annotated[float, Field(gt=0)] = 7200.0
 
 
+class Wind(_Model):
+    """The air mass the simulated fleet flies in (``mts-gcs demo``'s stub; real vehicles meet their own).
+
+    Pure data, meteorological convention: ``speed_m_s`` blowing *from* ``from_deg`` (0 = from the
+    north, 90 = from the east), plus gusts of RMS ``gust_m_s`` per axis
+    (:class:`sitl_stub.dynamics.WindField`).  The planner does not use it yet (issue 12: planning
+    in wind is open); the demo's stub flies in it unless the demo is given a wind of its own (``--wind-m-s``).
+    """
+
+    speed_m_s: Annotated[float, Field(ge=0, le=40)] = 0.0
+    from_deg: Annotated[float, Field(ge=-360, le=360)] = 0.0
+    gust_m_s: Annotated[float, Field(ge=0, le=20)] = 0.0
+
+
 class GeoOriginSpec(_Model):
     """WGS84 point of the local frame's ``(0, 0)`` (the area's south-west corner); converted by ``gcs.geo``."""
 
@@ -332,6 +346,7 @@ class Scenario(_Model):
     pso: PsoSettings = PsoSettings()
     planning: Planning = Planning()
     stop: Stop = Stop()
+    wind: Wind | None = None
 
     @property
     def formation_distance_m(self) -> float:

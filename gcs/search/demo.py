@@ -147,8 +147,16 @@ def airframe_for(scenario: Scenario) -> AirframeParams:
 
 
 def demo_airframe(scenario: Scenario, demo_options: DemoOptions) -> AirframeParams:
-    """The simulated airframe of ``demo``: :func:`airframe_for` in ``demo_options``' wind and dynamics."""
-    params = replace(airframe_for(scenario), wind=demo_options.wind)
+    """The simulated airframe of ``demo``: :func:`airframe_for` in ``demo_options``' wind and dynamics.
+
+    The wind is ``demo_options.wind`` unless that is calm and the scenario has a ``wind`` block,
+    which then sets the air mass (``--wind-m-s`` and friends override a scenario's wind).
+    """
+    wind = demo_options.wind
+    if wind.calm and scenario.wind is not None:
+        sw = scenario.wind
+        wind = WindField(speed_m_s=sw.speed_m_s, from_deg=sw.from_deg, gust_m_s=sw.gust_m_s, seed=wind.seed)
+    params = replace(airframe_for(scenario), wind=wind)
     return arduplane_dynamics(params) if demo_options.arduplane_dynamics else params
 
 
