@@ -20,6 +20,13 @@ the shared binary): ``SIM_WIND_SPD``/``SIM_WIND_DIR``, base port
 ``--base-port`` (12760, SITL -I from it).  Writes JSON and a PNG of distance
 error and slot error over time per run.
 
+Stub rows in simulated time (``--stub-mode simtime``, the default): instead of the wall-clock
+stub fleet above, :func:`formation_simtime.fly_simtime` (``tests/formation_simtime.py``, the
+measurement ``tests/test_formation_wind_simtime.py`` asserts on): scenario II, 20 segments, stub
+ArduPlane profile + ArduPlane dynamics, wind from 250 deg, seed 1; deterministic, ~30 s wall a run.
+Their figures are the keeper's along-track slot error (not the tlog slot distance) and the share of
+time with the azimuth in [28, 92] deg; no PNG for them.  ``--stub-mode wall`` flies the old way.
+
 Usage: ``python benchmarks/formation_keeping.py [--winds 0,5,8] [--laws lag,slot] [--arduplane]
 [--out benchmarks/results/formation_keeping.json]``
 """
@@ -147,6 +154,7 @@ def main() -> int:
     ap.add_argument("--wind-from-deg", type=float, default=270.0)
     ap.add_argument("--laws", default="lag,slot")
     ap.add_argument("--stub-speedup", type=float, default=8.0)
+    ap.add_argument("--stub-mode", choices=("simtime", "wall"), default="simtime")
     ap.add_argument("--arduplane", action="store_true", help="also fly ArduPlane SITL")
     ap.add_argument("--arduplane-winds", default=None, help="winds for ArduPlane (default: --winds)")
     ap.add_argument("--speedup", type=float, default=8.0, help="ArduPlane SITL speed-up")
@@ -170,6 +178,17 @@ def main() -> int:
             for law in laws:
                 run_dir = Path(tmp) / f"{fleet}-{wind:g}-{law}"
                 print(f"{fleet} wind {wind:g} m/s law {law}", flush=True)
+                if fleet == "stub" and args.stub_mode == "simtime":
+                    from formation_simtime import fly_simtime
+
+                    t0 = time.monotonic()
+                    fig_s = fly_simtime(run_dir, wind, law)
+                    doc["runs"].append({"fleet": "stub-simtime", "wind_m_s": wind, "law": law, "exit": 0,
+                                        "wall_s": time.monotonic() - t0, "segments": fig_s["segments"],
+                                        "simtime": fig_s})
+                    args.out.parent.mkdir(parents=True, exist_ok=True)
+                    args.out.write_text(json.dumps(doc, indent=2, default=float) + "\n")
+                    continue
                 if fleet == "stub":
                     rc, wall = run_stub(args.scenario, scenario, origin, args.stub_speedup, run_dir, law, wind,
                                         args.wind_from_deg, args.timeout_s)
@@ -196,6 +215,13 @@ def main() -> int:
     print(f"{'fleet':<10}{'wind':>5} {'law':<5}{'exit':>5}{'segs':>5}" + "".join(
         f"{n + ' ' + k:>22}" for n in ("f1", "f2") for k in ("p95%", "in10%", "slot95m")))
     for e in doc["runs"]:
+        if "simtime" in e:
+            f = e["simtime"]
+            slot = " ".join("-" if v is None else f"{v:.0f}" for v in f["slot_p95_m"].values()) or "-"
+            print(f"{e['fleet']:<13}{e['wind_m_s']:>5g} {e['law']:<5} segs {e['segments']} distance p95 "
+                  f"{f['distance_p95_pct']:.1f} % (pooled)  azimuth in [28, 92] {f['azimuth_inside']:.2f}  "
+                  f"along-track slot p95 m {slot}")
+            continue
         cells = ""
         for n in NAMES[1:]:
             f = e.get("followers", {}).get(n, {})
