@@ -18,15 +18,19 @@ measured error, returns what to send)::
     e_dot  = low-passed rate of e (m/s)
     v_air  = v_plan_ground - w_along            # feed-forward, airspeed
            + kp e + kd e_dot + ki integral(e)   # PID on the slot error
-    v_air  clipped to [airspeed_min, airspeed_max]; the PID part rate-limited to rate_limit_m_s2
+    v_air  clipped to [airspeed_min, airspeed_max]; the PID part rate-limited to
+           rate_limit_m_s2, the feed-forward to feed_forward_rate_limit_m_s2
 
-Why the rate limit leaves the feed-forward alone: the planned speed profile
+Why the feed-forward has its own, faster rate limit: the planned speed profile
 steps by 20-30 m/s at turn entries (57 m/s cruise, scenario II) and the
 airframe's own lag (TECS, 6 s) already smooths a step.  Limiting the whole
-command to 2 m/s2 on top of that lag made the follower miss every step: on the
-ArduPlane-dynamics stub, scenario II, 20 segments in simulated time, distance
-error p95 38 % of d_LF and slot error p95 384/487 m; with the feed-forward
-passed through, see the README (``benchmarks/formation_keeping.py``).
+command to 2 m/s2 on top of that lag (the first tuning) made the follower miss
+every step: on the ArduPlane-dynamics stub, scenario II, 20 segments in
+simulated time, distance error p95 38 % of d_LF and slot error p95 384/487 m.
+Feedback at 2 m/s2 (its derivative sees the report noise) and feed-forward at
+5 m/s2: 7.3 %, 96/65 m (README).  On ArduPlane SITL (scenarios/arduplane.json,
+calm, one run each, same hour) the change is neutral: distance p95 7.2/10.9 %,
+slot 50/61 m, against 7.6/10.9 %, 51/57 m for the first tuning.
 
 The integral only integrates while the command is not saturated in the
 direction of the error (conditional integration: no wind-up against the
@@ -82,7 +86,10 @@ class KeepingParams:
     rate_limit_m_s2 : float
         Largest change per second of the *feedback* part of the command (its
         derivative term sees metre-level report noise).  The feed-forward is
-        not rate-limited: see the module docstring.
+        limited separately, by ``feed_forward_rate_limit_m_s2``: see the module docstring.
+    feed_forward_rate_limit_m_s2 : float
+        Largest change per second of the feed-forward (the planned speed
+        profile, which steps at turn entries).
     send_threshold_m_s : float
         A new command is sent when it differs this much from the last one sent.
     rate_time_constant_s : float
@@ -98,13 +105,15 @@ class KeepingParams:
     kd: float = 1.0
     ki_1_s2: float = 0.001
     rate_limit_m_s2: float = 2.0
+    feed_forward_rate_limit_m_s2: float = 5.0
     send_threshold_m_s: float = 0.5
     rate_time_constant_s: float = 1.0
     unrecoverable_error_m: float = 150.0
     unrecoverable_hold_s: float = 10.0
 
     def __post_init__(self) -> None:
-        for name in ("airspeed_min_m_s", "airspeed_max_m_s", "rate_limit_m_s2", "send_threshold_m_s",
+        for name in ("airspeed_min_m_s", "airspeed_max_m_s", "rate_limit_m_s2", "feed_forward_rate_limit_m_s2",
+                     "send_threshold_m_s",
                      "rate_time_constant_s", "unrecoverable_error_m", "unrecoverable_hold_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
@@ -170,6 +179,7 @@ class SlotKeeper:
         self._integral_m_s = 0.0  # ki * integral(e): in m/s, so its bound is in the command's units
         self._cmd_m_s: float | None = None
         self._fb_m_s: float | None = None  # the feedback part of the command (rate-limited)
+        self._ff_m_s: float | None = None  # the feed-forward (rate-limited separately)
         self._sent_m_s: float | None = None
         self._bad_since_s: float | None = None
         self.unrecoverable = False
@@ -216,6 +226,10 @@ class SlotKeeper:
             self._t_s = now_s
             self._e_m = error_m
         ff = planned_speed_m_s - (wind_along_m_s if math.isfinite(wind_along_m_s) else 0.0)
+        if self._ff_m_s is not None:
+            ff_step = p.feed_forward_rate_limit_m_s2 * dt
+            ff = min(max(ff, self._ff_m_s - ff_step), self._ff_m_s + ff_step)
+        self._ff_m_s = ff
         lo, hi = p.airspeed_min_m_s, p.airspeed_max_m_s
         raw = ff + p.kp_1_s * error_m + p.kd * self._rate_m_s + self._integral_m_s
         # conditional integration: not while the command is pinned at the limit the error pushes towards
@@ -223,8 +237,8 @@ class SlotKeeper:
         if dt > 0.0 and not (pushing_up or pushing_down):
             span = hi - lo
             self._integral_m_s = min(max(self._integral_m_s + p.ki_1_s2 * error_m * dt, -span), span)
-        # the rate limit acts on the feedback only: the feed-forward's steps (the planned speed
-        # profile at turn entries) must reach the airframe at once, its own speed lag smooths them
+        # the feedback's rate limit leaves the feed-forward alone: its steps (the planned speed
+        # profile at turn entries) must reach the airframe soon, its own speed lag smooths them
         fb_target = min(max(ff + p.kp_1_s * error_m + p.kd * self._rate_m_s + self._integral_m_s, lo), hi) - ff
         if self._fb_m_s is None:
             fb = fb_target
