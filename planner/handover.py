@@ -70,6 +70,8 @@ gap, wider than the followers' lateral tracking error on straight lanes, ~10 m p
 ORIGIN = "sweep"
 COVER_GOAL = 0.99
 """Share of the prior's mass the mission should have searched by the time cap (the deadline test)."""
+SQUARE_PREFIXES = (0.1, 0.2, 0.35, 0.5)
+"""Shares of the expanding square's legs after which a lane sweep of the rest is tried (planner.handover_square)."""
 RATE_WINDOW_SEGMENTS = 3
 """MTS's detection rate is judged over this many segments (a transit of one or two segments is no reason)."""
 
@@ -86,6 +88,7 @@ class SweepOption:
     full_duration_s: float  # flight time of the whole sweep (may exceed the time left)
     goal_s: float  # time after t0 at which COVER_GOAL of the prior's mass is found (inf: not by the cap)
     layout_index: int = 0  # which of SweepHandover.layouts (lane direction)
+    origin: str = "sweep"  # plan.json origin of its segments: "sweep" (lanes) or "expanding-square"
 
     @property
     def rate(self) -> float:
@@ -219,6 +222,7 @@ class SweepHandover:
     window_segments: int = RATE_WINDOW_SEGMENTS
     history: list[tuple[float, float]] = field(default_factory=list)  # (t_s, mass) at MTS segment ends
     prior_mass: float = 1.0  # the prior's mass (COVER_GOAL is a share of it)
+    square: bool = True  # offer the expanding square about the datum too (planner.handover_square)
     _now: SweepOption | None = None  # cached sweep from the latest state
     _gates: list[Gate] | None = None  # lawnmower._find_gates is slow; the same for both lane axes
 
@@ -291,6 +295,8 @@ class SweepHandover:
         """
         opts = [o for k in range(len(self.layouts)) for rate in (True, False)
                 if (o := self._option(k, state, belief, rate)) is not None]
+        if self.square:
+            opts += self._square_options(state, belief)
         if not opts:
             return None
         goal = [o for o in opts if math.isfinite(o.goal_s)]
@@ -321,6 +327,48 @@ class SweepHandover:
             return None
         if not legs:
             return None
+        return self._score(k, legs, state, belief, pl.total_m / st.speed_m_s, ORIGIN)
+
+    def _square_options(self, state: FleetState, belief: BeliefGrid) -> list[SweepOption]:
+        """The expanding square about the datum, trimmed to the remaining belief (:mod:`planner.handover_square`).
+
+        Alone (it seldom covers ``COVER_GOAL`` by the cap: its clamped outer
+        turns run along the edges), and cut after ``SQUARE_PREFIXES`` of its
+        legs followed by a lane sweep of what it leaves: the square first
+        while it covers the dense middle, lanes for the diffuse rest.
+        """
+        from planner.handover_square import KIND, square_legs
+
+        st = self.layouts[0][0]
+        left_s = self.time_cap_s - state.t_s
+        if left_s <= 0:
+            return []
+        legs = square_legs(st, np.asarray(state.leader, dtype=np.float64), belief, left_s, LEFT_OUT_FRACTION)
+        if not legs:
+            return []
+        paths = shortest_paths(np.array([lg.start for lg in legs]), np.array([lg.goal for lg in legs]), st.radius_m)
+        cum_s = np.cumsum(paths.total_length_m) / st.speed_m_s
+        out = [self._score(0, legs, state, belief, float(cum_s[-1]), KIND)]
+        n_max = int(math.floor(left_s / self.ctx.dt_s + 1e-9)) + 1
+        for j in sorted({max(1, int(len(legs) * f)) for f in SQUARE_PREFIXES} - {len(legs)}):
+            if cum_s[j - 1] >= left_s:
+                break
+            # the square's first j legs, then the lanes of what they leave (nearest first: the cover-all order)
+            leader, psi, _, _ = _sample(st, legs[:j], state.leader, state.azimuth_deg, n_max)
+            rest = belief.observe(st.footprint_m(leader, psi).reshape(-1, 2), self.ctx.sensor_radius_m)
+            mid = FleetState(state.t_s + float(cum_s[j - 1]), legs[j - 1].goal.copy(), state.followers,
+                             float(psi[-1]))
+            lanes = [o for k in range(len(self.layouts)) if (o := self._option(k, mid, rest, False)) is not None]
+            for o in lanes:
+                out.append(self._score(o.layout_index, legs[:j] + o.legs, state, belief,
+                                       float(cum_s[j - 1]) + o.full_duration_s, KIND))
+        return out
+
+    def _score(self, k: int, legs: tuple[_Leg, ...], state: FleetState, belief: BeliefGrid, full_s: float,
+               origin: str) -> SweepOption:
+        """Truncated expected time, covered mass and goal time of flying ``legs`` from ``state``."""
+        st = self.layouts[k][0]
+        left_s = self.time_cap_s - state.t_s
         dt = self.ctx.dt_s
         n_max = int(math.floor(left_s / dt + 1e-9)) + 1
         leader, psi, _, _ = _sample(st, legs, state.leader, state.azimuth_deg, n_max)
@@ -332,7 +380,7 @@ class SweepHandover:
         reach = np.flatnonzero(m <= (1.0 - COVER_GOAL) * self.prior_mass)
         goal_s = float(reach[0]) * dt if reach.size else math.inf
         return SweepOption(state.t_s, legs, cost, belief.mass - float(m[-1]), (m.size - 1) * dt,
-                           pl.total_m / st.speed_m_s, goal_s, k)
+                           full_s, goal_s, k, origin)
 
     def segment_cost_s(self, belief: BeliefGrid, trajectories: dict[str, FloatArray]) -> float:
         """``dt * sum`` of the remaining mass over a planned segment's steps (first row = its start)."""
@@ -389,7 +437,7 @@ class SweepHandover:
                 final_heading_rad=float(wrap_angle_rad(lg.goal[2])), azimuth_deg=float(lg.psi_cmd_deg),
                 J=j_, ET=et, CB=cb, tail=tail, best_J_per_iteration=(), J_per_iteration=(), iterations_used=0,
                 converged_iteration=0, n_evaluations=0, trajectories=trajs, remaining_mass_end=belief.mass,
-                origin=ORIGIN,
+                origin=option.origin,
             ))
             prev = end
         last = prev
