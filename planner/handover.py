@@ -70,7 +70,7 @@ gap, wider than the followers' lateral tracking error on straight lanes, ~10 m p
 ORIGIN = "sweep"
 COVER_GOAL = 0.99
 """Share of the prior's mass the mission should have searched by the time cap (the deadline test)."""
-SQUARE_PREFIXES = (0.1, 0.2, 0.35, 0.5)
+SQUARE_PREFIXES = (0.2, 0.5)
 """Shares of the expanding square's legs after which a lane sweep of the rest is tried (planner.handover_square)."""
 RATE_WINDOW_SEGMENTS = 3
 """MTS's detection rate is judged over this many segments (a transit of one or two segments is no reason)."""
