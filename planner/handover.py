@@ -222,7 +222,7 @@ class SweepHandover:
     window_segments: int = RATE_WINDOW_SEGMENTS
     history: list[tuple[float, float]] = field(default_factory=list)  # (t_s, mass) at MTS segment ends
     prior_mass: float = 1.0  # the prior's mass (COVER_GOAL is a share of it)
-    square: bool = True  # offer the expanding square about the datum too (planner.handover_square)
+    square: bool = False  # offer the expanding square about the datum too (planner.handover_square)
     _now: SweepOption | None = None  # cached sweep from the latest state
     _gates: list[Gate] | None = None  # lawnmower._find_gates is slow; the same for both lane axes
 
@@ -252,8 +252,8 @@ class SweepHandover:
         if step is None:
             return now
         seg = step.segment
-        if now.full_duration_s + (seg.t_end_s - seg.t_start_s) > self.time_cap_s - state.t_s:
-            return now  # deadline: after this segment the sweep of what remains would no longer fit
+        if min(now.goal_s, now.full_duration_s) + (seg.t_end_s - seg.t_start_s) > self.time_cap_s - state.t_s:
+            return now  # deadline: after this segment the sweep would no longer reach COVER_GOAL by the cap
         pts = [*self.history, (seg.t_end_s, step.belief.mass)]
         w = self.window_segments
         if len(pts) <= w:
@@ -333,9 +333,11 @@ class SweepHandover:
         """The expanding square about the datum, trimmed to the remaining belief (:mod:`planner.handover_square`).
 
         Alone (it seldom covers ``COVER_GOAL`` by the cap: its clamped outer
-        turns run along the edges), and cut after ``SQUARE_PREFIXES`` of its
-        legs followed by a lane sweep of what it leaves: the square first
-        while it covers the dense middle, lanes for the diffuse rest.
+        turns run along the edges), and cut where it first reaches the edge or
+        after ``SQUARE_PREFIXES`` of its legs, followed by a lane sweep of what
+        it leaves: the square first while it covers the dense middle, lanes for
+        the diffuse rest.  Its track spacing has the lanes' side-lap
+        (``MIN_SIDE_LAP``).
         """
         from planner.handover_square import KIND, square_legs
 
@@ -343,14 +345,15 @@ class SweepHandover:
         left_s = self.time_cap_s - state.t_s
         if left_s <= 0:
             return []
-        legs = square_legs(st, np.asarray(state.leader, dtype=np.float64), belief, left_s, LEFT_OUT_FRACTION)
+        legs, clamp = square_legs(st, np.asarray(state.leader, dtype=np.float64), belief, left_s,
+                                  LEFT_OUT_FRACTION, MIN_SIDE_LAP)
         if not legs:
             return []
         paths = shortest_paths(np.array([lg.start for lg in legs]), np.array([lg.goal for lg in legs]), st.radius_m)
         cum_s = np.cumsum(paths.total_length_m) / st.speed_m_s
         out = [self._score(0, legs, state, belief, float(cum_s[-1]), KIND)]
         n_max = int(math.floor(left_s / self.ctx.dt_s + 1e-9)) + 1
-        for j in sorted({max(1, int(len(legs) * f)) for f in SQUARE_PREFIXES} - {len(legs)}):
+        for j in sorted({clamp, *(max(1, int(len(legs) * f)) for f in SQUARE_PREFIXES)} - {0, len(legs)}):
             if cum_s[j - 1] >= left_s:
                 break
             # the square's first j legs, then the lanes of what they leave (nearest first: the cover-all order)

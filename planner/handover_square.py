@@ -54,10 +54,13 @@ def leg_masses(pts: list[FloatArray], belief: BeliefGrid, half_swath_m: float) -
 
 
 def square_legs(st: _Setup, leader: FloatArray, belief: BeliefGrid, left_s: float,
-                left_out_fraction: float) -> tuple[_Leg, ...]:
+                left_out_fraction: float, side_lap: float = LANE_OVERLAP) -> tuple[tuple[_Leg, ...], int]:
     """Legs of the expanding square about the scenario's datum flown from ``leader``, trimmed to the belief.
 
-    Empty when no leg of the square sees any remaining probability.
+    Also the number of leading legs flown before the square first reaches
+    the box edge (its corners clamped: from there on its legs run along the
+    edge, over ground already covered).  Empty when no leg of the square sees
+    any remaining probability.
     """
     datum = np.array(datum_m(st.ctx.scenario))
     box = _box(st)
@@ -65,18 +68,22 @@ def square_legs(st: _Setup, leader: FloatArray, belief: BeliefGrid, left_s: floa
     h0 = float(math.atan2(approach[1], approach[0])) if float(np.hypot(*approach)) > 1.0 else float(leader[2])
     h_sq = round((h0 - 0.25 * math.pi) / (0.5 * math.pi)) * 0.5 * math.pi
     swath = _swath_m(st.ctx.sensor_radius_m, st.distance_m, st.psi0_deg)
-    pts = expanding_square_points(datum, h_sq, swath * (1.0 - LANE_OVERLAP), box, left_s * st.speed_m_s)
+    pts = expanding_square_points(datum, h_sq, swath * (1.0 - side_lap), box, left_s * st.speed_m_s)
     if len(pts) < 2:
-        return ()
+        return (), 0
     mass = leg_masses(pts, belief, 0.5 * swath)
     total = float(mass.sum())
     if not total > 0:
-        return ()
+        return (), 0
     cum = np.cumsum(mass)
     slack = 0.5 * left_out_fraction * belief.mass
     k0 = int(np.searchsorted(cum, slack, side="right"))
     k1 = int(np.searchsorted(cum, cum[-1] - slack, side="left"))
     k0, k1 = min(k0, len(mass) - 1), max(min(k1, len(mass) - 1), min(k0, len(mass) - 1))
     start = np.asarray(leader, dtype=np.float64)
-    legs, _ = _cut(st, _legs(st, start, pts[k0:k1 + 2], KIND))
-    return tuple(legs)
+    sel = pts[k0:k1 + 2]
+    legs, _ = _cut(st, _legs(st, start, sel, KIND))
+    on_edge = [i for i, p in enumerate(sel) if min(p[0] - box[0], box[1] - p[0], p[1] - box[2], box[3] - p[1]) < 1.0]
+    # corner i of sel ends leg 2 i (+1 approach) of _legs: straight legs alternate with corner arcs
+    clamp_legs = min(len(legs), 2 * on_edge[0] + 1) if on_edge else len(legs)
+    return tuple(legs), clamp_legs

@@ -49,9 +49,9 @@ def test_the_square_starts_outside_ground_already_searched_around_the_datum() ->
     searched = b.observe(np.stack([gx[np.hypot(gx - dx, gy - dy) < 4000.0],
                                    gy[np.hypot(gx - dx, gy - dy) < 4000.0]], axis=1), ctx.sensor_radius_m)
     leader = np.array([s.start.x_m, s.start.y_m, math.radians(s.start.heading_deg)])
-    fresh = square_legs(st, leader, b, 12000.0, 0.003)
-    trimmed = square_legs(st, leader, searched, 12000.0, 0.003)
-    assert fresh and trimmed
+    fresh, _ = square_legs(st, leader, b, 12000.0, 0.003)
+    trimmed, clamp = square_legs(st, leader, searched, 12000.0, 0.003)
+    assert fresh and trimmed and 0 < clamp <= len(trimmed)
     first = [lg for lg in trimmed if lg.kind != "approach"][0]
     assert math.hypot(first.start[0] - dx, first.start[1] - dy) > 2500.0  # not back over the searched middle
     assert math.hypot(fresh[0].goal[0] - dx, fresh[0].goal[1] - dy) < 2000.0  # fresh: from the datum
