@@ -94,12 +94,12 @@ def test_sweep_segments_keep_every_vehicle_inside_the_area_with_curvature_at_mos
 
 
 def test_the_handover_decision_does_not_depend_on_the_hidden_target() -> None:
-    blind = _scenario(RING1, RING1_START, cap_s=3000.0)
+    blind = _scenario(RING1, RING1_START, cap_s=2500.0)
     t = next(seg for seg in plan_mission(blind, "acor", np.random.default_rng(0), seed=0).segments
              if seg.origin == ORIGIN)
     # a target on that first sweep leg's far end: the plan with the target is the blind plan cut there
     row = t.trajectories["leader"][-1]
-    seen = _scenario(RING1, RING1_START, cap_s=3000.0, target=(float(row[1]), float(row[2])))
+    seen = _scenario(RING1, RING1_START, cap_s=2500.0, target=(float(row[1]), float(row[2])))
     a = plan_mission(blind, "acor", np.random.default_rng(0), seed=0)
     b = plan_mission(seen, "acor", np.random.default_rng(0), seed=0)
     assert b.detection is not None and b.stop_reason == "target detected"

@@ -6,6 +6,7 @@ import math
 from typing import Any
 
 import numpy as np
+import pytest
 
 from planner.baselines import datum_m
 from planner.belief import BeliefGrid
@@ -61,7 +62,7 @@ def test_the_handover_offers_square_candidates_scored_like_the_lanes() -> None:
     s = _scenario(4000.0)
     ctx = MissionContext.from_scenario(s)
     h = SweepHandover.for_context(ctx)
-    assert h is not None
+    assert h is not None and not h.square  # off by default (see planner.handover)
     b = BeliefGrid.from_scenario(s)
     opts = h._square_options(initial_fleet_state(ctx, s), b)
     assert len(opts) >= 2  # the square alone and at least one square-then-lanes
@@ -71,7 +72,17 @@ def test_the_handover_offers_square_candidates_scored_like_the_lanes() -> None:
         assert 0.0 < o.covered_mass <= b.mass
 
 
-def test_square_segments_keep_every_vehicle_inside_the_area_with_curvature_at_most_one_over_rmin() -> None:
+def test_square_segments_keep_every_vehicle_inside_the_area_with_curvature_at_most_one_over_rmin(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    build = SweepHandover.for_context.__func__  # type: ignore[attr-defined]
+
+    def with_square(cls: type[SweepHandover], ctx: MissionContext) -> SweepHandover | None:
+        h = build(cls, ctx)
+        if h is not None:
+            h.square = True
+        return h
+
+    monkeypatch.setattr(SweepHandover, "for_context", classmethod(with_square))
     s = _scenario(4000.0)
     plan = plan_mission(s, "acor", np.random.default_rng(1), seed=1)
     squares = [seg for seg in plan.segments if seg.origin == KIND]
