@@ -25,14 +25,25 @@ still cover it all.  The choice is made explicit:
   prior has been searched (``planner.search.armed``: a transit to the mass is
   no reason to sweep), whether to fly the sweep instead:
 
-  - **deadline**: after the segment the whole sweep would no longer fit
-    before the cap - hand over;
+  - **deadline**: after the segment the sweep would no longer reach
+    ``COVER_GOAL`` before the cap (its ``goal_s``; its whole flight time
+    when it never reaches it) - hand over.  Judged on the goal and not on
+    finishing the sweep, since the last lanes of a ring prior hold almost
+    nothing: MTS keeps the formation 1-3 segments longer on wide priors;
   - otherwise only if both hold: **rate** - MTS's detection rate over its
     last ``RATE_WINDOW_SEGMENTS`` segments (the planned one included) is
     below the sweep's mean rate (Smith's ratio rule: the higher-rate
     activity first; a transit of one or two segments is no reason), and
     **rollout** - ``C(segment) + C(sweep after it) >= C(sweep now)`` (a
     one-step rollout with the sweep as base policy, Bertsekas).
+
+  Optionally (``SweepHandover.square``, off by default) the candidates also
+  include the IAMSAR expanding square about the datum, alone or before lanes
+  (:mod:`planner.handover_square`), under the same rule.  Off because on the
+  benchmark's wide rings, where it is the faster pattern, it never reaches
+  ``COVER_GOAL`` by the cap (ring8-0 at 406 s: 96-98 % of what the lanes
+  cover, 95 % of the remaining mass against 99.7 %), so it was never
+  chosen and only doubled the planning time.
 
   With no feasible segment at all the sweep is flown instead of ending the
   plan with "no feasible segment".  After a sweep MTS resumes if time and
