@@ -25,11 +25,13 @@ still cover it all.  The choice is made explicit:
   prior has been searched (``planner.search.armed``: a transit to the mass is
   no reason to sweep), whether to fly the sweep instead:
 
-  - **deadline**: after the segment the sweep would no longer reach
-    ``COVER_GOAL`` before the cap (its ``goal_s``; its whole flight time
-    when it never reaches it) - hand over.  Judged on the goal and not on
-    finishing the sweep, since the last lanes of a ring prior hold almost
-    nothing: MTS keeps the formation 1-3 segments longer on wide priors;
+  - **deadline**: no sweep planned from the segment's end (with the
+    belief it leaves) would reach ``COVER_GOAL`` before the cap - hand over
+    now (a one-step look-ahead; when even the sweep from here cannot reach
+    it: once its whole flight would no longer fit).  Judged on the goal and
+    not on finishing the sweep, since the last lanes of a ring prior hold
+    almost nothing, and after the segment, which searches too: MTS keeps
+    the formation longer on wide priors;
   - otherwise only if both hold: **rate** - MTS's detection rate over its
     last ``RATE_WINDOW_SEGMENTS`` segments (the planned one included) is
     below the sweep's mean rate (Smith's ratio rule: the higher-rate
@@ -263,16 +265,23 @@ class SweepHandover:
         if step is None:
             return now
         seg = step.segment
-        if min(now.goal_s, now.full_duration_s) + (seg.t_end_s - seg.t_start_s) > self.time_cap_s - state.t_s:
-            return now  # deadline: after this segment the sweep would no longer reach COVER_GOAL by the cap
+        after: SweepOption | None = None
+        if math.isfinite(now.goal_s):  # deadline: after this segment no sweep would reach COVER_GOAL by the cap
+            after = self.option(step.next_state, step.belief)
+            if after is None or not math.isfinite(after.goal_s):
+                return now
+        elif now.full_duration_s + (seg.t_end_s - seg.t_start_s) > self.time_cap_s - state.t_s:
+            return now  # the goal is out of reach already: hand over once the whole sweep no longer fits
         pts = [*self.history, (seg.t_end_s, step.belief.mass)]
         w = self.window_segments
         if len(pts) <= w:
+            self._now = after
             return None
         (t0, m0), (t1, m1) = pts[-1 - w], pts[-1]
         if t1 > t0 and (m0 - m1) / (t1 - t0) >= now.rate:
+            self._now = after
             return None
-        after = self.option(step.next_state, step.belief)
+        after = after or self.option(step.next_state, step.belief)
         left_s = max(0.0, self.time_cap_s - step.next_state.t_s)
         rest = after.cost_s if after is not None else step.belief.mass * left_s
         if self.segment_cost_s(belief, seg.trajectories) + rest >= now.cost_s:
