@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -10,7 +12,7 @@ import pytest
 
 from planner.baselines import datum_m
 from planner.belief import BeliefGrid
-from planner.handover import SweepHandover
+from planner.handover import SweepHandover, SweepOption
 from planner.handover_square import KIND, leg_masses, square_legs
 from planner.lawnmower import _Setup
 from planner.problem import MissionContext
@@ -97,3 +99,35 @@ def test_square_segments_keep_every_vehicle_inside_the_area_with_curvature_at_mo
             dpsi = np.abs(np.diff(np.unwrap(tr[:, 3])))
             ds = np.hypot(np.diff(tr[:, 1]), np.diff(tr[:, 2]))
             assert (dpsi / ds).max() <= 1.0 / s.uav.min_turn_radius_m * 1.01, name
+
+
+def _fake_option(t0_s: float, goal_s: float) -> SweepOption:
+    return SweepOption(t0_s, (), cost_s=100.0, covered_mass=0.5, duration_s=1000.0, full_duration_s=1000.0,
+                       goal_s=goal_s)
+
+
+def test_the_deadline_hands_over_only_when_no_sweep_from_the_segments_end_reaches_the_goal(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    s = _scenario(4000.0)
+    ctx = MissionContext.from_scenario(s)
+    h = SweepHandover.for_context(ctx)
+    assert h is not None
+    b = BeliefGrid.from_scenario(s)
+    state = initial_fleet_state(ctx, s)
+    nxt = replace(state, t_s=state.t_s + 100.0)
+    step = SimpleNamespace(segment=SimpleNamespace(t_start_s=state.t_s, t_end_s=nxt.t_s), belief=b,
+                           next_state=nxt)
+    reach_after = {"yes": True}
+
+    def option(self: SweepHandover, st: Any, belief: Any) -> SweepOption:
+        if st.t_s == state.t_s or reach_after["yes"]:
+            return _fake_option(st.t_s, 500.0)
+        return _fake_option(st.t_s, math.inf)
+
+    monkeypatch.setattr(SweepHandover, "option", option)
+    h.restart(state.t_s, b.mass)  # no rate history yet: only the deadline can hand over
+    assert h.hand_over(state, b, step) is None  # type: ignore[arg-type]
+    reach_after["yes"] = False
+    h.restart(state.t_s, b.mass)
+    out = h.hand_over(state, b, step)  # type: ignore[arg-type]
+    assert out is not None and out.t0_s == state.t_s
