@@ -1,4 +1,8 @@
-"""Rolling mission window and truthful verdict end to end: runner + 3 simulated ArduPlanes over UDP."""
+"""Rolling mission window and truthful verdict end to end: runner + 3 simulated ArduPlanes over UDP.
+
+In simulated time (:mod:`gcs.search.simtime`): the fleet and the GCS share one clock, so the outcome
+is the same for a seed whatever the machine's load.
+"""
 
 from __future__ import annotations
 
@@ -13,6 +17,7 @@ from pymavlink import mavutil  # noqa: E402
 import gcs.search.demo  # noqa: E402
 from gcs.cli.main import main  # noqa: E402
 from gcs.files.scenario import load_scenario  # noqa: E402
+from gcs.search import simtime  # noqa: E402
 from gcs.search.demo import DemoOptions, demo  # noqa: E402
 from gcs.search.runner import RunOptions  # noqa: E402
 from sitl_stub.server import SitlFleet  # noqa: E402
@@ -37,7 +42,7 @@ def test_small_capacity_rolls_the_window_several_times_without_no_space_or_regre
     # a short look-ahead keeps the rest of the mission short, so the window can roll (the bridge needs the
     # flown part to be longer than the rest: capacity >= about 2 x rest + the new segment)
     opts = RunOptions(seed=1, max_mission_items=cap, lookahead_segments=1, lookahead_s=60.0)
-    record, summary = asyncio.run(demo(sc, tmp_path, opts, DemoOptions(speedup=30.0, seed=1, lookahead_wall_s=2.0)))
+    record, summary = simtime.run(demo(sc, tmp_path, opts, DemoOptions(speedup=30.0, seed=1, lookahead_wall_s=2.0)))
     assert summary["found"], summary["end_reason"]
     assert summary["verdict"] == "found", summary["verdict_reasons"]
     assert sum(summary["mission_window_rolls"].values()) >= 2
@@ -57,7 +62,7 @@ def test_small_capacity_rolls_the_window_several_times_without_no_space_or_regre
 
 
 def test_follower_cut_longer_than_the_link_loss_limit_makes_the_run_degraded_with_exit_3(tmp_path, capsys) -> None:
-    rc = main(["demo", "--headless", "--speedup", "40", "--seed", "1", "--run-dir", str(tmp_path),
+    rc = main(["demo", "--headless", "--sim-time", "--speedup", "40", "--seed", "1", "--run-dir", str(tmp_path),
                "--cut-vehicle", "2", "--cut-at-s", "0.2", "--cut-duration-s", "6", "--link-loss-limit-s", "1"])
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert rc == 3, capsys.readouterr().out
@@ -93,7 +98,7 @@ def test_capacity_is_learned_from_no_space_after_a_smaller_upload_and_the_search
     _fleet_with(monkeypatch, setup)
     sc = load_scenario(ROOT / "scenarios" / "scenario-2.json")
     opts = RunOptions(seed=1, lookahead_segments=1, lookahead_s=60.0)
-    record, summary = asyncio.run(demo(sc, tmp_path, opts, DemoOptions(speedup=30.0, seed=1, lookahead_wall_s=2.0)))
+    record, summary = simtime.run(demo(sc, tmp_path, opts, DemoOptions(speedup=30.0, seed=1, lookahead_wall_s=2.0)))
     assert summary["found"], summary["end_reason"]
     assert summary["verdict"] == "found", summary["verdict_reasons"]  # learning refusals are not failed uploads
     learned = {n: c for n, c in summary["mission_capacity_learned"].items() if c is not None}
@@ -131,7 +136,7 @@ def test_uploads_that_keep_failing_make_the_run_degraded(tmp_path, monkeypatch) 
         return await demo(sc, tmp_path, opts, DemoOptions(speedup=30.0, seed=1, lookahead_wall_s=2.0),
                           on_run=on_run)
 
-    record, summary = asyncio.run(go())
+    record, summary = simtime.run(go())
     assert summary["verdict"] == "degraded", (summary["verdict"], summary["end_reason"])
     assert summary["upload_failures_consecutive_max"]["follower_2"] >= 2
     assert any(r.startswith("follower_2: ") and "consecutive failed uploads" in r for r in summary["verdict_reasons"])
