@@ -110,7 +110,8 @@ def test_capacity_is_learned_from_no_space_after_a_smaller_upload_and_the_search
             # a few refusals (bisection between the longest accepted and the shortest refused list),
             # then it stays under the capacity
             assert 1 <= len(over) <= 4, (name, counts)
-            assert learned[name] <= capacity and max(counts[over[-1] + 1:]) <= learned[name]
+            later = counts[over[-1] + 1:]  # none when the target was found right after the last refusal
+            assert learned[name] <= capacity and all(c <= learned[name] for c in later), (name, counts)
         else:
             assert not over and max(counts) <= capacity
         assert summary["mission_current_regressions"][name] == 0
