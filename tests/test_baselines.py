@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from test_search_long_horizon import ring_scenario  # tests/ is on sys.path (rootdir-relative import mode)
+from track_checks import max_curvature_1_m
 
 from gcs.cli.main import main
 from gcs.files.plan import read_plan
@@ -45,9 +46,7 @@ def test_baseline_keeps_every_vehicle_inside_the_area_clear_of_obstacles_with_cu
     rmin = plan.scenario.uav.min_turn_radius_m
     for name in VEHICLES:
         tr = plan.trajectories[name]
-        dh = np.abs(np.diff(np.unwrap(tr[:, 3])))
-        ds = np.hypot(np.diff(tr[:, 1]), np.diff(tr[:, 2]))
-        assert np.max(dh / ds) <= (1.0 / rmin) * 1.01, name
+        assert max_curvature_1_m(tr) <= (1.0 / rmin) * 1.01, name
         assert not ctx.obstacles.outside_area(tr[:, 1:3]).any(), name
         assert not ctx.obstacles.in_grown_exact(tr[:, 1:3]).any(), name
     assert all(s.origin == key[1] for s in plan.segments)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from track_checks import max_curvature_1_m
 
 from gcs.files.scenario import load_scenario
 from planner.belief import BeliefGrid
@@ -61,9 +62,7 @@ def test_every_vehicle_curvature_at_most_one_over_rmin(fixture, request) -> None
     rmin = plan.scenario.uav.min_turn_radius_m
     for name in VEHICLES:
         tr = plan.trajectories[name]
-        dh = np.abs(np.diff(np.unwrap(tr[:, 3])))
-        ds = np.hypot(np.diff(tr[:, 1]), np.diff(tr[:, 2]))
-        assert np.max(dh / ds) <= (1.0 / rmin) * 1.01, name
+        assert max_curvature_1_m(tr) <= (1.0 / rmin) * 1.01, name
 
 
 def test_trajectories_are_on_a_fixed_time_step(plan1) -> None:

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from track_checks import max_curvature_1_m
 
 from planner.handover import ORIGIN, SweepHandover
 from planner.lawnmower import plan_lawnmower
@@ -88,9 +89,7 @@ def test_sweep_segments_keep_every_vehicle_inside_the_area_with_curvature_at_mos
             assert (tr[:, 2] >= 0).all() and (tr[:, 2] <= SIZE_M).all()
             if tr.shape[0] < 3:
                 continue
-            dpsi = np.abs(np.diff(np.unwrap(tr[:, 3])))
-            ds = np.hypot(np.diff(tr[:, 1]), np.diff(tr[:, 2]))  # as tests/test_paper_scenarios.py does
-            assert (dpsi / ds).max() <= 1.0 / s.uav.min_turn_radius_m * 1.01, name
+            assert max_curvature_1_m(tr) <= 1.0 / s.uav.min_turn_radius_m * 1.01, name
 
 
 def test_the_handover_decision_does_not_depend_on_the_hidden_target() -> None:

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from track_checks import max_curvature_1_m
 
 from planner.baselines import datum_m
 from planner.belief import BeliefGrid
@@ -96,9 +97,7 @@ def test_square_segments_keep_every_vehicle_inside_the_area_with_curvature_at_mo
             assert (tr[:, 2] >= 0).all() and (tr[:, 2] <= SIZE_M).all()
             if tr.shape[0] < 3:
                 continue
-            dpsi = np.abs(np.diff(np.unwrap(tr[:, 3])))
-            ds = np.hypot(np.diff(tr[:, 1]), np.diff(tr[:, 2]))
-            assert (dpsi / ds).max() <= 1.0 / s.uav.min_turn_radius_m * 1.01, name
+            assert max_curvature_1_m(tr) <= 1.0 / s.uav.min_turn_radius_m * 1.01, name
 
 
 def _fake_option(t0_s: float, goal_s: float) -> SweepOption:
