@@ -40,6 +40,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -202,11 +203,12 @@ def figures(run_dir: Path, scenario: dict[str, Any], origin: tuple[float, float,
     return out
 
 
-def run_stub(scenario_path: Path, homes: list[tuple[float, float, float, float]], scenario: dict[str, Any],
-             origin: tuple[float, float, float], speedup: float, run_dir: Path, timeout_s: float) -> tuple[int, float]:
-    from gcs.geo.local_frame import GeoOrigin
-    from sitl_stub.arduplane import ArduPlaneBehaviour
-    from sitl_stub.server import SitlFleet, SitlOptions
+def stub_starts_and_airframe(homes: list[tuple[float, float, float, float]], scenario: dict[str, Any],
+                             origin: tuple[float, float, float], **airframe: Any) -> tuple[tuple[Any, ...], Any]:
+    """Stub start states at ``homes`` and the ArduPlane SITL airframe (speeds, bank, radii; ``airframe`` adds fields).
+
+    Shared with ``benchmarks/formation_keeping.py``.
+    """
     from sitl_stub.vehicle import AirframeParams, StartState
 
     oxy = to_local(np.array([h[0] for h in homes]), np.array([h[1] for h in homes]), origin)
@@ -215,23 +217,42 @@ def run_stub(scenario_path: Path, homes: list[tuple[float, float, float, float]]
     u = scenario["uav"]
     params = AirframeParams(cruise_speed_m_s=u["speed_m_s"], min_speed_m_s=10.0 * 1.07,
                             max_speed_m_s=30.0 * 1.07, max_bank_deg=65.0, waypoint_radius_m=60.0,
-                            loiter_radius_m=80.0, sensor_radius_m=u["sensor_radius_m"])
-    # the stub's ArduPlane profile: normalised downloads, 655-item capacity, no fix and zero positions
-    # for a while, own boot clocks, 1 Hz until a rate is asked for, prearm refusals, legacy requests
-    opts = SitlOptions(speedup=speedup, origin=GeoOrigin(*origin), starts=starts, params=params,
-                       arduplane=ArduPlaneBehaviour())
+                            loiter_radius_m=80.0, sensor_radius_m=u["sensor_radius_m"], **airframe)
+    return starts, params
+
+
+@contextlib.contextmanager
+def threaded_stub_fleet(opts: Any) -> Iterator[list[str]]:
+    """A 3-vehicle :class:`sitl_stub.server.SitlFleet` on its own loop thread; yields the GCS URLs."""
+    from sitl_stub.server import SitlFleet
+
     loop = asyncio.new_event_loop()
     th = threading.Thread(target=loop.run_forever, daemon=True)
     th.start()
     fleet = SitlFleet(n=3, base_port=0, options=opts)
     asyncio.run_coroutine_threadsafe(fleet.start(), loop).result(10)
     try:
-        return fly(scenario_path, [f"udp:127.0.0.1:{p}" for p in fleet.ports], origin, run_dir, timeout_s)
+        yield [f"udp:127.0.0.1:{p}" for p in fleet.ports]
     finally:
         with contextlib.suppress(Exception):
             asyncio.run_coroutine_threadsafe(fleet.stop(), loop).result(10)
         loop.call_soon_threadsafe(loop.stop)
         th.join(5)
+
+
+def run_stub(scenario_path: Path, homes: list[tuple[float, float, float, float]], scenario: dict[str, Any],
+             origin: tuple[float, float, float], speedup: float, run_dir: Path, timeout_s: float) -> tuple[int, float]:
+    from gcs.geo.local_frame import GeoOrigin
+    from sitl_stub.arduplane import ArduPlaneBehaviour
+    from sitl_stub.server import SitlOptions
+
+    starts, params = stub_starts_and_airframe(homes, scenario, origin)
+    # the stub's ArduPlane profile: normalised downloads, 655-item capacity, no fix and zero positions
+    # for a while, own boot clocks, 1 Hz until a rate is asked for, prearm refusals, legacy requests
+    opts = SitlOptions(speedup=speedup, origin=GeoOrigin(*origin), starts=starts, params=params,
+                       arduplane=ArduPlaneBehaviour())
+    with threaded_stub_fleet(opts) as urls:
+        return fly(scenario_path, urls, origin, run_dir, timeout_s)
 
 
 def main() -> int:

@@ -34,15 +34,11 @@ Usage: ``python benchmarks/formation_keeping.py [--winds 0,5,8] [--laws lag,slot
 from __future__ import annotations
 
 import argparse
-import asyncio
-import contextlib
 import json
-import math
 import os
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -54,7 +50,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tests"))
 sys.path.insert(0, str(REPO / "benchmarks"))
-from arduplane_fly import BEHIND_M, figures  # noqa: E402
+from arduplane_fly import BEHIND_M, figures, stub_starts_and_airframe, threaded_stub_fleet  # noqa: E402
 from arduplane_sitl import ArduPlaneFleet, find_binary, formation_homes, origin_for, read_tlog, to_local  # noqa: E402
 
 NAMES = ("leader", "follower_1", "follower_2")
@@ -76,33 +72,17 @@ def run_stub(scenario_path: Path, scenario: dict[str, Any], origin: tuple[float,
     from gcs.geo.local_frame import GeoOrigin
     from sitl_stub.arduplane import arduplane_dynamics
     from sitl_stub.dynamics import WindField
-    from sitl_stub.server import SitlFleet, SitlOptions
-    from sitl_stub.vehicle import AirframeParams, StartState
+    from sitl_stub.server import SitlOptions
 
     homes = formation_homes(scenario, origin, behind_m=BEHIND_M)
-    oxy = to_local(np.array([h[0] for h in homes]), np.array([h[1] for h in homes]), origin)
-    h = math.radians(scenario["start"]["heading_deg"])
-    starts = tuple(StartState(x_m=float(x), y_m=float(y), heading_rad=h) for x, y in oxy)
-    u = scenario["uav"]
-    params = arduplane_dynamics(AirframeParams(
-        cruise_speed_m_s=u["speed_m_s"], min_speed_m_s=10.0 * 1.07, max_speed_m_s=30.0 * 1.07, max_bank_deg=65.0,
-        waypoint_radius_m=60.0, loiter_radius_m=80.0, sensor_radius_m=u["sensor_radius_m"],
-        wind=WindField(speed_m_s=wind_m_s, from_deg=wind_from_deg)))
+    starts, params = stub_starts_and_airframe(homes, scenario, origin,
+                                              wind=WindField(speed_m_s=wind_m_s, from_deg=wind_from_deg))
+    params = arduplane_dynamics(params)
     # 10 Hz positions in vehicle time (what the GCS asks ArduPlane for; the kind stub streams at a wall rate)
     opts = SitlOptions(speedup=speedup, origin=GeoOrigin(*origin), starts=starts, params=params, rate_hz=10.0 * speedup,
                        legacy_mission_request=True, boot_no_space_s=2.0, arm_ready_s=2.0)
-    loop = asyncio.new_event_loop()
-    th = threading.Thread(target=loop.run_forever, daemon=True)
-    th.start()
-    fleet = SitlFleet(n=3, base_port=0, options=opts)
-    asyncio.run_coroutine_threadsafe(fleet.start(), loop).result(10)
-    try:
-        return fly(scenario_path, [f"udp:127.0.0.1:{p}" for p in fleet.ports], origin, run_dir, law, timeout_s)
-    finally:
-        with contextlib.suppress(Exception):
-            asyncio.run_coroutine_threadsafe(fleet.stop(), loop).result(10)
-        loop.call_soon_threadsafe(loop.stop)
-        th.join(5)
+    with threaded_stub_fleet(opts) as urls:
+        return fly(scenario_path, urls, origin, run_dir, law, timeout_s)
 
 
 class _Fleet(ArduPlaneFleet):
