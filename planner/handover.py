@@ -65,9 +65,9 @@ from numpy.typing import NDArray
 
 from planner.belief import BeliefGrid
 from planner.cost import remaining_mass_curve
-from planner.dubins import DubinsPaths, pose_at, shortest_paths, wrap_angle_rad
+from planner.dubins import DubinsPaths, pose_at, shortest_paths
 from planner.formation import simulate_followers
-from planner.lawnmower import Gate, Lane, LaneLayout, _layout, _Leg, _Option, _Planner, _segment_costs, _Setup
+from planner.lawnmower import Gate, Lane, LaneLayout, _layout, _Leg, _Option, _Planner, _Setup, leg_segment
 from planner.problem import FleetState, MissionContext
 from planner.search import Detection, SegmentPlan, SegmentStep, first_detection
 
@@ -448,20 +448,9 @@ class SweepHandover:
                 continue
             if index0 + len(segments) >= max_segments:
                 break
-            sl = slice(prev, end + 1)
-            trajs = {k: a[sl] for k, a in full.items()}
-            seg_paths = DubinsPaths(paths.start[j:j + 1], paths.goal[j:j + 1], paths.radius_m[j:j + 1],
-                                    paths.word[j:j + 1], paths.lengths_m[j:j + 1])
-            j_, et, cb, tail = _segment_costs(ctx, belief, trajs, seg_paths, psi[sl])
-            belief = belief.observe(np.concatenate([a[:, 1:3] for a in trajs.values()]), ctx.sensor_radius_m)
-            segments.append(SegmentPlan(
-                index=index0 + len(segments), t_start_s=float(trajs["leader"][0, 0]),
-                t_end_s=float(trajs["leader"][-1, 0]), waypoint_m=(float(lg.goal[0]), float(lg.goal[1])),
-                final_heading_rad=float(wrap_angle_rad(lg.goal[2])), azimuth_deg=float(lg.psi_cmd_deg),
-                J=j_, ET=et, CB=cb, tail=tail, best_J_per_iteration=(), J_per_iteration=(), iterations_used=0,
-                converged_iteration=0, n_evaluations=0, trajectories=trajs, remaining_mass_end=belief.mass,
-                origin=option.origin,
-            ))
+            seg, belief = leg_segment(ctx, belief, full, paths, psi, j, lg, slice(prev, end + 1),
+                                      index0 + len(segments), option.origin)
+            segments.append(seg)
             prev = end
         last = prev
         nxt = FleetState(float(t[last]), leader[last].copy(), fol[:, last].copy(), float(psi[last]))

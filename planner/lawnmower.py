@@ -737,22 +737,8 @@ def _fly(st: _Setup, legs: list[_Leg], seed: int | None, unreached: int, name: s
         end = min(int(bounds[j + 1]) - 1, n_steps - 1)
         if end <= prev and not (j == len(legs) - 1 and not segments):
             continue
-        rows = slice(prev, end + 1)
-        trajs = {k: arr[rows] for k, arr in full.items()}
-        seg_paths = DubinsPaths(paths.start[j:j + 1], paths.goal[j:j + 1], paths.radius_m[j:j + 1],
-                                paths.word[j:j + 1], paths.lengths_m[j:j + 1])
-        j_, et, cb, tail = _segment_costs(ctx, belief, trajs, seg_paths, psi[rows])
-        positions = np.concatenate([a[:, 1:3] for a in trajs.values()])
-        belief = belief.observe(positions, ctx.sensor_radius_m)
-        segments.append(SegmentPlan(
-            index=len(segments), t_start_s=float(trajs["leader"][0, 0]),
-            t_end_s=float(trajs["leader"][-1, 0]),
-            waypoint_m=(float(lg.goal[0]), float(lg.goal[1])),
-            final_heading_rad=float(wrap_angle_rad(lg.goal[2])), azimuth_deg=float(lg.psi_cmd_deg),
-            J=j_, ET=et, CB=cb, tail=tail, best_J_per_iteration=(), J_per_iteration=(), iterations_used=0,
-            converged_iteration=0, n_evaluations=0, trajectories=trajs, remaining_mass_end=belief.mass,
-            origin=name,
-        ))
+        seg, belief = leg_segment(ctx, belief, full, paths, psi, j, lg, slice(prev, end + 1), len(segments), name)
+        segments.append(seg)
         prev = end
     if detection is not None:
         reason = "target detected"
@@ -763,6 +749,31 @@ def _fly(st: _Setup, legs: list[_Leg], seed: int | None, unreached: int, name: s
     else:
         reason = done_reason
     return assemble_plan(scenario, name, seed, ctx, belief0, belief, segments, detection, reason)
+
+
+def leg_segment(
+    ctx: MissionContext, belief: BeliefGrid, full: dict[str, FloatArray], paths: DubinsPaths, psi_deg: FloatArray,
+    j: int, leg: _Leg, rows: slice, index: int, origin: str,
+) -> tuple[SegmentPlan, BeliefGrid]:
+    """Leg ``j`` of a flown pattern as segment ``index``: the ``rows`` of ``full``, costed on ``belief``.
+
+    Returns the segment and the belief after it (its sensor footprint observed).  Used by the
+    lawnmower and by the sweep hand-over (:mod:`planner.handover`).
+    """
+    trajs = {k: arr[rows] for k, arr in full.items()}
+    seg_paths = DubinsPaths(paths.start[j:j + 1], paths.goal[j:j + 1], paths.radius_m[j:j + 1],
+                            paths.word[j:j + 1], paths.lengths_m[j:j + 1])
+    j_, et, cb, tail = _segment_costs(ctx, belief, trajs, seg_paths, psi_deg[rows])
+    belief = belief.observe(np.concatenate([a[:, 1:3] for a in trajs.values()]), ctx.sensor_radius_m)
+    seg = SegmentPlan(
+        index=index, t_start_s=float(trajs["leader"][0, 0]), t_end_s=float(trajs["leader"][-1, 0]),
+        waypoint_m=(float(leg.goal[0]), float(leg.goal[1])),
+        final_heading_rad=float(wrap_angle_rad(leg.goal[2])), azimuth_deg=float(leg.psi_cmd_deg),
+        J=j_, ET=et, CB=cb, tail=tail, best_J_per_iteration=(), J_per_iteration=(), iterations_used=0,
+        converged_iteration=0, n_evaluations=0, trajectories=trajs, remaining_mass_end=belief.mass,
+        origin=origin,
+    )
+    return seg, belief
 
 
 def _segment_costs(
