@@ -21,20 +21,18 @@ the cap count as 1).  Writes ``benchmarks/results/search_effectiveness.{json,csv
 fraction of targets found against time, one line per method).
 
 Usage: ``nice -n 15 python benchmarks/search_effectiveness.py [--instances 4] [--targets 5]
-[--families ring1,...] [--jobs 2] [--out-dir benchmarks/results]``
+[--families ring1,...] [--workers 2 | --scheduler tcp://HOST:PORT] [--out-dir benchmarks/results]``
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import os
 import subprocess
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +41,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from gcs.cli.study_args import add_study_arguments, study_settings  # noqa: E402
+from gcs.study.runner import StudyTask, run_study  # noqa: E402
+from gcs.study.tidy import write_tidy  # noqa: E402
+from gcs.study.warm import warm_planner_kernels  # noqa: E402
 from planner.baselines import plan_baseline  # noqa: E402
 from planner.belief import prior_cells  # noqa: E402
 from planner.lawnmower import plan_lawnmower  # noqa: E402
@@ -200,6 +202,22 @@ def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:
     return {"cases": cases, "summary": summary}
 
 
+TIDY_COLUMNS = ("family", "instance", "target", "method", "seed", "cap_s", "found", "detection_t_s", "stop_reason")
+
+
+def tidy_rows(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per case (family x instance x target) x method x seed (the instance's planning seed)."""
+    rows = []
+    for r in sorted(results, key=lambda r: (FAMILIES.index(r["family"]), r["instance"])):
+        for i in range(len(r["targets"])):
+            for m in METHODS:
+                t = r["times"][m][i]
+                rows.append({"family": r["family"], "instance": r["instance"], "target": i, "method": m,
+                             "seed": r["instance"], "cap_s": r["cap_s"], "found": t is not None,
+                             "detection_t_s": t, "stop_reason": r["stop_reason"][m]})
+    return rows
+
+
 def curve_dominance(cases: list[dict[str, Any]]) -> dict[str, int]:
     """Per baseline: the largest shortfall (in cases) of MTS's found-count curve below it over time."""
     grid = np.linspace(0, max(c["cap_s"] for c in cases), 400)
@@ -245,7 +263,8 @@ def main() -> int:
     ap.add_argument("--instances", type=int, default=4, help="prior instances per family")
     ap.add_argument("--targets", type=int, default=5, help="targets per instance")
     ap.add_argument("--families", default=",".join(FAMILIES))
-    ap.add_argument("--jobs", type=int, default=2)
+    add_study_arguments(ap)
+    ap.add_argument("--jobs", dest="workers", type=int, help="same as --workers (kept for old command lines)")
     ap.add_argument("--out-dir", type=Path, default=ROOT / "benchmarks" / "results")
     args = ap.parse_args()
     fams = [f.strip() for f in args.families.split(",") if f.strip()]
@@ -253,30 +272,33 @@ def main() -> int:
     if bad:
         print(f"--families: unknown {bad}; expected some of {','.join(FAMILIES)}", file=sys.stderr)
         return 2
-    from tqdm import tqdm
 
-    jobs = [(f, k, args.targets) for f in fams for k in range(args.instances)]
+    tasks = [StudyTask(f"{f}-{k}", run_instance, ((f, k, args.targets),), case={"family": f, "instance": k}, seed=k)
+             for f in fams for k in range(args.instances)]
     t0 = time.perf_counter()
-    results: list[dict[str, Any]] = []
-    with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as ex:
-        for r in tqdm(ex.map(run_instance, jobs), total=len(jobs), unit="instance", file=sys.stderr):
-            results.append(r)
+    try:
+        outcome = run_study(tasks, study_settings(args, "instances"), warmup=warm_planner_kernels)
+    except OSError as exc:
+        print(exc, file=sys.stderr)
+        return 2
     wall = time.perf_counter() - t0
+    for f in outcome.failures:
+        print(f.line(), file=sys.stderr)
+    results: list[dict[str, Any]] = list(outcome.results.values())
+    if not results:
+        print("no instance completed", file=sys.stderr)
+        return 1
     out = summarise(results)
     out["dominance_shortfall_cases"] = curve_dominance(out["cases"])
     out["meta"] = {"instances_per_family": args.instances, "targets_per_instance": args.targets,
-                   "families": fams, "wall_s": wall, "cpu_s": sum(r["cpu_total_s"] for r in results),
+                   "families": fams, "wall_s": wall, "workers": outcome.workers,
+                   "failed": [{"key": f.key, **f.case, "seed": f.seed, "error": f.error} for f in outcome.failures], "cpu_s": sum(r["cpu_total_s"] for r in results),
                    "git": _git(), "nproc": os.cpu_count(),
                    "per_instance": [{k: r[k] for k in ("family", "instance", "cap_s", "stop_reason", "cpu_s")}
                                     for r in results]}
     args.out_dir.mkdir(parents=True, exist_ok=True)
     (args.out_dir / "search_effectiveness.json").write_text(json.dumps(out, indent=1) + "\n")
-    with (args.out_dir / "search_effectiveness.csv").open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["family", "instance", "target", "cap_s", *METHODS])
-        for c in out["cases"]:
-            w.writerow([c["family"], c["instance"], c["target"], f"{c['cap_s']:.0f}",
-                        *["" if c[m] is None else f"{c[m]:.0f}" for m in METHODS]])
+    write_tidy(tidy_rows(results), TIDY_COLUMNS, args.out_dir / "search_effectiveness")
     plot(out["cases"], args.out_dir / "search_effectiveness.png")
     hdr = f"{'family':<10} {'n':>4} " + " ".join(f"{m[:14]:>26}" for m in METHODS) + "  MTS/best(med)"
     print(hdr)
@@ -287,7 +309,7 @@ def main() -> int:
         print(f"{fam:<10} {row['cases']:>4} {cells}  {row['ratio_mts_to_best_baseline_median']:.2f}")
     print(f"MTS found-curve shortfall below each baseline (max cases): {out['dominance_shortfall_cases']}")
     print(f"{len(out['cases'])} cases, wall {wall:.0f} s, cpu {out['meta']['cpu_s']:.0f} s; wrote "
-          f"{args.out_dir}/search_effectiveness.{{json,csv,png}}")
+          f"{args.out_dir}/search_effectiveness.{{json,csv,parquet,png}}")
     return 0
 
 

@@ -97,7 +97,8 @@ def test_outputs_are_written_with_one_csv_row_per_optimizer_and_run(
     out = tmp_path / "mc"
     paths = write_montecarlo_outputs(result, out)
     assert [p.name for p in paths] == [
-        "montecarlo.json", "montecarlo.csv", "montecarlo_meanJ.png", "montecarlo_convergence.png",
+        "montecarlo.json", "montecarlo.csv", "montecarlo.parquet", "montecarlo_meanJ.png",
+        "montecarlo_convergence.png",
     ]
     assert sorted(f.name for f in out.iterdir()) == sorted(p.name for p in paths)  # no temp files left
 

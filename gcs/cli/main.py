@@ -19,6 +19,7 @@ import numpy as np
 
 from gcs.cli import argtypes
 from gcs.cli.argtypes import CliError
+from gcs.cli.study_args import add_study_arguments, study_settings
 from gcs.files.atomic import atomic_write_text
 from gcs.files.plan import plan_json_schema, write_plan
 from gcs.files.scenario import ScenarioError, load_scenario, scenario_json_schema
@@ -109,8 +110,16 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
                        f"plan them with `mts-gcs plan --optimizer`); got {args.optimizers!r}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    res = run_montecarlo(scenario, args.runs, opts, base_seed=args.seed, progress=not args.quiet)
+    settings = study_settings(args, f"monte carlo {scenario.name}", progress=not args.quiet)
+    try:
+        res = run_montecarlo(scenario, args.runs, opts, base_seed=args.seed, progress=not args.quiet,
+                             settings=settings)
+    except OSError as exc:  # the --scheduler cannot be reached
+        raise CliError(str(exc)) from None
     paths = write_montecarlo_outputs(res, out)
+    for run in res.runs:
+        if run.error:
+            print(f"{run.optimizer} seed {run.seed}: {run.error}", file=sys.stderr)
     print(f"wrote {len(paths)} files in {out}")
     return 0
 
@@ -279,6 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument("--seed", type=argtypes.seed, default=0, help="first seed")
     mc.add_argument("--out", default="out/montecarlo", help="output folder")
     mc.add_argument("--quiet", action="store_true")
+    add_study_arguments(mc)
     mc.set_defaults(func=cmd_montecarlo)
 
     dm = sub.add_parser("demo", help="closed-loop search against 3 simulated ArduPlanes (the main job)")

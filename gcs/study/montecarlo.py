@@ -20,7 +20,8 @@ A run for which the planner finds no feasible first segment (an empty plan)
 or raises ``RuntimeError`` is kept with ``error`` set and NaN numbers, and
 does not stop the study.
 
-:func:`write_montecarlo_outputs` writes ``montecarlo.json``, ``montecarlo.csv``,
+:func:`write_montecarlo_outputs` writes ``montecarlo.json``, the tidy table ``montecarlo.csv`` and
+``montecarlo.parquet`` (one row per optimiser x seed),
 ``montecarlo_meanJ.png`` and ``montecarlo_convergence.png`` atomically.
 
 Examples
@@ -37,13 +38,11 @@ Examples
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -51,10 +50,12 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
-from tqdm import tqdm
 
 from gcs.files.atomic import atomic_write_text
 from gcs.study.figures import save_figure  # also selects the Agg backend
+from gcs.study.runner import StudySettings, StudyTask, run_study
+from gcs.study.tidy import write_tidy
+from gcs.study.warm import warm_planner_kernels
 from planner.scenario import Scenario
 from planner.search import MissionPlan, plan_mission
 
@@ -66,8 +67,8 @@ __all__ = [
     "ReachIteration",
     "convergence_figure",
     "meanj_figure",
-    "montecarlo_csv",
     "montecarlo_json",
+    "montecarlo_rows",
     "reach_iteration",
     "run_montecarlo",
     "write_montecarlo_outputs",
@@ -77,8 +78,8 @@ FloatArray = NDArray[np.float64]
 
 OPTIMIZERS = ("acor", "pso")
 CSV_COLUMNS = (
-    "optimizer", "seed", "mean_J", "mission_et_s", "detection_t_s", "segments", "wall_s",
-    "stop_reason", "error",
+    "scenario", "optimizer", "seed", "mean_J", "mission_et_s", "detection_t_s", "segments", "n_evaluations",
+    "wall_s", "stop_reason", "error",
 )
 _REACH_REL_TOL = 1e-9
 _MAX_CONVERGENCE_PANELS = 6
@@ -261,6 +262,16 @@ def _run_from_plan(plan: MissionPlan, optimizer: str, seed: int, wall_s: float) 
     )
 
 
+def _plan_run(scenario: Scenario, optimizer: str, seed: int) -> MonteCarloRun:
+    """One study task: plan ``scenario`` with ``optimizer`` and ``seed`` (a worker runs this)."""
+    t0 = time.perf_counter()
+    try:
+        plan = plan_mission(scenario, optimizer, np.random.default_rng(seed), seed=seed)
+    except RuntimeError as exc:  # no feasible candidate for some segment
+        return _failed_run(optimizer, seed, time.perf_counter() - t0, str(exc))
+    return _run_from_plan(plan, optimizer, seed, time.perf_counter() - t0)
+
+
 def _failed_run(optimizer: str, seed: int, wall_s: float, error: str) -> MonteCarloRun:
     return MonteCarloRun(
         optimizer=optimizer, seed=seed, mean_J=math.nan, segment_J=(), best_J_per_iteration=(),
@@ -296,6 +307,7 @@ def run_montecarlo(
     optimizers: list[str],
     base_seed: int = 0,
     progress: bool = True,
+    settings: StudySettings | None = None,
 ) -> MonteCarloResult:
     """Plan ``scenario`` ``runs`` times with each optimiser (seeds ``base_seed + r``).
 
@@ -311,6 +323,11 @@ def run_montecarlo(
         Seed of run 0, ``>= 0``.
     progress : bool
         Show a tqdm progress bar on stderr.
+    settings : StudySettings, optional
+        Where the plans run (:mod:`gcs.study.runner`): local Dask workers or a
+        scheduler's cluster; ``None`` plans them one after another in this
+        process.  The runs are the same whichever is used (only ``wall_s``
+        differs); a plan that raises is kept as a failed run naming its seed.
 
     Returns
     -------
@@ -329,21 +346,20 @@ def run_montecarlo(
     opts = list(optimizers)
     if not opts or any(o not in OPTIMIZERS for o in opts) or len(set(opts)) != len(opts):
         raise ValueError(f"optimizers: expected distinct names out of {list(OPTIMIZERS)}, got {optimizers!r}")
+    tasks = [StudyTask(f"{opt}-{base_seed + r}", _plan_run, (scenario, opt, base_seed + r),
+                       case={"scenario": scenario.name, "optimizer": opt}, seed=base_seed + r)
+             for opt in opts for r in range(runs)]
+    study = settings if settings is not None else StudySettings(workers=0)
+    study = replace(study, progress=progress, desc=f"monte carlo {scenario.name}")
+    outcome = run_study(tasks, study, warmup=warm_planner_kernels)
+    failed = {f.key: f for f in outcome.failures}
     results: list[MonteCarloRun] = []
-    with tqdm(total=runs * len(opts), disable=not progress, desc=f"monte carlo {scenario.name}",
-              unit="plan") as bar:
-        for opt in opts:
-            for r in range(runs):
-                seed = base_seed + r
-                bar.set_postfix_str(f"{opt} seed {seed}")
-                t0 = time.perf_counter()
-                try:
-                    plan = plan_mission(scenario, opt, np.random.default_rng(seed), seed=seed)
-                except RuntimeError as exc:  # no feasible candidate for some segment
-                    results.append(_failed_run(opt, seed, time.perf_counter() - t0, str(exc)))
-                else:
-                    results.append(_run_from_plan(plan, opt, seed, time.perf_counter() - t0))
-                bar.update(1)
+    for t in tasks:
+        if t.key in failed:
+            f = failed[t.key]
+            results.append(_failed_run(str(t.case["optimizer"]), int(t.seed or 0), math.nan, f.line()))
+        else:
+            results.append(outcome.results[t.key])
     return MonteCarloResult(
         scenario_name=scenario.name,
         optimizers=tuple(opts),
@@ -387,19 +403,15 @@ def montecarlo_json(result: MonteCarloResult) -> str:
     return json.dumps(_jsonable(doc), indent=1, allow_nan=False) + "\n"
 
 
-def _fmt(x: float | None) -> str:
-    return "" if x is None or not math.isfinite(x) else repr(float(x))
+def montecarlo_rows(result: MonteCarloResult) -> list[dict[str, Any]]:
+    """The tidy table: one row per optimiser x seed with :data:`CSV_COLUMNS` (NaN/none = ``None``)."""
+    def num(x: float | None) -> float | None:
+        return None if x is None or not math.isfinite(x) else float(x)
 
-
-def montecarlo_csv(result: MonteCarloResult) -> str:
-    """One row per optimiser x run with :data:`CSV_COLUMNS` (empty cell = none/NaN)."""
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(CSV_COLUMNS)
-    for r in result.runs:
-        w.writerow([r.optimizer, r.seed, _fmt(r.mean_J), _fmt(r.mission_et_s), _fmt(r.detection_t_s),
-                    r.segments, _fmt(r.wall_s), r.stop_reason, r.error or ""])
-    return buf.getvalue()
+    return [{"scenario": result.scenario_name, "optimizer": r.optimizer, "seed": r.seed, "mean_J": num(r.mean_J),
+             "mission_et_s": num(r.mission_et_s), "detection_t_s": num(r.detection_t_s), "segments": r.segments,
+             "n_evaluations": r.n_evaluations, "wall_s": num(r.wall_s), "stop_reason": r.stop_reason,
+             "error": r.error or ""} for r in result.runs]
 
 
 def meanj_figure(result: MonteCarloResult) -> Figure:
@@ -458,12 +470,12 @@ def convergence_figure(result: MonteCarloResult) -> Figure:
 
 
 def write_montecarlo_outputs(result: MonteCarloResult, out_dir: Path) -> list[Path]:
-    """Write ``montecarlo.json``, ``montecarlo.csv`` and the two PNGs into ``out_dir`` (created).
+    """Write ``montecarlo.json``, the tidy table ``montecarlo.csv`` + ``montecarlo.parquet`` and the two PNGs.
 
     Returns
     -------
     list of pathlib.Path
-        The four files, in that order.
+        The five files, in that order (JSON, CSV, Parquet, Fig. 9, Fig. 10).
 
     Raises
     ------
@@ -474,9 +486,10 @@ def write_montecarlo_outputs(result: MonteCarloResult, out_dir: Path) -> list[Pa
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"out_dir: expected a folder, got the existing file {out_dir}")
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = [out_dir / "montecarlo.json", out_dir / "montecarlo.csv"]
+    paths = [out_dir / "montecarlo.json"]
     atomic_write_text(paths[0], montecarlo_json(result))
-    atomic_write_text(paths[1], montecarlo_csv(result))
+    parquet, csv_path = write_tidy(montecarlo_rows(result), CSV_COLUMNS, out_dir / "montecarlo")
+    paths += [csv_path, parquet]
     paths.append(save_figure(meanj_figure(result), out_dir / "montecarlo_meanJ.png"))
     paths.append(save_figure(convergence_figure(result), out_dir / "montecarlo_convergence.png"))
     return paths
