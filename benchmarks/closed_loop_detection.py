@@ -3,7 +3,10 @@
 For each scenario and seed a hidden target is drawn from the scenario's prior
 (cell by its probability, uniform inside the cell), the scenario is switched to
 "search until detection" with a time cap, and both methods fly it through the
-same runner (``gcs.search.demo.demo``) at a high speed-up.  Prints median and p90 of
+same runner (``gcs.search.demo.run_demo``), in simulated time by default (``--wall-clock``: at
+``--speedup`` on the wall clock, one run at a time).  Runs are Dask tasks (:mod:`gcs.study.runner`,
+``--workers N`` or ``--scheduler tcp://HOST:PORT``); the tidy table (one row per scenario x method x seed)
+is written next to the JSON as ``.parquet`` and ``.csv``.  Prints median and p90 of
 the detection time (the time cap when not found) and how many runs broke a
 safety figure, and writes ``benchmarks/results/closed_loop_detection.json``
 (``--out`` to write elsewhere).
@@ -17,26 +20,29 @@ kind, formation error p95/max (% of ``d_LF``) and the minimum follower
 separation, so a bad run is explained by the file.
 
 Usage: ``python benchmarks/closed_loop_detection.py [--seeds 10] [--speedup 100] [--cap-s 3600]
-[--scenarios scenario-1,scenario-2] [--out PATH]``
+[--scenarios scenario-1,scenario-2] [--workers 2 | --scheduler tcp://HOST:PORT] [--wall-clock] [--out PATH]``
 """
 
 from __future__ import annotations
 
 import argparse
-import asyncio
 import json
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
+from gcs.cli.study_args import add_study_arguments, study_settings
 from gcs.files.scenario import load_scenario
-from gcs.search.demo import DemoOptions, demo
+from gcs.search.demo import DemoOptions, run_demo
 from gcs.search.runner import RunOptions
+from gcs.study.runner import StudyTask, run_study
+from gcs.study.tidy import write_tidy
+from gcs.study.warm import warm_planner_kernels
 from planner.belief import prior_cells
 from planner.scenario import Scenario
 
@@ -97,37 +103,57 @@ def safety_figures(summary: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+TIDY_COLUMNS = ("scenario", "method", "seed", "found", "detection_time_s", "end_reason", "incursions",
+                "formation_p95_pct", "min_follower_separation_m", "segments", "wall_s")
+
+
 def is_unsafe(row: dict[str, Any]) -> bool:
     """Whether a run entered an obstacle/geofence, regressed MISSION_CURRENT or loitered before the end."""
     return bool(row["incursions"] or any((row["mission_current_regressions"] or {}).values())
                 or any((row["loitered_before_end"] or {}).values()))
 
 
-def main() -> None:
+def closed_loop_run(name: str, method: str, seed: int, speedup: float, cap_s: float, sim_time: bool) -> dict[str, Any]:
+    """One study task: fly ``name`` with ``method`` on seed ``seed``'s hidden target; the run's row."""
+    sc = with_target(load_scenario(ROOT / "scenarios" / f"{name}.json"), np.random.default_rng(1000 + seed), cap_s)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        record, summary = run_demo(sc, Path(tmp), RunOptions(optimizer=method, seed=seed),
+                                   DemoOptions(speedup=speedup, seed=seed), sim_time=sim_time)
+        wall = time.perf_counter() - t0
+    assert sc.target is not None  # set by with_target
+    det = summary["detection"]
+    t_det = det["search_time_s"] if (summary["found"] and det and det.get("search_time_s") is not None) else cap_s
+    return {"scenario": name, "method": method, "seed": seed, "found": summary["found"],
+            "detection_time_s": t_det, "wall_s": wall, "target": [sc.target.x_m, sc.target.y_m],
+            **safety_figures(summary)}
+
+
+def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--speedup", type=float, default=100.0)
     ap.add_argument("--cap-s", type=float, default=3600.0)
     ap.add_argument("--scenarios", default="scenario-1,scenario-2")
+    ap.add_argument("--wall-clock", action="store_true",
+                    help="fly on the wall clock at --speedup (default: simulated time, the same at any machine load "
+                         "and however many runs share the CPU)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "closed_loop_detection.json")
+    add_study_arguments(ap)
     args = ap.parse_args()
     code = git_state(ROOT)  # before the runs: the code that is measured
-    rows = []
-    jobs = [(s, m, k) for s in args.scenarios.split(",") for k in range(args.seeds) for m in ("acor", "lawnmower")]
-    for name, method, seed in tqdm(jobs, desc="closed-loop runs"):
-        sc = with_target(load_scenario(ROOT / "scenarios" / f"{name}.json"), np.random.default_rng(1000 + seed),
-                         args.cap_s)
-        with tempfile.TemporaryDirectory() as tmp:
-            t0 = time.perf_counter()
-            record, summary = asyncio.run(demo(sc, Path(tmp), RunOptions(optimizer=method, seed=seed),
-                                               DemoOptions(speedup=args.speedup, seed=seed)))
-            wall = time.perf_counter() - t0
-        assert sc.target is not None  # set by with_target
-        det = summary["detection"]
-        t_det = det["search_time_s"] if (summary["found"] and det and det.get("search_time_s") is not None) else args.cap_s
-        rows.append({"scenario": name, "method": method, "seed": seed, "found": summary["found"],
-                     "detection_time_s": t_det, "wall_s": wall, "target": [sc.target.x_m, sc.target.y_m],
-                     **safety_figures(summary)})
+    tasks = [StudyTask(f"{s}-{m}-{k}", closed_loop_run, (s, m, k, args.speedup, args.cap_s, not args.wall_clock),
+                       case={"scenario": s, "method": m}, seed=k)
+             for s in args.scenarios.split(",") for k in range(args.seeds) for m in ("acor", "lawnmower")]
+    if args.wall_clock and (args.scheduler or args.workers > 1):
+        print("--wall-clock: runs sharing the CPU would change each other's timing; use --workers 0 or 1",
+              file=sys.stderr)
+        return 2
+    outcome = run_study(tasks, study_settings(args, "closed-loop runs"), warmup=warm_planner_kernels)
+    for f in outcome.failures:
+        print(f.line(), file=sys.stderr)
+    rows = list(outcome.results.values())
+    write_tidy([{k: r[k] for k in TIDY_COLUMNS} for r in rows], TIDY_COLUMNS, args.out.with_suffix(""))
     print(f"\n{'scenario':<12}{'method':<11}{'found':>7}{'median s':>10}{'p90 s':>9}{'wall s':>8}{'unsafe':>8}")
     summary_rows = []
     for name in args.scenarios.split(","):
@@ -146,10 +172,13 @@ def main() -> None:
                                  "runs_unsafe": unsafe})
     out: Path = args.out
     out.parent.mkdir(parents=True, exist_ok=True)
-    doc = {"git": code, "args": {**vars(args), "out": str(out)}, "summary": summary_rows, "runs": rows}
+    doc = {"git": code, "args": {**vars(args), "out": str(out)}, "workers": outcome.workers,
+           "failed": [{"key": f.key, **f.case, "seed": f.seed, "error": f.error} for f in outcome.failures],
+           "summary": summary_rows, "runs": rows}
     out.write_text(json.dumps(doc, indent=1) + "\n")
-    print(f"wrote {out}")
+    print(f"wrote {out} and the tidy table {out.with_suffix('.parquet').name} / {out.with_suffix('.csv').name}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

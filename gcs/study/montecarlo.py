@@ -53,7 +53,7 @@ from numpy.typing import NDArray
 
 from gcs.files.atomic import atomic_write_text
 from gcs.study.figures import save_figure  # also selects the Agg backend
-from gcs.study.runner import StudySettings, StudyTask, run_study
+from gcs.study.runner import StudyOutcome, StudySettings, StudyTask, run_study
 from gcs.study.tidy import write_tidy
 from gcs.study.warm import warm_planner_kernels
 from planner.scenario import Scenario
@@ -346,28 +346,29 @@ def run_montecarlo(
     opts = list(optimizers)
     if not opts or any(o not in OPTIMIZERS for o in opts) or len(set(opts)) != len(opts):
         raise ValueError(f"optimizers: expected distinct names out of {list(OPTIMIZERS)}, got {optimizers!r}")
-    tasks = [StudyTask(f"{opt}-{base_seed + r}", _plan_run, (scenario, opt, base_seed + r),
-                       case={"scenario": scenario.name, "optimizer": opt}, seed=base_seed + r)
-             for opt in opts for r in range(runs)]
+    tasks = montecarlo_tasks(scenario, runs, opts, base_seed)
     study = settings if settings is not None else StudySettings(workers=0)
     study = replace(study, progress=progress, desc=f"monte carlo {scenario.name}")
     outcome = run_study(tasks, study, warmup=warm_planner_kernels)
+    return montecarlo_result(scenario, runs, opts, base_seed, tasks, outcome)
+
+
+def montecarlo_tasks(scenario: Scenario, runs: int, optimizers: Sequence[str], base_seed: int) -> list[StudyTask]:
+    """The study's tasks: one plan per optimiser x seed (key ``"{optimizer}-{seed}"``)."""
+    return [StudyTask(f"{opt}-{base_seed + r}", _plan_run, (scenario, opt, base_seed + r),
+                      case={"scenario": scenario.name, "optimizer": opt}, seed=base_seed + r)
+            for opt in optimizers for r in range(runs)]
+
+
+def montecarlo_result(scenario: Scenario, runs: int, optimizers: Sequence[str], base_seed: int,
+                      tasks: Sequence[StudyTask], outcome: StudyOutcome) -> MonteCarloResult:
+    """Assemble the result of :func:`montecarlo_tasks` run by :func:`~gcs.study.runner.run_study`."""
+    opts = list(optimizers)
     failed = {f.key: f for f in outcome.failures}
-    results: list[MonteCarloRun] = []
-    for t in tasks:
-        if t.key in failed:
-            f = failed[t.key]
-            results.append(_failed_run(str(t.case["optimizer"]), int(t.seed or 0), math.nan, f.line()))
-        else:
-            results.append(outcome.results[t.key])
-    return MonteCarloResult(
-        scenario_name=scenario.name,
-        optimizers=tuple(opts),
-        base_seed=base_seed,
-        n_runs=runs,
-        runs=tuple(results),
-        reach=_reach_table(results, opts),
-    )
+    results = [_failed_run(str(t.case["optimizer"]), int(t.seed or 0), math.nan, failed[t.key].line())
+               if t.key in failed else outcome.results[t.key] for t in tasks]
+    return MonteCarloResult(scenario_name=scenario.name, optimizers=tuple(opts), base_seed=base_seed, n_runs=runs,
+                            runs=tuple(results), reach=_reach_table(results, opts))
 
 
 # -- outputs -------------------------------------------------------------------------

@@ -121,12 +121,17 @@ class StudySettings:
 
 @dataclass(frozen=True)
 class StudyOutcome:
-    """What a study produced: ``results`` by key (tasks' order), ``failures`` in the tasks' order."""
+    """What a study produced: ``results`` by key (tasks' order), ``failures`` in the tasks' order.
+
+    ``startup_s`` is the cluster start (or connection) plus the per-worker warm-up, ``wall_s`` the time
+    from the first submission to the last result.
+    """
 
     results: dict[str, Any]
     failures: tuple[TaskFailure, ...]
     workers: int
     wall_s: float
+    startup_s: float = 0.0
 
 
 def _call(fn: Callable[..., Any], args: tuple[Any, ...]) -> tuple[bool, Any, str]:
@@ -181,15 +186,19 @@ def run_study(
             if warmup is not None:
                 warmup()
             n_workers = 0
+            t1 = time.perf_counter()
             for t in tasks:
                 done[t.key] = _call(t.fn, t.args)
                 bar.update(1)
+            t2 = time.perf_counter()
         else:
             with _client(settings) as client:
                 if warmup is not None:
                     client.run(warmup)
                 n_workers = len(client.scheduler_info().get("workers", {}))
+                t1 = time.perf_counter()
                 done.update(_submit_all(client, tasks, bar))
+                t2 = time.perf_counter()
     results: dict[str, Any] = {}
     failures: list[TaskFailure] = []
     for t in tasks:
@@ -198,7 +207,7 @@ def run_study(
             results[t.key] = value
         else:
             failures.append(TaskFailure(t.key, dict(t.case), t.seed, str(value), detail))
-    return StudyOutcome(results, tuple(failures), n_workers, time.perf_counter() - t0)
+    return StudyOutcome(results, tuple(failures), n_workers, t2 - t1, t1 - t0)
 
 
 def _submit_all(client: Any, tasks: Sequence[StudyTask], bar: tqdm[Any]) -> dict[str, tuple[bool, Any, str]]:
