@@ -374,10 +374,11 @@ class Scenario(_Model):
             if isinstance(pr, GridPrior) and pr.values is not None:
                 rows = pr.values
                 if len(rows) != self.area.ny or any(len(r) != self.area.nx for r in rows):
-                    shape = (len(rows), {len(r) for r in rows})
+                    widths = sorted({len(r) for r in rows})
+                    cols = f"{widths[0]}" if len(widths) == 1 else f"{widths[0]}-{widths[-1]}" if widths else "0"
                     raise ValueError(
-                        f"{loc}.values: grid shape {shape} does not match area (ny={self.area.ny} rows "
-                        f"of nx={self.area.nx} values)"
+                        f"{loc}.values: grid of {len(rows)} rows of {cols} values does not match area "
+                        f"(ny={self.area.ny} rows of nx={self.area.nx} values)"
                     )
             if isinstance(pr, GridPrior) and pr.values is None and loc != "prior":
                 raise ValueError(f"{loc}.path: a grid inside a sum must give 'values' (paths are not loaded there)")

@@ -25,6 +25,7 @@ import sys
 from typing import Any
 
 from gcs.cli import argtypes
+from gcs.cli.errors import bind_error
 from sitl_stub.arduplane import ArduPlaneBehaviour, arduplane_dynamics
 from sitl_stub.dynamics import WindField
 from sitl_stub.server import SitlFleet, SitlOptions
@@ -72,7 +73,8 @@ def add_sitl_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--gcs-address", type=argtypes.host_port, default=None, metavar="HOST:PORT",
                    help="also send to this GCS address from the start (like udpout)")  # fmt: skip
-    p.add_argument("--speedup", type=argtypes.positive_float, default=1.0, help="simulated seconds per wall second")
+    p.add_argument("--speedup", type=argtypes.speedup, default=1.0,
+                   help="simulated seconds per wall second, in (0, 1000] (default 1)")
     p.add_argument("--rate-hz", type=argtypes.positive_float, default=10.0, help="GLOBAL_POSITION_INT/ATTITUDE rate")
     p.add_argument("--loss", type=argtypes.probability, default=0.0, help="packet loss probability per direction")
     p.add_argument("--latency-ms", type=argtypes.non_negative_float, default=0.0,
@@ -182,10 +184,24 @@ def run_sitl(args: argparse.Namespace) -> int:
     try:
         with contextlib.suppress(KeyboardInterrupt):
             asyncio.run(_serve(fleet, args.duration_s))
-    except OSError as exc:
-        print(f"mts-gcs sitl: error: --base-port: cannot bind UDP port: {exc}", file=sys.stderr)
-        return 1
+    except OSError as exc:  # a port already in use: name it (exit 2, one line)
+        port = _busy_port(args.host, args.base_port, args.vehicles)
+        print(f"mts-gcs sitl: error: --base-port: {bind_error('udp', args.host, port, exc)}", file=sys.stderr)
+        return EXIT_USAGE
     return 0
+
+
+def _busy_port(host: str, base_port: int, n: int) -> int:
+    """The first of ``base_port .. base_port + n - 1`` that cannot be bound now (else ``base_port``)."""
+    import socket
+
+    for port in range(base_port, base_port + n):
+        with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_DGRAM) as s:
+            try:
+                s.bind((host, port))
+            except OSError:
+                return port
+    return base_port
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -64,7 +64,7 @@ def test_origin_and_url_types_return_the_parsed_objects() -> None:
 @pytest.mark.parametrize(
     ("argv", "flag", "expected"),
     [
-        (["demo", "--speedup", "0"], "--speedup", "a finite number > 0"),
+        (["demo", "--speedup", "0"], "--speedup", "a number in (0, 1000]"),
         (["demo", "--loss", "1.5"], "--loss", "a number in [0, 1]"),
         (["plan", "s.json", "--seed", "-3"], "--seed", "an integer >= 0"),
         (["montecarlo", "s.json", "--runs", "0"], "--runs", "an integer >= 1"),

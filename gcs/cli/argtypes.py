@@ -32,7 +32,7 @@ import argparse
 import math
 import re
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any, NoReturn, TypeVar
 
 from gcs.geo.local_frame import GeoOrigin
 from gcs.link.url import LinkUrl
@@ -56,6 +56,7 @@ __all__ = [
     "positive_int",
     "probability",
     "seed",
+    "speedup",
 ]
 
 T = TypeVar("T")
@@ -94,6 +95,14 @@ class ArgumentParser(argparse.ArgumentParser):
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self._negative_number_matcher = _NEGATIVE_VALUE
+
+    def error(self, message: str) -> NoReturn:
+        """One line ``PROG: error: MESSAGE`` and exit status 2, without the usage dump.
+
+        ``argparse`` prints 4-13 lines of usage before the reason; the reason is
+        what a user needs (``--help`` still shows the usage).
+        """
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())}\n")
 
 
 def _bound(value: float) -> str:
@@ -275,6 +284,8 @@ non_negative_float = number(minimum=0.0)
 probability = number(minimum=0.0, maximum=1.0)
 #: An integer >= 1.
 positive_int = integer(1)
+#: A simulated-time speed-up in (0, 1000] (``demo`` and ``serve`` accept the same range).
+speedup = number(positive=True, maximum=1000.0)
 #: A random seed: an integer >= 0.
 seed = integer(0)
 #: A UDP/TCP port in [1, 65535].

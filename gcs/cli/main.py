@@ -28,6 +28,21 @@ from sitl_stub.cli import add_wind_arguments, wind_from_args
 EXIT_USAGE = 2
 
 
+#: Where ``mts-gcs plan`` writes without ``--out``: under ``runs/`` (git-ignored), never the working tree's top.
+PLAN_DIR = Path("runs") / "plans"
+
+
+def default_plan_path(scenario_name: str, optimizer: str, seed: int) -> Path:
+    """``runs/plans/SCENARIO-OPTIMIZER-seedS.json``: one file per plan a seed makes (plans are deterministic).
+
+    Examples
+    --------
+    >>> default_plan_path("scenario-2", "acor", 1).as_posix()
+    'runs/plans/scenario-2-acor-seed1.json'
+    """
+    return PLAN_DIR / f"{scenario_name}-{optimizer}-seed{seed}.json"
+
+
 def cmd_plan(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -36,7 +51,9 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from planner.search import NoFeasibleStart, plan_mission
 
     scenario = load_scenario(args.scenario)
-    out = Path(args.out)
+    out = Path(args.out) if args.out else default_plan_path(scenario.name, args.optimizer, args.seed)
+    if not args.out:
+        out.parent.mkdir(parents=True, exist_ok=True)
     if out.exists() and out.is_dir():
         raise CliError(f"--out: {out} is a directory, expected a file path like plan.json")
     if not out.parent.exists():
@@ -131,10 +148,24 @@ def _scenario_path(text: str) -> Path:
 
 
 def _run_dir(arg: str | None, scenario_name: str) -> Path:
+    """The run directory: ``--run-dir`` (refused if it exists and is not empty), else a new ``runs/SCENARIO-TIME``.
+
+    A run directory is a record; nothing ever writes into an old one.  The default name gets ``-2``,
+    ``-3``... when two runs start in the same second.
+    """
     if arg:
-        return Path(arg)
+        p = Path(arg)
+        if p.exists() and (not p.is_dir() or any(p.iterdir())):
+            raise CliError(f"--run-dir: {p} already exists; a run directory is never overwritten "
+                           "(give a new path, or leave --run-dir out for runs/SCENARIO-TIME)")
+        return p
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    return Path("runs") / f"{scenario_name}-{stamp}"
+    base = Path("runs") / f"{scenario_name}-{stamp}"
+    p, k = base, 1
+    while p.exists():
+        k += 1
+        p = base.with_name(f"{base.name}-{k}")
+    return p
 
 
 def _run_search(coro_factory: Any, run_dir: Path, sim_time: bool = False) -> int:
@@ -251,6 +282,13 @@ def _add_run_limits(p: argparse.ArgumentParser) -> None:
 
 def cmd_schema(args: argparse.Namespace) -> int:
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise CliError(f"--out: {out} exists and is not a folder")
+    names = ("scenario.schema.json", "plan.schema.json")
+    existing = [out / n for n in names if (out / n).exists()]
+    if existing and not args.force:
+        raise CliError(f"--out: {existing[0]} exists; pass --force to overwrite (the shipped schemas/ are the "
+                       "reference files)")
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "scenario.schema.json", json.dumps(scenario_json_schema(), indent=2) + "\n")
     atomic_write_text(out / "plan.schema.json", json.dumps(plan_json_schema(), indent=2) + "\n")
@@ -258,8 +296,35 @@ def cmd_schema(args: argparse.Namespace) -> int:
     return 0
 
 
+class _VersionAction(argparse.Action):
+    """``--version``: the package version and the git commit (read only when asked: it runs git)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: Any) -> None:
+        kwargs.setdefault("nargs", 0)
+        kwargs.setdefault("default", argparse.SUPPRESS)
+        super().__init__(option_strings, dest, **kwargs)
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:
+        from gcs.study.provenance import version_text
+
+        print(version_text())
+        parser.exit(0)
+
+
+def _parse(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> argparse.Namespace:
+    """Parse ``argv``; an unknown flag is refused by its sub-command (``mts-gcs demo: error: ...``)."""
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        sub = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
+        owner = sub.choices.get(getattr(args, "command", None) or "", parser) if sub is not None else parser
+        owner.error(f"unrecognized arguments: {' '.join(extra)}")
+    return args
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argtypes.ArgumentParser(prog="mts-gcs", description=__doc__.splitlines()[0] if __doc__ else None)
+    p.add_argument("--version", action=_VersionAction, help="print the package version and git commit, then exit")
     sub = p.add_subparsers(dest="command", required=True)
 
     pl = sub.add_parser("plan", help="plan a minimum-time search mission")
@@ -267,7 +332,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--seed", type=argtypes.seed, default=1)
     pl.add_argument("--optimizer", choices=["acor", "pso", "lawnmower", "expanding-square", "sector"],
                     default="acor")
-    pl.add_argument("--out", default="plan.json", help="plan file to write (default plan.json)")
+    pl.add_argument("--out", default=None,
+                    help="plan file to write (default runs/plans/SCENARIO-OPTIMIZER-seedS.json)")
     pl.add_argument("--figures", metavar="DIR", help="write PNG figures into DIR")
     pl.add_argument("--quiet", action="store_true", help="no progress bar")
     pl.set_defaults(func=cmd_plan)
@@ -283,7 +349,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     dm = sub.add_parser("demo", help="closed-loop search against 3 simulated ArduPlanes (the main job)")
     dm.add_argument("--scenario", default="scenario-2", help="shipped scenario name or JSON path")
-    dm.add_argument("--speedup", type=argtypes.positive_float, default=20.0)
+    dm.add_argument("--speedup", type=argtypes.speedup, default=20.0,
+                    help="simulated seconds per wall second, in (0, 1000] (default 20; serve --speedup alike)")
     dm.add_argument("--headless", action="store_true", help="no web panel")
     dm.add_argument("--sim-time", action="store_true",
                     help="with --headless: run the stub fleet and the GCS in lockstep on a simulated clock "
@@ -342,14 +409,15 @@ def build_parser() -> argparse.ArgumentParser:
     add_serve_parser(sub)
 
     sc = sub.add_parser("schema", help="write the JSON Schemas of scenario and plan files")
-    sc.add_argument("--out", default="schemas")
+    sc.add_argument("--out", default="schemas", help="folder to write (default schemas)")
+    sc.add_argument("--force", action="store_true", help="overwrite schema files that exist")
     sc.set_defaults(func=cmd_schema)
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = _parse(parser, argv)
     try:
         rc: int = args.func(args)
         return rc

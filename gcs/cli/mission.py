@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from gcs.cli import argtypes
+from gcs.cli.errors import connect_error
 from gcs.geo.local_frame import GeoOrigin, LocalFrame
 from gcs.link.connection import LinkError, MavLink
 from gcs.mission.fleet_upload import DEFAULT_DOWNLOAD_CONFIG, upload_and_verify
@@ -232,7 +233,10 @@ async def _upload(
     bars = _Bars(names, args.quiet)
     try:
         for link in links:
-            await link.open()
+            try:
+                await link.open()
+            except OSError as exc:
+                raise _UsageError(f"--vehicles: {connect_error(link.url, exc)}") from None
         return await upload_and_verify(
             links,
             missions,
@@ -258,9 +262,8 @@ def cmd_upload(args: argparse.Namespace) -> int:
         return _error(str(exc))
     try:
         result = asyncio.run(_upload(args, names, missions, fences, tlog_dir))
-    except OSError as exc:  # a URL that does not resolve, a port already in use (udpin)
-        print(f"mts-gcs: error: --vehicles: {exc}", file=sys.stderr)
-        return EXIT_FAILED
+    except _UsageError as exc:  # refused, a URL that does not resolve, a port already in use (udpin)
+        return _error(str(exc))
     for v in result.vehicles:
         sysid = f"sysid {v.system_id}" if v.system_id is not None else "no sysid"
         print(f"{v.name} ({v.url}, {sysid}): {v.summary()} [{v.total_s:.1f} s]")
@@ -318,9 +321,8 @@ def cmd_download(args: argparse.Namespace) -> int:
     except LinkError as exc:
         print(f"mts-gcs: error: {exc}", file=sys.stderr)
         return EXIT_FAILED
-    except OSError as exc:
-        print(f"mts-gcs: error: --vehicle: {exc}", file=sys.stderr)
-        return EXIT_FAILED
+    except OSError as exc:  # refused, a URL that does not resolve, a port already in use (udpin)
+        return _error(f"--vehicle: {connect_error(args.vehicle, exc)}")
     for what, outcome in (("mission", mission), ("fence", fence)):
         if outcome is not None and not outcome.ok:
             detail = f": {outcome.detail}" if outcome.detail else ""

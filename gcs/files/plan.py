@@ -11,7 +11,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, ValidationError
 
 from gcs.files.atomic import atomic_write_text
 from gcs.geo.local_frame import GeoOrigin
@@ -158,9 +158,36 @@ def read_plan(path: str | Path) -> dict[str, Any]:
     except json.JSONDecodeError as exc:
         raise ValueError(f"{p}: invalid JSON at line {exc.lineno}: {exc.msg}") from None
     if not isinstance(d, dict) or d.get("format") != FORMAT:
-        raise ValueError(f"{p}: format: expected {FORMAT!r}")
-    PlanFile.model_validate(d)
+        got = d.get("format") if isinstance(d, dict) else type(d).__name__
+        raise ValueError(f"{p}: format: expected {FORMAT!r}, got {got!r}")
+    if d.get("version") != VERSION:
+        raise ValueError(f"{p}: version: expected {VERSION}, got {d.get('version')!r}")
+    try:
+        PlanFile.model_validate(d)
+    except ValidationError as exc:
+        raise ValueError(f"{p}: {validation_text(exc)}") from None
     return d
+
+
+def validation_text(exc: ValidationError) -> str:
+    """The first error of a pydantic ``exc`` as one line ``field.path: what`` (no dump, no URL).
+
+    Examples
+    --------
+    >>> try:
+    ...     DetectionRecord.model_validate({"t_s": 1.0, "vehicle": "leader"})
+    ... except ValidationError as e:
+    ...     validation_text(e)
+    'position_m: missing'
+    """
+    errors = exc.errors(include_url=False)
+    if not errors:
+        return str(exc).splitlines()[0]
+    first = errors[0]
+    loc = ".".join(str(part) for part in first.get("loc", ())) or "top level"
+    what = "missing" if first.get("type") == "missing" else str(first.get("msg", "invalid")).lower()
+    more = f" (and {len(errors) - 1} more problems)" if len(errors) > 1 else ""
+    return f"{loc}: {what}{more}"
 
 
 def plan_origin(d: dict[str, Any], where: str = "plan.json") -> GeoOrigin | None:

@@ -38,12 +38,14 @@ import asyncio
 import contextlib
 import json
 import math
+import shutil
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, TextIO
 
+from gcs.cli.errors import connect_error
 from gcs.files.atomic import atomic_write_text
 from gcs.geo.local_frame import GeoOrigin, LocalFrame
 from gcs.geo.origin import origin_of, with_origin
@@ -51,7 +53,7 @@ from gcs.link.connection import MavLink
 from gcs.link.tlog import TlogWriter
 from gcs.protocol import TransferConfig
 from gcs.search import simtime
-from gcs.search.runner import RunEvent, RunOptions, RunRecord, SearchRun
+from gcs.search.runner import RunError, RunEvent, RunOptions, RunRecord, SearchRun
 from gcs.study.run_outputs import write_run_outputs
 from planner.problem import MissionContext
 from planner.scenario import Scenario
@@ -176,6 +178,29 @@ async def fly(
     simulated clock (so a recomputation from them pairs the same instants as the run did) and
     ``summary.json`` gets ``"clock": "simulated"``; otherwise ``"wall"``.
     """
+    created = not run_dir.exists()
+    try:
+        return await _fly(scenario, urls, origin, run_dir, options, on_event, on_run, during)
+    except _NotConnected as exc:  # nothing flew: the run directory this call made is removed again
+        if created:
+            shutil.rmtree(run_dir, ignore_errors=True)
+        raise RunError(str(exc)) from None
+
+
+class _NotConnected(Exception):
+    """A link could not be opened (refused, unresolvable, port in use): the run never started."""
+
+
+async def _fly(
+    scenario: Scenario,
+    urls: Sequence[str],
+    origin: GeoOrigin,
+    run_dir: Path,
+    options: RunOptions,
+    on_event: Callable[[RunEvent], None] | None,
+    on_run: Callable[[SearchRun], None] | None,
+    during: Callable[[SearchRun], Any] | None,
+) -> tuple[RunRecord, dict[str, Any]]:
     (run_dir / "tlogs").mkdir(parents=True, exist_ok=True)
     frame = LocalFrame(origin)
     scenario = with_origin(scenario, origin)  # the run directory's scenario.json records where it flew
@@ -190,7 +215,10 @@ async def fly(
         for w in writers:
             stack.callback(w.close)
         for link in links:
-            await stack.enter_async_context(link)
+            try:
+                await stack.enter_async_context(link)
+            except OSError as exc:  # nothing flew: no run directory is left behind
+                raise _NotConnected(f"--vehicles: {connect_error(link.url, exc)}") from None
         run = SearchRun(scenario, links, frame, options, on_event=on_event)
         if on_run is not None:
             on_run(run)
