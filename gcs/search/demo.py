@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import math
 import shutil
 import sys
@@ -46,7 +45,6 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from gcs.cli.errors import connect_error
-from gcs.files.atomic import atomic_write_text
 from gcs.geo.local_frame import GeoOrigin, LocalFrame
 from gcs.geo.origin import origin_of, with_origin
 from gcs.link.connection import MavLink
@@ -54,6 +52,7 @@ from gcs.link.tlog import TlogWriter
 from gcs.protocol import TransferConfig
 from gcs.search import simtime
 from gcs.search.runner import RunError, RunEvent, RunOptions, RunRecord, SearchRun
+from gcs.study.provenance import provenance, utc_now
 from gcs.study.run_outputs import write_run_outputs
 from planner.problem import MissionContext
 from planner.scenario import Scenario
@@ -171,8 +170,13 @@ async def fly(
     on_event: Callable[[RunEvent], None] | None = None,
     on_run: Callable[[SearchRun], None] | None = None,
     during: Callable[[SearchRun], Any] | None = None,
+    speedup: float | None = None,
 ) -> tuple[RunRecord, dict[str, Any]]:
     """Fly the search against existing vehicles at ``urls`` and write the run directory.
+
+    ``speedup`` is recorded in ``summary.json``'s provenance (the simulated fleet's; ``None`` for
+    vehicles on their own clock).  On Ctrl-C the record is written without figures (``mts-gcs replay``
+    draws them) so that the process exits within a second.
 
     On a :class:`~gcs.search.simtime.SimTimeLoop` the ``.tlog`` files are stamped on its
     simulated clock (so a recomputation from them pairs the same instants as the run did) and
@@ -180,7 +184,7 @@ async def fly(
     """
     created = not run_dir.exists()
     try:
-        return await _fly(scenario, urls, origin, run_dir, options, on_event, on_run, during)
+        return await _fly(scenario, urls, origin, run_dir, options, on_event, on_run, during, speedup)
     except _NotConnected as exc:  # nothing flew: the run directory this call made is removed again
         if created:
             shutil.rmtree(run_dir, ignore_errors=True)
@@ -200,7 +204,9 @@ async def _fly(
     on_event: Callable[[RunEvent], None] | None,
     on_run: Callable[[SearchRun], None] | None,
     during: Callable[[SearchRun], Any] | None,
+    speedup: float | None,
 ) -> tuple[RunRecord, dict[str, Any]]:
+    started_utc = utc_now()
     (run_dir / "tlogs").mkdir(parents=True, exist_ok=True)
     frame = LocalFrame(origin)
     scenario = with_origin(scenario, origin)  # the run directory's scenario.json records where it flew
@@ -223,8 +229,12 @@ async def _fly(
         if on_run is not None:
             on_run(run)
         extra = asyncio.ensure_future(during(run)) if during is not None else None
+        interrupted = False
         try:
             await run.run()
+        except (asyncio.CancelledError, KeyboardInterrupt):
+            interrupted = True  # Ctrl-C: the record is written at once, the figures are left to `replay`
+            raise
         finally:
             # also on Ctrl-C / errors: logs flushed, summary written (found = false)
             if extra is not None:
@@ -234,11 +244,12 @@ async def _fly(
             for link in links:
                 if link.tlog is not None:
                     link.tlog.flush()
-            summary = write_run_outputs(run.record, run_dir)
-            summary["clock"] = "simulated" if sim else "wall"
-            on_disk = json.loads((run_dir / "summary.json").read_text())
-            on_disk["clock"] = summary["clock"]
-            atomic_write_text(run_dir / "summary.json", json.dumps(on_disk, indent=2) + "\n")
+            info = provenance(optimizer=options.optimizer, seed=options.seed,
+                              origin={"lat_deg": origin.lat_deg, "lon_deg": origin.lon_deg, "alt_m": origin.alt_m},
+                              speedup=speedup, vehicles=[str(u) for u in urls], started_utc=started_utc,
+                              ended_utc=utc_now())
+            summary = write_run_outputs(run.record, run_dir, figures=not interrupted,
+                                        extra={"clock": "simulated" if sim else "wall", "provenance": info})
     return run.record, summary
 
 
@@ -319,7 +330,7 @@ async def demo(
                 await cut_link_after_auto(run, fleet, demo_options.cut_vehicle, demo_options.cut_at_wall_s,
                                           demo_options.cut_duration_s)
 
-        return await fly(scenario, urls, origin, run_dir, options, on_event, on_run, cut)
+        return await fly(scenario, urls, origin, run_dir, options, on_event, on_run, cut, demo_options.speedup)
 
 
 def run_demo(

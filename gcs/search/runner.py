@@ -68,6 +68,13 @@ __all__ = ["MAV_AUTOPILOT_ARDUPILOTMEGA", "MAV_TYPE_FIXED_WING", "PlanProgress",
 _REEXPORTED = (_WORKER, _pattern_step, _worker_init, _worker_plan)  # tests and simtime use them from here
 
 
+def _terminate_workers(pool: concurrent.futures.ProcessPoolExecutor) -> None:
+    """End ``pool``'s worker processes now (they ignore SIGINT; a plan may run for seconds)."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        with contextlib.suppress(Exception):
+            proc.terminate()
+
+
 class SearchRun(WindowedUploads, FleetModes):
     """One closed-loop search (see the module docstring)."""
 
@@ -376,6 +383,7 @@ class SearchRun(WindowedUploads, FleetModes):
         except asyncio.CancelledError:
             self.record.end_reason = "cancelled by the operator"
             self._drop_work()
+            _terminate_workers(pool)  # a plan in flight is not waited for (Ctrl-C exits at once)
             await asyncio.shield(self._all_loiter("run cancelled"))
             raise
         finally:

@@ -8,6 +8,7 @@ returns is the worker's own planning time, for reporting; no decision of the loo
 
 from __future__ import annotations
 
+import signal
 import time
 from dataclasses import replace
 from typing import Any
@@ -27,6 +28,9 @@ _WORKER: dict[str, Any] = {}
 
 
 def _worker_init(scenario_json: str) -> None:
+    # Ctrl-C reaches the whole process group: the parent ends the run (and terminates this worker);
+    # the worker itself must not die mid-kernel printing a KeyboardInterrupt traceback
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     scenario = Scenario.model_validate_json(scenario_json)
     _WORKER.clear()  # a fresh run (or a test planning in process) never sees the previous run's pattern
     _WORKER["ctx"] = MissionContext.from_scenario(scenario)

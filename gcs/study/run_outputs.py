@@ -227,8 +227,9 @@ def compute_summary(record: RunRecord) -> dict[str, Any]:
     }
 
 
-def write_run_outputs(record: RunRecord, run_dir: Path, figures: bool = True) -> dict[str, Any]:
-    """Write everything listed in the module docstring; returns the summary."""
+def write_run_outputs(record: RunRecord, run_dir: Path, figures: bool = True,
+                      extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Write everything listed in the module docstring; returns the summary (``extra`` merged in at the top)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "segments").mkdir(exist_ok=True)
     (run_dir / "missions").mkdir(exist_ok=True)
@@ -254,7 +255,8 @@ def write_run_outputs(record: RunRecord, run_dir: Path, figures: bool = True) ->
     events = [{"wall_s": round(e.wall_s, 3), "kind": e.kind, "vehicle": e.vehicle, "message": e.message}
               for e in record.events]
     atomic_write_text(run_dir / "events.json", json.dumps(events, indent=1) + "\n")
-    summary = compute_summary(record)
+    summary = {**compute_summary(record), **(extra or {})}
+    summary["figures"] = "drawn" if figures else "not drawn (interrupted): mts-gcs replay RUN_DIR draws them"
     atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n")
     if figures:
         write_run_figures(record, run_dir, summary)
