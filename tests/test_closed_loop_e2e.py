@@ -56,7 +56,9 @@ def test_demo_scenario2_headless_finds_the_target_keeping_formation_and_flying_b
     for name in ("scenario.json", "summary.json", "events.json", "tracks.png", "formation_telemetry.png", "mass.png"):
         assert (tmp_path / name).is_file(), name
     assert len(list((tmp_path / "segments").glob("segment_*.json"))) == summary["segments"]
-    assert len(list((tmp_path / "missions").glob("leader_upload_*.plan"))) == summary["segments"]
+    sent = [e for e in json.loads((tmp_path / "events.json").read_text())
+            if e["kind"] == "uploaded" and e["vehicle"] == "leader"]
+    assert len(list((tmp_path / "missions").glob("leader_upload_*.plan"))) == len(sent) >= 1  # one per upload sent
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert on_disk["found"] is True and on_disk["detection"]["vehicle"] in ("leader", "follower_1", "follower_2")
     for name in ("leader", "follower_1", "follower_2"):

@@ -25,7 +25,7 @@ from gcs.search.runner import RunOptions  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = REPO / "scenarios" / "scenario-2.json"
 #: wall-clock records, never used for a decision: the planner's CPU seconds and the tlog window's UNIX stamps
-WALL_FIELDS = ("planning_time_s", "time_base.window_unix_s")
+WALL_FIELDS = ("planning_time_s", "time_base.window_unix_s", "provenance")  # provenance: when, where, which command
 
 
 def _without_wall_fields(summary: dict[str, Any]) -> dict[str, Any]:

@@ -404,6 +404,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_scenario_parser(sub)
     add_export_parser(sub)
+    from gcs.cli.replay import add_replay_parser
+
+    add_replay_parser(sub)
     from web.cli import add_serve_parser
 
     add_serve_parser(sub)

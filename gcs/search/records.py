@@ -22,7 +22,7 @@ from planner.search import SegmentPlan
 if TYPE_CHECKING:
     from gcs.link.connection import MavLink
 
-__all__ = ["RunError", "RunEvent", "RunOptions", "RunRecord", "VehicleRuntime", "VehicleState"]
+__all__ = ["RunError", "RunEvent", "RunOptions", "RunRecord", "SentUpload", "VehicleRuntime", "VehicleState"]
 
 
 class RunError(RuntimeError):
@@ -109,6 +109,17 @@ class RunEvent:
     data: dict[str, Any] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class SentUpload:
+    """One list a vehicle accepted, as sent (``number`` counts that vehicle's accepted uploads from 1)."""
+
+    vehicle: str
+    number: int
+    items: list[MissionItemInt]
+    fence: list[MissionItemInt]
+    label: str = ""
+
+
 @dataclass
 class RunRecord:
     """Everything the run produced (read by :mod:`gcs.study.run_outputs`)."""
@@ -132,5 +143,6 @@ class RunRecord:
     verdict: str = ""  # found | completed | degraded | not_found | aborted | cancelled | failed (gcs.search.verdict)
     verdict_reasons: list[str] = field(default_factory=list)
     formation_keeping: dict[str, Any] = field(default_factory=dict)  # law and per-follower figures
+    uploads: list[SentUpload] = field(default_factory=list)  # every accepted upload, in order (run dir missions/)
 
 

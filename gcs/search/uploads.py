@@ -19,6 +19,7 @@ from gcs.mission.upload_report import RetryPolicy, UploadProgress, VehicleStatus
 from gcs.mission.window import Roll, fit, is_nav, plan_roll, renumber
 from gcs.protocol.items import MissionItemInt
 from gcs.search.clock import loop_time
+from gcs.search.records import SentUpload
 
 if TYPE_CHECKING:
     from gcs.geo.local_frame import LocalFrame
@@ -60,6 +61,8 @@ class WindowedUploads:
         v.upload_retries += res.upload_retries
         if res.ok:
             v.onboard = list(items)
+            n_sent = 1 + sum(1 for u in self.record.uploads if u.vehicle == v.name)
+            self.record.uploads.append(SentUpload(v.name, n_sent, list(items), list(fence or ()), label))
             v.max_accepted = max(v.max_accepted, len(items))
             v.max_items_onboard = max(v.max_items_onboard, len(items))
             v.consecutive_upload_failures = 0

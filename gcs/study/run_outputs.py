@@ -1,14 +1,15 @@
 """What a closed-loop run leaves in its run directory, and the numbers in ``summary.json``.
 
 ``run_dir/``
-    ``scenario.json`` (the scenario flown), ``segments/segment_K.json`` (every
-    planned segment with its trajectories and its ``origin``, ``backtrack``,
-    ``stall_recovery_goal_m`` and ``tolerances`` as in ``plan.json``), ``missions/VEHICLE_upload_K.plan``
-    (each uploaded mission as a QGroundControl plan, with the fence when one was
-    uploaded), ``tlogs/VEHICLE.tlog`` (written by the links), ``events.json``,
-    ``summary.json`` and the PNGs ``tracks.png`` (flown tracks over the belief and
-    obstacles), ``formation_telemetry.png`` (formation error from telemetry) and
-    ``mass.png`` (remaining probability mass over time: predicted vs flown).
+    ``scenario.json`` (the scenario flown), ``plan.json`` (every planned segment in the
+    ``mts-gcs plan`` format), ``segments/segment_K.json`` (each segment with its trajectories and
+    its ``origin``, ``backtrack``, ``stall_recovery_goal_m`` and ``tolerances``),
+    ``missions/VEHICLE_upload_N.plan`` (the N-th list, from 1, that vehicle accepted, as sent, with
+    the fence when one was sent: :mod:`gcs.study.run_record`), ``tlogs/VEHICLE.tlog`` (written by
+    the links), ``events.json``, ``summary.json`` (with ``provenance``: version, git commit,
+    command line, seed, optimiser, origin, speed-up, start/end UTC), ``README.txt`` (a person's
+    summary), ``figure_data.npz`` and the PNGs of :mod:`gcs.study.run_figures` (``tracks.png``,
+    ``formation_telemetry.png``, ``mass.png``; not drawn after Ctrl-C: ``mts-gcs replay`` draws them).
 
 Telemetry metrics use the accepted position reports (:mod:`gcs.link.telemetry`: no
 position before a 3-D fix, never lat = lon = 0) from the moment ``AUTO`` was
@@ -36,7 +37,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.files.atomic import atomic_write_text
-from gcs.files.qgc_plan_write import write_qgc_plan
 from gcs.search.runner import RunRecord, densify
 from planner.belief import BeliefGrid
 from planner.cost import remaining_mass_curve
@@ -230,9 +230,10 @@ def compute_summary(record: RunRecord) -> dict[str, Any]:
 def write_run_outputs(record: RunRecord, run_dir: Path, figures: bool = True,
                       extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """Write everything listed in the module docstring; returns the summary (``extra`` merged in at the top)."""
+    from gcs.study.run_record import readme_text, write_run_plan, write_sent_uploads
+
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "segments").mkdir(exist_ok=True)
-    (run_dir / "missions").mkdir(exist_ok=True)
     atomic_write_text(run_dir / "scenario.json", record.scenario.model_dump_json(indent=2) + "\n")
     for s in record.segments:
         d = {
@@ -247,17 +248,16 @@ def write_run_outputs(record: RunRecord, run_dir: Path, figures: bool = True,
             "tolerances": s.tolerances,
             "trajectories": {k: np.round(v, 3).tolist() for k, v in s.trajectories.items()},
         }
-        atomic_write_text(run_dir / "segments" / f"segment_{s.index}.json", json.dumps(d) + "\n")
-    for name, uploads in record.missions.items():
-        for k, items in enumerate(uploads):
-            write_qgc_plan(run_dir / "missions" / f"{name}_upload_{k}.plan", items,
-                           record.fences.get(name, ()), cruise_speed_m_s=record.scenario.uav.speed_m_s)
+        atomic_write_text(run_dir / "segments" / f"segment_{s.index}.json", json.dumps(d, default=_json_default) + "\n")
+    write_sent_uploads(record, run_dir)
+    write_run_plan(record, run_dir)
     events = [{"wall_s": round(e.wall_s, 3), "kind": e.kind, "vehicle": e.vehicle, "message": e.message}
               for e in record.events]
     atomic_write_text(run_dir / "events.json", json.dumps(events, indent=1) + "\n")
     summary = {**compute_summary(record), **(extra or {})}
     summary["figures"] = "drawn" if figures else "not drawn (interrupted): mts-gcs replay RUN_DIR draws them"
     atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n")
+    atomic_write_text(run_dir / "README.txt", readme_text(summary))
     if figures:
         write_run_figures(record, run_dir, summary)
     return summary
@@ -272,79 +272,12 @@ def _json_default(o: Any) -> Any:
 
 
 def write_run_figures(record: RunRecord, run_dir: Path, summary: dict[str, Any]) -> list[Path]:
-    import matplotlib
+    """``figure_data.npz`` and the PNGs of :mod:`gcs.study.run_figures` (the data a replay recomputes)."""
+    from gcs.study.run_figures import draw_run_figures, figure_data, save_figure_data
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Polygon as MplPolygon
-
-    from gcs.study.figures import save_figure
-
-    sc = record.scenario
-    belief0 = BeliefGrid.from_scenario(sc)
-    paths: list[Path] = []
-    colors = {"leader": "tab:red", "follower_1": "tab:blue", "follower_2": "tab:green"}
-    fig, ax = plt.subplots(figsize=(8, 7))
-    ax.imshow(belief0.cells(), origin="lower", extent=(0, sc.area.width_m, 0, sc.area.height_m), cmap="viridis")
-    rs = sc.uav.sensor_radius_m
-    field = ObstacleField.build([ob.polygon_m for ob in sc.obstacles], rs, sc.area.width_m, sc.area.height_m)
-    for g in field.grown:
-        ax.add_patch(MplPolygon(np.asarray(g.exterior.coords), closed=True, fill=False, hatch="//",
-                                edgecolor="white", lw=0.8))
-    for ob in sc.obstacles:
-        ax.add_patch(MplPolygon(np.asarray(ob.polygon_m), closed=True, color="black"))
-    for s in record.segments:
-        for name in VEHICLES:
-            tr = s.trajectories[name]
-            ax.plot(tr[:, 1], tr[:, 2], "--", color=colors[name], lw=0.8, alpha=0.7)
-    for name in VEHICLES:
-        tr = record.vehicles[name].track.array()
-        if len(tr):
-            ax.plot(tr[:, 1], tr[:, 2], "-", color=colors[name], lw=1.6, label=f"{name} flown")
-    if sc.target is not None:
-        ax.plot(sc.target.x_m, sc.target.y_m, "*", color="yellow", ms=16, mec="k", label="hidden target")
-    if record.detection:
-        px, py = record.detection["position_m"]
-        ax.plot(px, py, "X", color="magenta", ms=12, mec="k", label=f"detection ({record.detection['vehicle']})")
-    ax.set_xlim(0, sc.area.width_m)
-    ax.set_ylim(0, sc.area.height_m)
-    ax.set_xlabel("x east [m]")
-    ax.set_ylabel("y north [m]")
-    ax.set_title(f"{sc.name}: flown (solid) and planned (dashed) tracks; found={record.found}")
-    ax.legend(loc="upper left", fontsize=8)
-    paths.append(save_figure(fig, run_dir / "tracks.png"))
-
-    t, res = resampled_tracks(record)
-    if t.size:
-        d = sc.formation_distance_m
-        m = formation_metrics(res["leader"], np.stack([res["follower_1"], res["follower_2"]]), d)
-        fig, axs = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-        for i, name in enumerate(("follower_1", "follower_2")):
-            axs[0].plot(t, m.distance_error_m[i], color=colors[name], label=name)
-            axs[1].plot(t, m.azimuth_deg[i], color=colors[name], label=name)
-        axs[0].axhspan(-0.15 * d, 0.15 * d, color="0.9", label="+-15 % of d_LF")
-        axs[0].set_ylabel("|p_F - p_L| - d_LF [m]")
-        axs[1].axhspan(30, 90, color="0.9")
-        axs[1].set_ylabel("azimuth [deg]")
-        axs[2].plot(t, m.follower_separation_m, color="k")
-        axs[2].axhline(2 * sc.uav.sensor_radius_m, color="r", ls="--", label="2 Rs")
-        axs[2].set_ylabel("follower separation [m]")
-        axs[2].set_xlabel("vehicle time [s]")
-        for a in axs:
-            a.legend(fontsize=8)
-            a.grid(alpha=0.3)
-        axs[0].set_title("formation from telemetry (GLOBAL_POSITION_INT)")
-        paths.append(save_figure(fig, run_dir / "formation_telemetry.png"))
-
-    rm = summary["remaining_mass"]
-    fig, ax = plt.subplots(figsize=(8, 4))
-    if rm["predicted"]:
-        ax.plot(np.arange(len(rm["predicted"])) * rm["every_s"], rm["predicted"], "--", label="predicted (plans)")
-    if rm["flown"]:
-        ax.plot(np.arange(len(rm["flown"])) * rm["every_s"], rm["flown"], "-", label="flown (telemetry)")
-    ax.set_xlabel("time since start [s]")
-    ax.set_ylabel("remaining probability mass")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    paths.append(save_figure(fig, run_dir / "mass.png"))
-    return paths
+    data = figure_data(record.scenario, [s.trajectories for s in record.segments],
+                       {n: record.vehicles[n].track for n in VEHICLES},
+                       (summary.get("time_base") or {}).get("window_unix_s"), record.detection,
+                       [s.t_start_s for s in record.segments])
+    save_figure_data(data, run_dir / "figure_data.npz")
+    return draw_run_figures(record.scenario, data, run_dir, bool(record.found))
