@@ -19,6 +19,7 @@ import numpy as np
 
 from gcs.cli import argtypes
 from gcs.cli.argtypes import CliError
+from gcs.cli.first_run import announce_compile
 from gcs.files.atomic import atomic_write_text
 from gcs.files.plan import plan_json_schema, write_plan
 from gcs.files.scenario import ScenarioError, load_scenario, scenario_json_schema
@@ -59,6 +60,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if not out.parent.exists():
         raise CliError(f"--out: folder {out.parent} does not exist")
     rng = np.random.default_rng(args.seed)
+    announce_compile()
     total = scenario.stop.segments if scenario.stop.mode == "segments" else None
     t0 = time.perf_counter()
     seg_times: list[float] = []
@@ -126,6 +128,7 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
                        f"plan them with `mts-gcs plan --optimizer`); got {args.optimizers!r}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    announce_compile()
     res = run_montecarlo(scenario, args.runs, opts, base_seed=args.seed, progress=not args.quiet)
     paths = write_montecarlo_outputs(res, out)
     print(f"wrote {len(paths)} files in {out}")
@@ -234,6 +237,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
                         cut_at_wall_s=args.cut_at_s, cut_duration_s=args.cut_duration_s,
                         stub_profile=args.stub_profile, origin=origin, wind=wind_from_args(args),
                         arduplane_dynamics=args.arduplane_dynamics)
+    announce_compile()  # the planner worker compiles while the fleet connects
     print(f"mts-gcs demo: {scenario.name}, 3 simulated ArduPlanes ({args.stub_profile} profile) at speed-up "
           f"{args.speedup:g}{' on a simulated clock' if args.sim_time else ''}, run dir {run_dir}",
           file=sys.stderr)
@@ -256,6 +260,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     run_dir = _run_dir(args.run_dir, scenario.name)
     _refuse_unflyable_pattern(scenario, args.optimizer)
     printer = ProgressPrinter()
+    announce_compile()
     opts = RunOptions(optimizer=args.optimizer, seed=args.seed, fence=args.fence,
                       max_mission_items=args.max_mission_items, upload_failure_limit=args.upload_failure_limit,
                       link_loss_limit_s=args.link_loss_limit_s, formation_law=args.formation_law)
