@@ -227,9 +227,14 @@ def paths_figure(plan: MissionPlan) -> Figure:
 # -- formation.png ------------------------------------------------------------------
 
 
-def _segment_lines(ax: Axes, plan: MissionPlan) -> None:
-    for s in plan.segments[1:]:
-        ax.axvline(s.t_start_s, color="grey", linestyle=":", linewidth=0.8)
+def _segment_lines(ax: Axes, plan: MissionPlan, legend: bool = False, numbers: bool = False) -> None:
+    """Dotted lines at every segment start, numbered from 1 (as everywhere a person reads)."""
+    for k, s in enumerate(plan.segments):
+        ax.axvline(s.t_start_s, color="grey", linestyle=":", linewidth=0.8,
+                   label="segment starts (numbered from 1)" if legend and k == 0 else None)
+        if numbers:
+            ax.text(s.t_start_s, 1.0, f" {s.index + 1}", transform=ax.get_xaxis_transform(), fontsize=7,
+                    color="0.35", va="bottom", ha="left")
 
 
 def formation_figure(plan: MissionPlan) -> Figure:
@@ -251,15 +256,15 @@ def formation_figure(plan: MissionPlan) -> Figure:
     for k, name in enumerate(names):
         ax.plot(t, lateral[k], color=VEHICLE_COLOURS[name], label=f"{_LABELS[name]} lateral offset")
     ax.plot(t, swath, color="black", linestyle="--", label="swath (offsets + 2 Rs)")
-    ax.set_ylabel("[m]")
-    ax.set_title("(a) lateral offsets in the leader frame and sensor swath")
+    ax.set_ylabel("lateral offset [m]")
+    ax.set_title("(a) lateral offsets in the leader frame and sensor swath", pad=12)
 
     ax = axes[1]
     ax.axhspan(-0.1 * d, 0.1 * d, color="tab:grey", alpha=0.2, label="+-10 % of d_LF")
     for k, name in enumerate(names):
         ax.plot(t, m.distance_error_m[k], color=VEHICLE_COLOURS[name], label=_LABELS[name])
     ax.set_ylabel("d - d_LF [m]")
-    ax.set_title(f"(b) distance error |p_F - p_L| - d_LF (d_LF = {d:.0f} m)")
+    ax.set_title(f"(b) distance error |p_F - p_L| - d_LF (d_LF = {d:.0f} m; the paper's +-10 % bound)")
 
     ax = axes[2]
     ax.axhspan(fm.azimuth_min_deg, fm.azimuth_max_deg, color="tab:grey", alpha=0.2,
@@ -284,12 +289,13 @@ def formation_figure(plan: MissionPlan) -> Figure:
     for name in names:
         ax.plot(t, plan.trajectories[name][:, 4], color=VEHICLE_COLOURS[name], label=_LABELS[name])
     ax.set_ylabel("speed [m/s]")
-    ax.set_xlabel("t [s]")
+    ax.set_xlabel("mission time since AUTO [s] (plan time)")
     ax.set_title("(e) follower speeds")
-    for ax in axes:
-        _segment_lines(ax, plan)
+    for k, ax in enumerate(axes):
+        _segment_lines(ax, plan, legend=k == 1, numbers=k == 0)
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper right", fontsize=7)
+    fig.suptitle(f"{plan.scenario.name}: {plan.optimizer} plan, formation over {len(plan.segments)} segments")
     return fig
 
 
@@ -310,18 +316,29 @@ def _has_candidate_costs(plan: MissionPlan) -> bool:
 
 
 def cost_boxplot_figure(plan: MissionPlan) -> Figure:
-    """``J`` of all feasible evaluated candidates per segment, as box plots (Fig. 6e)."""
+    """``J`` of all feasible evaluated candidates per segment (Fig. 6e), as the excess over the chosen ``J``.
+
+    Most candidates of a converged archive sit on the chosen one, so plain ``J`` boxes collapse to
+    a line at any scale that also shows the segments' different ``J``; the excess ``J - J_chosen``
+    on a symmetric-log axis shows each segment's spread (box: quartiles, whiskers: 5-95 %).
+    """
     costs = _segment_costs(plan)
     fig, ax = plt.subplots(figsize=(max(6.0, 1.1 * len(costs) + 3.0), 5), layout="constrained")
-    ax.boxplot(costs, showfliers=True, flierprops={"markersize": 2, "alpha": 0.4})
-    ax.set_xticks(range(1, len(costs) + 1), [str(s.index + 1) for s in plan.segments])
     chosen = [s.J for s in plan.segments]
-    ax.plot(range(1, len(costs) + 1), chosen, marker="*", color="tab:red", linestyle="none", markersize=10,
-            label="chosen segment J")
-    ax.set_xlabel("segment")
-    ax.set_ylabel("J = ET + CB + w tail [s]")
-    n = sum(c.size for c in costs)
-    ax.set_title(f"{plan.optimizer}: J of every feasible evaluated candidate ({n} in all)")
+    excess = [c - j if np.isfinite(j) else c for c, j in zip(costs, chosen, strict=True)]
+    ax.boxplot(excess, whis=(5, 95), showfliers=True, flierprops={"markersize": 2, "alpha": 0.4},
+               medianprops={"color": "tab:orange"})
+    ax.set_xticks(range(1, len(costs) + 1), [f"{s.index + 1}\nn={c.size}" for s, c in zip(plan.segments, costs,
+                                                                                           strict=True)])
+    ax.plot([], [], color="tab:orange", label="median")
+    ax.axhline(0.0, color="tab:red", linestyle="--", linewidth=0.9, label="chosen segment (J_chosen)")
+    ax.set_yscale("symlog", linthresh=0.1)
+    lowest = min((float(e.min()) for e in excess if e.size), default=0.0)
+    ax.set_ylim(bottom=min(-0.02, 1.2 * lowest))  # nothing below the chosen one but a relaxed re-plan's
+    ax.set_xlabel("segment (numbered from 1), n = feasible candidates evaluated")
+    ax.set_ylabel("J - J_chosen [s] (symmetric log)")
+    ax.set_title(f"{plan.scenario.name}: {plan.optimizer}, J of every feasible candidate ({sum(c.size for c in costs)} "
+                 "in all) above the chosen one")
     ax.grid(True, axis="y", alpha=0.3)
     ax.legend(fontsize=8)
     return fig
@@ -330,9 +347,9 @@ def cost_boxplot_figure(plan: MissionPlan) -> Figure:
 def convergence_figure(plan: MissionPlan) -> Figure:
     """Best ``J`` per iteration for every segment (Fig. 6f).
 
-    Left: the best ``J`` itself; right: its excess over the segment's final
-    best, ``J_i / J_final - 1`` on a log scale (zero excess is drawn at 1e-6),
-    which shows where each segment stops improving.
+    Left: the gain, best ``J`` minus the segment's final best, in seconds (segments' own ``J`` differ by
+    far more than their gains, which a plain ``J`` axis hides); right: the relative excess
+    ``J_i / J_final - 1`` on a log scale, down to 1e-6, below which a segment counts as converged.
     """
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(13, 5), layout="constrained")
     cmap = plt.get_cmap("viridis")
@@ -344,21 +361,22 @@ def convergence_figure(plan: MissionPlan) -> Figure:
             continue
         colour = cmap(s.index / max(n - 1, 1))
         it = np.arange(h.size)
-        ax0.plot(it, h, marker=".", color=colour,
-                 label=f"segment {s.index + 1} (conv. it {s.converged_iteration})")
         final = h[-1]
+        ax0.plot(it, h - final, marker=".", color=colour,
+                 label=f"segment {s.index + 1}: J {h[0]:.1f} -> {final:.1f} s (conv. it {s.converged_iteration})")
         if np.isfinite(final) and final != 0:
             excess = np.maximum(h / final - 1.0, floor)
             ax1.plot(it, excess, marker=".", color=colour, label=f"segment {s.index + 1}")
+    ax1.axhline(floor, color="grey", linestyle="--", linewidth=0.8, label="converged (excess < 1e-6, drawn at 1e-6)")
     for ax in (ax0, ax1):
         ax.set_xlabel("iteration (0 = initial archive / swarm)")
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
-    ax0.set_ylabel("best J [s]")
-    ax0.set_title(f"{plan.optimizer}: best J per iteration")
+        ax.legend(fontsize=7)
+    ax0.set_ylabel("best J - final best J [s]")
+    ax0.set_title(f"{plan.scenario.name}: {plan.optimizer}, gain per iteration (segments numbered from 1)")
     ax1.set_yscale("log")
     ax1.set_ylabel("best J / final best J - 1")
-    ax1.set_title("excess over the final best")
+    ax1.set_title("relative excess over the final best")
     return fig
 
 
@@ -374,14 +392,15 @@ def mass_figure(plan: MissionPlan) -> Figure:
     ax.plot(t[:n], mass[:n], color="tab:purple", label="remaining mass")
     ax.axhline(float(plan.initial_belief.mass), color="grey", linestyle="--", linewidth=0.8,
                label="initial mass")
-    for s in plan.segments[1:]:
-        ax.axvline(s.t_start_s, color="grey", linestyle=":", linewidth=0.8)
+    _segment_lines(ax, plan, legend=True, numbers=True)
     if plan.detection is not None:
-        ax.axvline(plan.detection.t_s, color="magenta", linestyle="--", label="detection")
+        ax.axvline(plan.detection.t_s, color="magenta", linestyle="--",
+                   label=f"detection ({plan.detection.vehicle}, t = {plan.detection.t_s:.0f} s)")
     ax.set_ylim(bottom=0.0)
-    ax.set_xlabel("t [s]")
+    ax.set_xlabel("mission time since AUTO [s] (plan time)")
     ax.set_ylabel("P(target not yet detected)")
-    ax.set_title(f"{plan.optimizer}: remaining probability mass (ET = {plan.mission_et_s:.1f} s)")
+    ax.set_title(f"{plan.scenario.name}: {plan.optimizer}, remaining probability mass (ET = {plan.mission_et_s:.1f} s)",
+                 pad=14)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     return fig
