@@ -160,3 +160,17 @@ def test_an_existing_run_directory_is_refused(tmp_path: Path) -> None:
     line = one_line_error(mts_gcs("demo", "--headless", "--run-dir", str(run_dir)))
     assert line.startswith(f"mts-gcs: error: --run-dir: {run_dir} already exists; a run directory is never")
     assert (run_dir / "summary.json").read_text() == "{}"
+
+
+def test_fly_to_silent_vehicles_leaves_no_run_directory(tmp_path: Path) -> None:
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(3)]
+    for s in socks:
+        s.bind(("127.0.0.1", 0))
+    ports = [s.getsockname()[1] for s in socks]  # three distinct ports; closed: nothing answers there
+    for s in socks:
+        s.close()
+    run_dir = tmp_path / "run"
+    urls = ",".join(f"udp:127.0.0.1:{p}" for p in ports)
+    line = one_line_error(mts_gcs("fly", str(SCENARIO_1), "--vehicles", urls, "--run-dir", str(run_dir)))
+    assert line == f"mts-gcs: error: leader (udp:127.0.0.1:{ports[0]}): no heartbeat within 15 s"
+    assert not run_dir.exists()  # no half directory of a run that never started

@@ -192,7 +192,7 @@ async def fly(
 
 
 class _NotConnected(Exception):
-    """A link could not be opened (refused, unresolvable, port in use): the run never started."""
+    """A link could not be opened (refused, unresolvable, port in use) or no vehicle answered: nothing flew."""
 
 
 async def _fly(
@@ -229,11 +229,18 @@ async def _fly(
         if on_run is not None:
             on_run(run)
         extra = asyncio.ensure_future(during(run)) if during is not None else None
-        interrupted = False
+        interrupted = nothing_flew = False
         try:
             await run.run()
         except (asyncio.CancelledError, KeyboardInterrupt):
             interrupted = True  # Ctrl-C: the record is written at once, the figures are left to `replay`
+            raise
+        except RunError as exc:
+            # no vehicle answered (no heartbeat, no position, nothing accepted): no record of a run that
+            # never started; the caller removes the directory and says why in one line
+            nothing_flew = not run.record.uploads and not any(v.track.t_s for v in run.record.vehicles.values())
+            if nothing_flew:
+                raise _NotConnected(str(exc)) from None
             raise
         finally:
             # also on Ctrl-C / errors: logs flushed, summary written (found = false)
@@ -244,12 +251,14 @@ async def _fly(
             for link in links:
                 if link.tlog is not None:
                     link.tlog.flush()
-            info = provenance(optimizer=options.optimizer, seed=options.seed,
-                              origin={"lat_deg": origin.lat_deg, "lon_deg": origin.lon_deg, "alt_m": origin.alt_m},
-                              speedup=speedup, vehicles=[str(u) for u in urls], started_utc=started_utc,
-                              ended_utc=utc_now())
-            summary = write_run_outputs(run.record, run_dir, figures=not interrupted,
-                                        extra={"clock": "simulated" if sim else "wall", "provenance": info})
+            if not nothing_flew:
+                info = provenance(optimizer=options.optimizer, seed=options.seed,
+                                  origin={"lat_deg": origin.lat_deg, "lon_deg": origin.lon_deg,
+                                          "alt_m": origin.alt_m},
+                                  speedup=speedup, vehicles=[str(u) for u in urls], started_utc=started_utc,
+                                  ended_utc=utc_now())
+                summary = write_run_outputs(run.record, run_dir, figures=not interrupted,
+                                            extra={"clock": "simulated" if sim else "wall", "provenance": info})
     return run.record, summary
 
 

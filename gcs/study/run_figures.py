@@ -241,6 +241,9 @@ def draw_run_figures(scenario: Scenario, data: Mapping[str, FloatArray], out_dir
     ax.set_ylim(bottom=0)
     ax.set_title(f"{sc.name}: remaining probability mass, predicted vs flown", pad=14)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no plan and no telemetry: nothing to draw", transform=ax.transAxes, ha="center")
     paths.append(save_figure(fig, out_dir / "mass.png"))
     return paths
