@@ -57,7 +57,7 @@ def gaussian_mixture_prior(prior: GaussianMixturePrior, nx: int, ny: int) -> Flo
 def prior_cells(scenario: Scenario) -> FloatArray:
     """The scenario's prior as an ``(ny, nx)`` array that sums to 1 (Eq. 1); see :mod:`planner.priors`."""
     a = scenario.area
-    return any_prior_cells(scenario.prior, a.width_m, a.height_m, a.nx, a.ny)
+    return any_prior_cells(scenario.prior, a.width_m, a.height_m, a.nx, a.ny, a.polygon_m)
 
 
 def default_subsamples(cell_size_m: float, sensor_radius_m: float) -> int:

@@ -225,7 +225,7 @@ class _Setup:
         a, f = scenario.area, scenario.formation
         guard = ObstacleField.build(
             [ob.polygon_m for ob in scenario.obstacles], ctx.sensor_radius_m + GUARD_MARGIN_M,
-            a.width_m, a.height_m, resolution_m=_CHECK_STEP_M,
+            a.width_m, a.height_m, resolution_m=_CHECK_STEP_M, area_polygon_m=a.polygon_m, area_margin_m=GUARD_MARGIN_M,
         )
         psi0 = f.initial_azimuth_deg
         radius = float(leader_turn_radius_m(ctx.rmin_m, ctx.distance_m, psi0))

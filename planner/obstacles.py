@@ -1,4 +1,4 @@
-"""Obstacles, confidence areas (Eq. 18) and the search-area bound.
+"""Obstacles, confidence areas (Eq. 18) and the search-area bound (rectangle or drawn polygon).
 
 Each obstacle polygon is grown by the sensor radius ``Rs`` (the paper's
 *confidence area*) with shapely, once per mission.  For the optimiser's hot
@@ -43,6 +43,7 @@ class ObstacleField:
     resolution_m: float
     width_m: float
     height_m: float
+    area: Polygon | None = None  # the drawn search area (None: the whole rectangle)
 
     @classmethod
     def build(
@@ -52,10 +53,27 @@ class ObstacleField:
         width_m: float,
         height_m: float,
         resolution_m: float = 25.0,
+        area_polygon_m: Sequence[tuple[float, float]] | None = None,
+        area_margin_m: float = 0.0,
     ) -> ObstacleField:
+        """Grow and rasterise the obstacles; with ``area_polygon_m`` the rectangle outside it is a keep-out zone.
+
+        The outside of a drawn area is not grown by ``grow_m`` (the formation may
+        fly up to the area's edge, as up to the rectangle's) but by
+        ``area_margin_m`` (the sweep's guard margin).  It joins ``union``, so the
+        raster (Eqs. 17-18 check), the exact test and the geodesic free space
+        (:class:`planner.geodesic.FreeSpace`) all see it; ``grown`` keeps only
+        the obstacles (their exclusion fences).
+        """
         obstacles = tuple(Polygon(p) for p in polygons_m)
         grown = tuple(p.buffer(grow_m, quad_segs=16) for p in obstacles)
-        union = shapely.union_all(grown) if grown else None
+        area = None
+        keep_out: list[BaseGeometry] = list(grown)
+        if area_polygon_m is not None:
+            area = Polygon(area_polygon_m)
+            inner = area.buffer(-area_margin_m, quad_segs=16) if area_margin_m > 0 else area
+            keep_out.append(shapely.box(0.0, 0.0, width_m, height_m).difference(inner))
+        union = shapely.union_all(keep_out) if keep_out else None
         nx = max(1, math.ceil(width_m / resolution_m))
         ny = max(1, math.ceil(height_m / resolution_m))
         raster = np.zeros((ny, nx), dtype=bool)
@@ -67,7 +85,7 @@ class ObstacleField:
             gx, gy = np.meshgrid(xs, ys)
             raster = np.asarray(shapely.contains_xy(pad, gx, gy) | shapely.intersects_xy(pad, gx, gy))
             shapely.prepare(union)
-        return cls(obstacles, grown, union, raster, float(resolution_m), float(width_m), float(height_m))
+        return cls(obstacles, grown, union, raster, float(resolution_m), float(width_m), float(height_m), area)
 
     def outside_area(self, xy_m: FloatArray) -> NDArray[np.bool_]:
         """True where a point lies outside ``[0, W] x [0, H]``."""
@@ -84,8 +102,14 @@ class ObstacleField:
         row = np.clip((xy_m[..., 1] / self.resolution_m).astype(np.int64), 0, ny - 1)
         return out | self.raster[row, col]
 
+    def outside_polygon(self, xy_m: FloatArray) -> NDArray[np.bool_]:
+        """Exact: True where a point lies outside the drawn area (never, without one)."""
+        if self.area is None:
+            return np.zeros(xy_m.shape[:-1], dtype=bool)
+        return ~np.asarray(shapely.intersects_xy(self.area, xy_m[..., 0], xy_m[..., 1]))
+
     def in_grown_exact(self, xy_m: FloatArray) -> NDArray[np.bool_]:
-        """Exact shapely test against the grown obstacles (for verification)."""
+        """Exact shapely test against the grown obstacles and the outside of a drawn area (for verification)."""
         if self.union is None:
             return np.zeros(xy_m.shape[:-1], dtype=bool)
         return np.asarray(shapely.intersects_xy(self.union, xy_m[..., 0], xy_m[..., 1]))

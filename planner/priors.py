@@ -6,8 +6,9 @@ distances r25..r95 from the initial planning point (IPP) within which 25, 50,
 (or a lognormal of the distance in ln km) into a cell prior on the scenario
 grid; a direction of travel weights equal sectors of bearing.  Each cell gets
 the mean areal density over ``SAMPLES x SAMPLES`` points inside it, so rings
-smaller than a cell are not lost.  Mass that falls outside the area is dropped
-and the rest normalised: the planner only searches the area.
+smaller than a cell are not lost.  Mass that falls outside the area (the rectangle, and the drawn
+polygon when the scenario has one) is dropped and the rest normalised: the
+planner only searches the area.
 
 Examples
 --------
@@ -22,14 +23,18 @@ Examples
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
+import shapely
 from numpy.typing import NDArray
+from shapely.geometry import Polygon
 
 from planner.scenario import DistanceRingsPrior, GaussianMixturePrior, GridPrior, SumPrior
 
 FloatArray = NDArray[np.float64]
 SAMPLES = 8  # density samples per cell and axis
+SLIVER = 1e-6  # cell fractions closer than this to 0 or 1 inside a drawn area are snapped to 0 or 1
 RING_FRACTIONS = (0.25, 0.25, 0.25, 0.20, 0.05)  # mass of the bands 0-r25, r25-r50, r50-r75, r75-r95, r95-end
 
 
@@ -112,11 +117,48 @@ def base_prior_cells(
 def any_prior_cells(
     prior: GaussianMixturePrior | GridPrior | DistanceRingsPrior | SumPrior,
     width_m: float, height_m: float, nx: int, ny: int,
+    area_polygon_m: Sequence[tuple[float, float]] | None = None,
 ) -> FloatArray:
-    """Any scenario prior (a sum included: ``sum_k w_k p_k / sum_k w_k``) as ``(ny, nx)`` summing to 1."""
+    """Any scenario prior (a sum included: ``sum_k w_k p_k / sum_k w_k``) as ``(ny, nx)`` summing to 1.
+
+    With ``area_polygon_m`` (the drawn search area) every cell is weighted by
+    the fraction of it that lies inside the polygon and the result is
+    renormalised: the target is in the area, so mass outside it is dropped.
+    """
     if not isinstance(prior, SumPrior):
-        return base_prior_cells(prior, width_m, height_m, nx, ny)
-    total = np.zeros((ny, nx))
-    for t in prior.terms:
-        total += t.weight * base_prior_cells(t.prior, width_m, height_m, nx, ny)
-    return np.asarray(total / total.sum(), dtype=np.float64)
+        cells = base_prior_cells(prior, width_m, height_m, nx, ny)
+    else:
+        total = np.zeros((ny, nx))
+        for t in prior.terms:
+            total += t.weight * base_prior_cells(t.prior, width_m, height_m, nx, ny)
+        cells = np.asarray(total / total.sum(), dtype=np.float64)
+    if area_polygon_m is None:
+        return cells
+    masked = cells * inside_fraction_cells(area_polygon_m, width_m, height_m, nx, ny)
+    s = float(masked.sum())
+    if not s > 0:
+        raise ValueError("prior: no prior mass lies inside area.polygon_m (the drawn search area)")
+    return np.asarray(masked / s, dtype=np.float64)
+
+
+def inside_fraction_cells(
+    polygon_m: Sequence[tuple[float, float]], width_m: float, height_m: float, nx: int, ny: int,
+) -> FloatArray:
+    """Fraction ``(ny, nx)`` of each cell's area inside the polygon (exact; 0 outside, 1 inside).
+
+    Only the cells the boundary crosses are intersected with shapely; the rest
+    are whole cells inside or outside (centre test), so a 2000 x 2000 grid stays cheap.
+    """
+    poly = Polygon(polygon_m)
+    dx, dy = width_m / nx, height_m / ny
+    gx, gy = np.meshgrid((np.arange(nx) + 0.5) * dx, (np.arange(ny) + 0.5) * dy)
+    shapely.prepare(poly)
+    frac = np.asarray(shapely.contains_xy(poly, gx, gy), dtype=np.float64)
+    edge = np.asarray(shapely.distance(poly.boundary, shapely.points(gx, gy))) <= 0.5 * math.hypot(dx, dy)
+    if edge.any():
+        cx, cy = gx[edge], gy[edge]
+        boxes = shapely.box(cx - 0.5 * dx, cy - 0.5 * dy, cx + 0.5 * dx, cy + 0.5 * dy)
+        f = shapely.area(shapely.intersection(boxes, poly)) / (dx * dy)
+        # a sliver below SLIVER of a cell is a rounding artefact (lon/lat round trips move vertices < 1 mm)
+        frac[edge] = np.where(f < SLIVER, 0.0, np.where(f > 1.0 - SLIVER, 1.0, f))
+    return frac

@@ -122,12 +122,13 @@ class MissionContext:
         wmax = pl.waypoint_distance_max_rmin * rmin
         horizon = int(math.ceil((wmax + 2.0 * math.pi * rl_max) / (v * pl.dt_s))) + 1
         obstacles = ObstacleField.build(
-            [ob.polygon_m for ob in scenario.obstacles], rs, scenario.area.width_m, scenario.area.height_m
+            [ob.polygon_m for ob in scenario.obstacles], rs, scenario.area.width_m, scenario.area.height_m,
+            area_polygon_m=scenario.area.polygon_m,
         )
         # where the leader of the narrowest formation (followers d sin(psi_min) to either side) fits
         free_space = (
             FreeSpace.build(obstacles, d * math.sin(math.radians(f.azimuth_min_deg)))
-            if scenario.obstacles else None
+            if scenario.obstacles or scenario.area.polygon_m is not None else None
         )
         return cls(
             scenario=scenario, speed_m_s=v, rmin_m=rmin, sensor_radius_m=rs, distance_m=d,

@@ -24,10 +24,19 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    SerializerFunctionWrapHandler,
+    field_validator,
+    model_serializer,
+    model_validator,
+)
 from shapely.geometry import Point, Polygon
 
 GRAVITY_M_S2 = 9.80665
+POLYGON_TOLERANCE_M = 1.0  # a drawn area's vertices may reach this far past the rectangle (rounding)
 
 
 class _Model(BaseModel):
@@ -35,10 +44,56 @@ class _Model(BaseModel):
 
 
 class Area(_Model):
+    """The searched rectangle ``[0, width_m] x [0, height_m]`` and, optionally, the drawn area inside it.
+
+    ``polygon_m`` (a simple polygon within the rectangle, at most 1000 vertices)
+    makes a non-rectangular area the search area: cells outside it carry no
+    prior mass and the formation may not fly outside it (see
+    :class:`planner.obstacles.ObstacleField`).  Left out of dumps when absent,
+    so plans of rectangular scenarios are unchanged.
+    """
+
     width_m: Annotated[float, Field(gt=0)]
     height_m: Annotated[float, Field(gt=0)]
     nx: Annotated[int, Field(ge=2, le=2000)]
     ny: Annotated[int, Field(ge=2, le=2000)]
+    polygon_m: Annotated[list[tuple[float, float]], Field(min_length=3, max_length=1000)] | None = None
+
+    @model_validator(mode="after")
+    def _polygon_inside(self) -> Area:
+        if self.polygon_m is None:
+            return self
+        if any(not (math.isfinite(x) and math.isfinite(y)) for x, y in self.polygon_m):
+            raise ValueError("polygon_m: vertices must be finite numbers")
+        poly = Polygon(self.polygon_m)
+        if not poly.is_valid or poly.area <= 0:
+            raise ValueError("polygon_m: must be a simple polygon with positive area (no self-intersection)")
+        x0, y0, x1, y1 = poly.bounds
+        tol = POLYGON_TOLERANCE_M
+        if x0 < -tol or y0 < -tol or x1 > self.width_m + tol or y1 > self.height_m + tol:
+            raise ValueError(
+                f"polygon_m: must lie within the area [0, {self.width_m:g}] x [0, {self.height_m:g}] m "
+                f"(its bounds are [{x0:.1f}, {x1:.1f}] x [{y0:.1f}, {y1:.1f}])"
+            )
+        return self
+
+    @model_serializer(mode="wrap")
+    def _drop_absent_polygon(self, handler: SerializerFunctionWrapHandler) -> dict[str, object]:
+        out: dict[str, object] = handler(self)
+        if self.polygon_m is None:
+            out.pop("polygon_m", None)
+        return out
+
+    def polygon(self) -> Polygon | None:
+        """The drawn area as a shapely polygon (None: the whole rectangle is searched)."""
+        return None if self.polygon_m is None else Polygon(self.polygon_m)
+
+    def contains(self, x_m: float, y_m: float) -> bool:
+        """Whether a point lies in the search area (the polygon when given, else the rectangle)."""
+        if not (0 <= x_m <= self.width_m and 0 <= y_m <= self.height_m):
+            return False
+        poly = self.polygon()
+        return poly is None or bool(poly.covers(Point(x_m, y_m)))
 
 
 class GaussianComponent(_Model):
@@ -388,8 +443,9 @@ class Scenario(_Model):
                     f"{loc}.ipp_x_m/ipp_y_m: the IPP ({pr.ipp_x_m:g}, {pr.ipp_y_m:g}) must lie inside the "
                     f"search area [0, {a.width_m:g}] x [0, {a.height_m:g}] m"
                 )
-        if not (0 <= self.start.x_m <= a.width_m and 0 <= self.start.y_m <= a.height_m):
-            raise ValueError("start: the leader's start must lie inside the search area")
+        if not a.contains(self.start.x_m, self.start.y_m):
+            raise ValueError("start: the leader's start must lie inside the search area"
+                             + (" (area.polygon_m)" if a.polygon_m is not None else ""))
         p = Point(self.start.x_m, self.start.y_m)
         for i, ob in enumerate(self.obstacles):
             if Polygon(ob.polygon_m).buffer(rs).covers(p):
@@ -398,10 +454,9 @@ class Scenario(_Model):
                 )
         if self.stop.mode == "detection" and self.target is None:
             raise ValueError("stop.mode: 'detection' needs a target")
-        if self.target is not None and not (
-            0 <= self.target.x_m <= a.width_m and 0 <= self.target.y_m <= a.height_m
-        ):
-            raise ValueError("target: must lie inside the search area")
+        if self.target is not None and not a.contains(self.target.x_m, self.target.y_m):
+            raise ValueError("target: must lie inside the search area"
+                             + (" (area.polygon_m)" if a.polygon_m is not None else ""))
         return self
 
 

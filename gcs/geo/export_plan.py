@@ -1,8 +1,8 @@
 """A plan (``plan.json``) as GeoJSON features in WGS84: what a crew puts back on its map.
 
-Every feature has a ``role`` property: ``area`` (the drawn polygon when the
-scenario was drawn in lon/lat, else the grid rectangle), ``grid`` (the
-searched rectangle), ``obstacle``, ``grown_obstacle`` (confidence area, grown
+Every feature has a ``role`` property: ``area`` (the drawn polygon, the
+search area, when the scenario has one, else the grid rectangle), ``grid`` (the
+cell grid's rectangle), ``obstacle``, ``grown_obstacle`` (confidence area, grown
 by Rs), ``start``, ``ipp``, ``target``, ``belief_cell`` (``probability`` =
 the cell's share of the final belief), ``path`` (one LineString per vehicle),
 ``waypoint`` (the mission items uploaded, with ``seq``/``command``/``alt_m``),
@@ -40,6 +40,8 @@ def scenario_features(sc: dict[str, Any], frame: LocalFrame) -> list[dict[str, A
     cell_m = w / int(area["nx"])
     rect = _lonlat(frame, [(0, 0), (w, 0), (w, h), (0, h)])
     drawn = (sc.get("geo") or {}).get("area_polygon_lonlat")
+    if not drawn and area.get("polygon_m"):  # a drawn area given in metres
+        drawn = _lonlat(frame, area["polygon_m"])
     out.append(gj.feature(gj.polygon(drawn if drawn else rect), role="area", name=sc.get("name", ""),
                           cell_m=cell_m, alt_m=frame.origin.alt_m))
     out.append(gj.feature(gj.polygon(rect), role="grid", nx=int(area["nx"]), ny=int(area["ny"]),

@@ -5,14 +5,15 @@ Features are picked by their ``role`` property (``properties.role``):
 * ``area`` (one Polygon): the search area; ``cell_m`` (grid cell, default the
   template's), ``alt_m`` (home altitude AMSL, default 0) and ``name`` may be set
   on it.  The local origin goes on the south-west corner of its bounding
-  rectangle; the planner searches that rectangle.
+  rectangle (the grid); the polygon itself is the search area: no prior mass
+  and no flight outside it, and it is the uploaded inclusion fence.
 * ``obstacle`` (Polygon, any number): no-fly zones (``name`` optional).
 * ``ipp`` (Point): the initial planning point; with ``r25_m``..``r95_m`` (or a
   ``rings`` object) the prior becomes ISRID distance rings around it.
 * ``target`` (Point): the hidden survivor (simulation only).
 * ``start`` (Point): the leader's start, ``heading_deg`` (from east,
-  counter-clockwise) or ``course_deg`` (compass); default the IPP, else the area's
-  centre, heading north.
+  counter-clockwise) or ``course_deg`` (compass); default the IPP, else the area
+  polygon's centroid (a point inside it when the centroid is not), heading north.
 
 Everything else (UAVs, formation, optimiser, stop rule) comes from the template
 scenario.  Without an IPP the prior is uniform over the cells whose centre lies
@@ -153,9 +154,11 @@ def scenario_from_geojson(doc: Any, template: dict[str, Any], source: str = "geo
     except LonLatError as exc:
         raise GeoJsonError(f"{source}: {exc}") from None
     a = local["area"]
-    if s_ll is None:  # the area's centre
+    if s_ll is None:  # the drawn area's centroid, or a point inside it when the centroid is not (an L shape)
         frame = LocalFrame(_origin(local))
-        lat, lon = frame.to_wgs84(a["width_m"] / 2.0, a["height_m"] / 2.0)
+        poly = Polygon(a["polygon_m"])
+        c = poly.centroid if poly.contains(poly.centroid) else poly.representative_point()
+        lat, lon = frame.to_wgs84(c.x, c.y)
         st.update(lon_deg=round(lon, 9), lat_deg=round(lat, 9))
     if "prior" not in out:
         out["prior"] = {"kind": "grid", "values": _inside_mask(local)}

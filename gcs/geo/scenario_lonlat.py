@@ -13,9 +13,11 @@ from the WGS84 geodesic by under 0.5 m (``tests/test_geo_frame.py``).
 
 Lon/lat forms (each next to its metre form; give one of the two):
 
-* ``area``: ``{"polygon_lonlat": [[lon, lat], ...], "cell_m": 500}``: the area
+* ``area``: ``{"polygon_lonlat": [[lon, lat], ...], "cell_m": 500}``: the grid
   is the polygon's bounding rectangle in the local frame, rounded up to whole
-  cells.  Without ``geo.origin`` the origin is put on its south-west corner.
+  cells, and the polygon itself (``area.polygon_m``) is the search area: no
+  prior mass and no flight outside it, and it is the inclusion fence.  Without
+  ``geo.origin`` the origin is put on its south-west corner.
 * ``obstacles[i].polygon_lonlat``, ``start.lon_deg``/``lat_deg`` (with
   ``heading_deg`` from east counter-clockwise or ``course_deg`` clockwise from
   north), ``target.lon_deg``/``lat_deg``, a distance-rings prior's
@@ -169,10 +171,12 @@ def lonlat_to_local(data: dict[str, Any]) -> dict[str, Any]:
         if west < -0.5 or south < -0.5:
             raise LonLatError(f"area.polygon_lonlat: reaches {max(-west, -south):.1f} m west/south of geo.origin, "
                               "which must be the area's south-west corner (leave geo.origin out to have it computed)")
-        nx = max(2, math.ceil(max(p[0] for p in pts) / cell - 1e-9))
-        ny = max(2, math.ceil(max(p[1] for p in pts) / cell - 1e-9))
+        # a vertex within 1 mm past a cell line is on it (lon/lat round trips move vertices by < 1 mm)
+        nx = max(2, math.ceil((max(p[0] for p in pts) - 1e-3) / cell))
+        ny = max(2, math.ceil((max(p[1] for p in pts) - 1e-3) / cell))
         extra = {k: v for k, v in area.items() if k not in ("polygon_lonlat", "cell_m")}
-        out["area"] = {**extra, "width_m": nx * cell, "height_m": ny * cell, "nx": nx, "ny": ny}
+        out["area"] = {**extra, "width_m": nx * cell, "height_m": ny * cell, "nx": nx, "ny": ny,
+                       "polygon_m": [[max(0.0, x), max(0.0, y)] for x, y in pts]}
     obstacles = []
     for i, ob in enumerate(out.get("obstacles") or []):
         if isinstance(ob, dict) and "polygon_lonlat" in ob:

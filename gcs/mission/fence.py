@@ -1,7 +1,8 @@
 """The geofence uploaded with a search: the area to stay in and the obstacles to stay out of.
 
 Fence items are ``MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION`` (the search
-area) and ``..._EXCLUSION`` (each grown obstacle) in ``MAV_FRAME_GLOBAL``,
+area: the drawn polygon when the scenario has one, else the rectangle) and
+``..._EXCLUSION`` (each grown obstacle) in ``MAV_FRAME_GLOBAL``,
 param1 = vertex count of the polygon, mission type FENCE.  The first fence
 item has ``current = 1`` (MAVSDK applies the same check to geofence
 uploads; ArduPilot ignores the field).
@@ -51,6 +52,7 @@ def build_fence(
     area_height_m: float,
     grown_obstacles_m: Sequence[ArrayLike],
     frame: LocalFrame,
+    area_polygon_m: ArrayLike | None = None,
 ) -> list[MissionItemInt]:
     """Geofence items: the search area as inclusion, each grown obstacle as exclusion.
 
@@ -58,6 +60,9 @@ def build_fence(
     ----------
     area_width_m, area_height_m : float
         The search area spans ``[0, width] x [0, height]`` in the local frame.
+    area_polygon_m : array_like, optional
+        The drawn search area (``scenario.area.polygon_m``): its vertices are the
+        inclusion polygon instead of the rectangle's four corners.
     grown_obstacles_m : sequence of array_like
         Exterior rings ``[[x_m, y_m], ...]`` of the obstacles grown by the
         sensor radius (closed or open rings).
@@ -88,9 +93,9 @@ def build_fence(
         ):
             raise ValueError(f"{name}: expected a finite number > 0, got {value!r}")
     w, h = float(area_width_m), float(area_height_m)
-    polygons: list[tuple[int, NDArray[np.float64]]] = [
-        (MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, np.array([[0.0, 0.0], [w, 0.0], [w, h], [0.0, h]]))
-    ]
+    inclusion = (np.array([[0.0, 0.0], [w, 0.0], [w, h], [0.0, h]]) if area_polygon_m is None
+                 else _ring(area_polygon_m, "area_polygon_m"))
+    polygons: list[tuple[int, NDArray[np.float64]]] = [(MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, inclusion)]
     if isinstance(grown_obstacles_m, str | bytes) or not isinstance(grown_obstacles_m, Sequence):
         raise ValueError("grown_obstacles_m: expected a list of polygons (lists of [x_m, y_m])")
     for i, ring_value in enumerate(grown_obstacles_m):

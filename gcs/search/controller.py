@@ -278,7 +278,7 @@ class SearchController(FlightMixin):
                 return
         if self.opts.fence:
             fence = build_fence(self.scenario.area.width_m, self.scenario.area.height_m,
-                                self.ctx.obstacles.grown_rings_m(), self.frame)
+                                self.ctx.obstacles.grown_rings_m(), self.frame, self.scenario.area.polygon_m)
             for v in self.vehicles:
                 self.record.fences[v.name] = fence  # sent with the first mission upload
         self.phase = "uploading"

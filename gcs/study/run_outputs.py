@@ -147,7 +147,8 @@ def compute_summary(record: RunRecord) -> dict[str, Any]:
     d = sc.formation_distance_m
     rs = sc.uav.sensor_radius_m
     belief0 = BeliefGrid.from_scenario(sc)
-    field = ObstacleField.build([ob.polygon_m for ob in sc.obstacles], rs, sc.area.width_m, sc.area.height_m)
+    field = ObstacleField.build([ob.polygon_m for ob in sc.obstacles], rs, sc.area.width_m, sc.area.height_m,
+                                area_polygon_m=sc.area.polygon_m)
     t, res = resampled_tracks(record)
     flown: dict[str, float] = {}
     incursions: dict[str, int] = {}
