@@ -4,8 +4,9 @@ Every problem is reported as one :class:`ScenarioError` whose message names the
 file and the field (``uav.speed_m_s: Input should be greater than 0``).  Fields
 given in lon/lat (``area.polygon_lonlat``, ``start.lat_deg``, ...) are converted
 to local metres first (:mod:`gcs.geo.scenario_lonlat`), so the validated
-scenario carries its ``geo.origin``; a ``{"kind": "raster"}`` prior (CSV/PNG with
-lon/lat bounds) is resampled onto the grid (:mod:`gcs.geo.raster_prior`).
+scenario carries its ``geo.origin``; a ``{"kind": "raster"}`` prior (GeoTIFF, or
+CSV/PNG with lon/lat bounds; also as a term of a ``sum``) is resampled onto the
+grid (:mod:`gcs.geo.raster_prior`).
 """
 
 from __future__ import annotations
@@ -67,10 +68,19 @@ def parse_scenario(data: Any, base_dir: Path | None = None, source: str = "scena
 
 
 def _raster_prior(data: dict[str, Any], base_dir: Path | None, source: str) -> dict[str, Any]:
-    """A ``{"kind": "raster"}`` prior resampled onto the grid (:mod:`gcs.geo.raster_prior`)."""
+    """Every ``{"kind": "raster"}`` prior (top level or a ``sum`` term) resampled onto the grid (gcs.geo)."""
     prior = data.get("prior")
-    if not (isinstance(prior, dict) and prior.get("kind") == "raster"):
+    if not isinstance(prior, dict):
         return data
+    terms = prior.get("terms") if prior.get("kind") == "sum" else None
+    if isinstance(terms, list):
+        found = [(f"prior.terms[{k}].prior", t["prior"]) for k, t in enumerate(terms)
+                 if isinstance(t, dict) and isinstance(t.get("prior"), dict) and t["prior"].get("kind") == "raster"]
+    else:
+        found = [("prior", prior)] if prior.get("kind") == "raster" else []
+    if not found:
+        return data
+    from gcs.geo.local_frame import GeoOrigin
     from gcs.geo.raster_prior import RasterError, raster_prior_values
 
     geo = data.get("geo")
@@ -80,14 +90,18 @@ def _raster_prior(data: dict[str, Any], base_dir: Path | None, source: str) -> d
     area = data.get("area")
     if not (isinstance(area, dict) and all(k in area for k in ("width_m", "height_m", "nx", "ny"))):
         raise ScenarioError(f"{source}: area: a raster prior needs width_m, height_m, nx and ny")
+    grids: dict[str, dict[str, Any]] = {}
     try:
-        from gcs.geo.local_frame import GeoOrigin
-
         origin = GeoOrigin(o["lat_deg"], o["lon_deg"], o.get("alt_m", 0.0))
-        values = raster_prior_values(prior, area, origin, base_dir)
+        for where, raster in found:
+            grids[where] = {"kind": "grid", "values": raster_prior_values(raster, area, origin, base_dir, where)}
     except (RasterError, ValueError, TypeError, KeyError) as exc:
         raise ScenarioError(f"{source}: {exc}") from None
-    return {**data, "prior": {"kind": "grid", "values": values}}
+    if terms is None:
+        return {**data, "prior": grids["prior"]}
+    new_terms = [{**t, "prior": grids[f"prior.terms[{k}].prior"]} if f"prior.terms[{k}].prior" in grids else t
+                 for k, t in enumerate(terms)]
+    return {**data, "prior": {**prior, "terms": new_terms}}
 
 
 def load_scenario(path: str | Path) -> Scenario:
