@@ -142,6 +142,8 @@ def read_geotiff(path: Path, max_pixels: int, where: str = "prior") -> GeoTiff:
     try:
         with tifffile.TiffFile(path) as tif:
             page = tif.pages[0]
+            if not isinstance(page, tifffile.TiffPage):
+                raise GeoTiffError(f"{where}.path: {name}: the first image has no tags of its own")
             tags = page.tags
             shape = tuple(int(v) for v in page.shape)
             if int(np.prod(shape)) > max_pixels:
