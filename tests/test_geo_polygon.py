@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -20,14 +21,18 @@ import shapely
 from pyproj import Geod
 from shapely.geometry import Polygon
 
-from gcs.cli.main import main
-from gcs.files.scenario import ScenarioError, parse_scenario
-from gcs.geo.local_frame import GeoOrigin, LocalFrame
-from gcs.mission.fence import build_fence
-from gcs.mission.mav_codes import MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION, MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
-from planner.belief import prior_cells
-from planner.priors import any_prior_cells, inside_fraction_cells
-from planner.problem import MissionContext
+os.environ.setdefault("MAVLINK20", "1")
+from test_mission_cli import FleetThread  # noqa: E402
+
+from gcs.cli.main import main  # noqa: E402
+from gcs.files.qgc_plan_read import read_qgc_plan  # noqa: E402
+from gcs.files.scenario import ScenarioError, parse_scenario  # noqa: E402
+from gcs.geo.local_frame import GeoOrigin, LocalFrame  # noqa: E402
+from gcs.mission.fence import build_fence  # noqa: E402
+from gcs.mission.mav_codes import MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION, MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION  # noqa: E402
+from planner.belief import prior_cells  # noqa: E402
+from planner.priors import any_prior_cells, inside_fraction_cells  # noqa: E402
+from planner.problem import MissionContext  # noqa: E402
 
 pytestmark = pytest.mark.timeout(300)
 ROOT = Path(__file__).resolve().parents[1]
@@ -121,6 +126,28 @@ def test_the_inclusion_fence_of_a_drawn_area_is_its_polygon_within_half_a_metre(
         assert GEOD.inv(it.y / 1e7, it.x / 1e7, lon, lat)[2] < 0.5
     rect = build_fence(sc.area.width_m, sc.area.height_m, [], FRAME)
     assert [it.param1 for it in rect] == [4.0] * 4  # without a polygon: the rectangle, as before
+
+
+def test_upload_with_fence_puts_the_drawn_polygon_on_every_vehicle_and_it_downloads_within_half_a_metre(
+        tmp_path: Path) -> None:
+    scen, plan = tmp_path / "l.json", tmp_path / "plan.json"
+    scen.write_text(json.dumps(l_scenario(segments=2)))
+    assert main(["plan", str(scen), "--seed", "2", "--out", str(plan), "--quiet"]) == 0
+    fleet = FleetThread()
+    try:  # real MAVLink 2 mission protocol (mission type FENCE) to the simulated fleet on 127.0.0.1
+        assert main(["upload", str(plan), "--vehicles", fleet.urls, "--fence", "--quiet"]) == 0
+        fences = []
+        for i in range(3):
+            out = tmp_path / f"v{i}.plan"
+            assert main(["download", "--vehicle", fleet.urls.split(",")[i], "--out", str(out), "--fence"]) == 0
+            fences.append(read_qgc_plan(out).fence_items)
+    finally:
+        fleet.close()
+    drawn = l_lonlat()
+    for items in fences:
+        assert [it.command for it in items] == [MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION] * len(L_M)
+        for it, (lon, lat) in zip(items, drawn, strict=True):
+            assert GEOD.inv(it.y / 1e7, it.x / 1e7, lon, lat)[2] < 0.5
 
 
 def test_export_shows_the_drawn_polygon_as_the_area_within_half_a_metre(tmp_path: Path) -> None:

@@ -133,4 +133,4 @@ def fence_from_plan(plan: Mapping[str, Any], frame: LocalFrame) -> list[MissionI
     width = _field(area, "width_m", "plan.scenario.area")
     height = _field(area, "height_m", "plan.scenario.area")
     grown = plan.get("grown_obstacles_m", [])
-    return build_fence(width, height, grown, frame)
+    return build_fence(width, height, grown, frame, area.get("polygon_m"))  # a drawn area: its polygon
