@@ -195,3 +195,28 @@ def test_a_scenario_without_polygon_dumps_no_polygon_key_so_its_plan_json_is_unc
     dumped = parse_scenario(d).model_dump(mode="json")
     assert "polygon_m" not in dumped["area"]
     assert json.loads(parse_scenario(d).model_dump_json())["area"] == d["area"]
+
+
+def test_a_closed_loop_search_of_an_l_shaped_area_flies_inside_it_and_its_export_shows_the_polygon(
+        tmp_path: Path) -> None:
+    """Simulated clock (deterministic at any machine speed): the reported tracks, not only the plan, stay inside."""
+    scen, run = tmp_path / "l.json", tmp_path / "run"
+    scen.write_text(json.dumps(l_scenario(segments=4)))
+    assert main(["demo", "--scenario", str(scen), "--headless", "--sim-time", "--seed", "1",
+                 "--run-dir", str(run)]) == 0
+    summary = json.loads((run / "summary.json").read_text())
+    assert sum(summary["obstacle_or_geofence_incursions"].values()) == 0  # counts leaving the polygon too
+    out = tmp_path / "run.geojson"
+    assert main(["export", str(run), "--format", "geojson", "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    tracks = [f for f in doc["features"] if f["properties"]["role"] == "track"]
+    assert len(tracks) == 3
+    poly = Polygon(L_M)
+    for f in tracks:
+        ll = np.asarray(f["geometry"]["coordinates"], dtype=np.float64)
+        assert len(ll) > 100
+        x, y = FRAME.to_local(ll[:, 1], ll[:, 0])
+        assert shapely.intersects_xy(poly, x, y).all(), f["properties"]["vehicle"]
+        assert not ((x > 5000) & (y > 5000)).any()
+    (area,) = [f for f in doc["features"] if f["properties"]["role"] == "area"]
+    assert len(area["geometry"]["coordinates"][0]) == len(L_M) + 1
