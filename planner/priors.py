@@ -146,15 +146,27 @@ def inside_fraction_cells(
 ) -> FloatArray:
     """Fraction ``(ny, nx)`` of each cell's area inside the polygon (exact; 0 outside, 1 inside).
 
-    Only the cells the boundary crosses are intersected with shapely; the rest
-    are whole cells inside or outside (centre test), so a 2000 x 2000 grid stays cheap.
+    Only the cells near the boundary are intersected with shapely; the rest are
+    whole cells inside or outside (centre test), so a 2000 x 2000 grid stays cheap.
     """
     poly = Polygon(polygon_m)
     dx, dy = width_m / nx, height_m / ny
     gx, gy = np.meshgrid((np.arange(nx) + 0.5) * dx, (np.arange(ny) + 0.5) * dy)
     shapely.prepare(poly)
     frac = np.asarray(shapely.contains_xy(poly, gx, gy), dtype=np.float64)
-    edge = np.asarray(shapely.distance(poly.boundary, shapely.points(gx, gy))) <= 0.5 * math.hypot(dx, dy)
+    # cells the boundary may cross: those holding a boundary sample (spacing <= half a cell) and their 8 neighbours
+    ring = poly.exterior
+    step = 0.5 * min(dx, dy)
+    pts = shapely.get_coordinates(shapely.line_interpolate_point(ring, np.arange(0.0, ring.length + step, step)))
+    col = np.clip((pts[:, 0] / dx).astype(np.int64), 0, nx - 1)
+    row = np.clip((pts[:, 1] / dy).astype(np.int64), 0, ny - 1)
+    hit = np.zeros((ny + 2, nx + 2), dtype=bool)
+    hit[row + 1, col + 1] = True
+    near = np.zeros_like(hit)
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            near |= np.roll(np.roll(hit, dr, axis=0), dc, axis=1)
+    edge = near[1:-1, 1:-1]
     if edge.any():
         cx, cy = gx[edge], gy[edge]
         boxes = shapely.box(cx - 0.5 * dx, cy - 0.5 * dy, cx + 0.5 * dx, cy + 0.5 * dy)
