@@ -133,7 +133,7 @@ def serve_demo(scenario: Any, run_dir: Path, speedup: float, optimizer: str, see
 
     from web.app import create_app
     from web.fleet import LinkCut, SitlFleetProvider
-    from web.service import RUN_OPTIMIZERS
+    from web.records import RUN_OPTIMIZERS
 
     if optimizer not in RUN_OPTIMIZERS:
         raise _cli_error(f"--optimizer: the closed-loop run with the panel takes {' or '.join(RUN_OPTIMIZERS)}, "

@@ -25,7 +25,8 @@ import contextlib
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect, status
 
 from web.deps import LIVE_SUBPROTOCOL, live_authorized
-from web.service import LiveCursor, RunService, dumps
+from web.records import LiveCursor
+from web.service import RunService, dumps
 
 router = APIRouter(tags=["live"])
 

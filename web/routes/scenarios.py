@@ -7,8 +7,8 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Body, status
 
 from web.deps import CommandAuth, ServiceDep
+from web.records import ScenarioEntry, slug
 from web.schemas import ScenarioDetail, ScenarioMap, ScenarioPublic, ScenariosPublic, ScenarioValid
-from web.service import ScenarioEntry, slug
 
 router = APIRouter(prefix="/scenarios", tags=["scenarios"])
 
