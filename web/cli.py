@@ -47,6 +47,11 @@ def add_serve_parser(subparsers: Any) -> argparse.ArgumentParser:
     sv.add_argument("--allowed-origin", action="append", default=[], metavar="URL",
                     help="another site (scheme://host[:port]) whose pages may send commands and open /live; "
                          "repeatable (default: only this server's own pages)")
+    sv.add_argument("--allowed-host", action="append", default=[], metavar="NAME",
+                    help="another Host name (NAME or NAME:PORT) the server answers besides 127.0.0.1, localhost and "
+                         "[::1]; repeatable (every other Host is refused: DNS rebinding)")
+    sv.add_argument("--docs", action="store_true",
+                    help="serve Swagger UI at /docs (vendored assets, no network; default: off)")
     sv.set_defaults(func=cmd_serve)
     parser: argparse.ArgumentParser = sv
     return parser
@@ -80,7 +85,8 @@ def _make_settings(**kw: Any) -> Settings:
     except ValidationError as err:
         e = err.errors()[0]
         loc = ".".join(str(p) for p in e["loc"])
-        flag = {"allowed_origins": "allowed-origin", "tiles_url": "tiles"}.get(loc, loc.replace("_", "-"))
+        flags = {"allowed_origins": "allowed-origin", "allowed_hosts": "allowed-host", "tiles_url": "tiles"}
+        flag = flags.get(loc.split(".")[0], loc.replace("_", "-"))
         raise _cli_error(f"--{flag}: {e['msg'].removeprefix('Value error, ')}"
                          if loc else e["msg"].removeprefix("Value error, ")) from None
 
@@ -111,10 +117,12 @@ def cmd_serve(args: argparse.Namespace) -> int:
             raise _cli_error(f"--sitl: expected 3 (leader and two followers), got {args.sitl}")
         fleet = SitlFleetProvider(speedup=args.speedup)
     settings = _make_settings(host=args.host, port=args.port, token=args.token, runs_dir=Path(args.runs_dir),
-                              allowed_origins=tuple(args.allowed_origin), tiles_url=args.tiles)
+                              allowed_origins=tuple(args.allowed_origin), tiles_url=args.tiles,
+                              allowed_hosts=tuple(args.allowed_host), docs=args.docs)
     sock = _bind(args.host, args.port)
     app = create_app(settings, fleet)
-    print(f"mts-gcs serve: panel and API at {_url(sock)} (docs at {_url(sock)}docs), {fleet.kind} fleet"
+    docs = f" (docs at {_url(sock)}docs)" if args.docs else ""
+    print(f"mts-gcs serve: panel and API at {_url(sock)}{docs}, {fleet.kind} fleet"
           + (", token required for commands" if args.token else ""), flush=True)
     server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="on", ws="auto"))
     server.run(sockets=[sock])

@@ -69,6 +69,12 @@ class Settings(BaseModel):
         Browser origins (``scheme://host[:port]``) besides the server's own that may send commands
         and open ``/live`` (e.g. a panel behind a proxy that rewrites ``Host``); see
         :class:`web.app.SameOrigin`.
+    allowed_hosts
+        ``Host`` names besides 127.0.0.1, localhost and [::1] (on the server's port) that are served,
+        ``NAME`` (any port) or ``NAME:PORT``; every other ``Host`` gets 400 (DNS rebinding, see
+        :class:`web.security.HostAllowList`).  A non-wildcard ``host`` is added by :meth:`served_hosts`.
+    docs
+        Serve Swagger UI at ``/docs`` (vendored assets); off by default.
     tiles_url
         Optional slippy-map tile URL template (``{z}/{x}/{y}``) the panel's map shows under the layers;
         without it the map draws a plain lat/lon graticule and needs no network at all.
@@ -89,7 +95,37 @@ class Settings(BaseModel):
     max_plan_jobs: Annotated[int, Field(ge=1)] = 100
     run_figures: bool = True
     allowed_origins: tuple[str, ...] = ()
+    allowed_hosts: tuple[str, ...] = ()
+    docs: bool = False
     tiles_url: str | None = None
+
+    def served_hosts(self) -> tuple[str, ...]:
+        """``allowed_hosts`` plus ``host`` when it is one address (not 0.0.0.0 / ::), on ``port``.
+
+        Examples
+        --------
+        >>> Settings(host="10.1.2.3", token="long-enough", port=8080, allowed_hosts=("gcs.lan",)).served_hosts()
+        ('gcs.lan', '10.1.2.3:8080')
+        """
+        out = list(self.allowed_hosts)
+        h = self.host.strip().lower()
+        if h not in ("0.0.0.0", "::", "[::]", "") and not is_loopback(h):
+            name = f"[{h}]" if ":" in h and not h.startswith("[") else h
+            out.append(f"{name}:{self.port}" if self.port else name)
+        return tuple(out)
+
+    @field_validator("allowed_hosts")
+    @classmethod
+    def _hosts(cls, v: tuple[str, ...]) -> tuple[str, ...]:
+        from web.security import split_host
+
+        out = []
+        for i, h in enumerate(v):
+            parsed = split_host(h, 0)
+            if parsed is None or len(h) > 255:
+                raise ValueError(f"allowed_hosts[{i}]: expected NAME or NAME:PORT (no scheme, no path), got {h!r}")
+            out.append(h.strip().lower())
+        return tuple(out)
 
     @field_validator("tiles_url")
     @classmethod

@@ -58,7 +58,7 @@ def test_real_vehicles_without_any_origin_refuse_the_run_with_422_before_touchin
     from web.settings import Settings
 
     fleet = UrlFleet(["udp:127.0.0.1:9", "udp:127.0.0.1:19", "udp:127.0.0.1:29"])  # serve --vehicles, no --origin
-    with TestClient(create_app(Settings(runs_dir=tmp_path / "runs", run_figures=False), fleet)) as c:
+    with TestClient(create_app(Settings(runs_dir=tmp_path / "runs", run_figures=False, allowed_hosts=("testserver",)), fleet)) as c:
         sid = c.post("/scenarios", json=small_scenario("no-origin")).json()["id"]
         r = c.post("/run", json={"scenario_id": sid, "seed": 1})
         assert r.status_code == 422, r.text

@@ -16,8 +16,12 @@ from web.app import create_app
 from web.fleet import SitlFleetProvider
 from web.settings import Settings
 
+TEST_HOST = "testserver"
+"""The ``Host`` a ``TestClient`` sends: allowed in the settings of :func:`make_client` (``allowed_hosts``)."""
+
 
 def make_client(tmp_path: Path, **settings: Any) -> TestClient:
+    settings.setdefault("allowed_hosts", (TEST_HOST,))
     st = Settings(runs_dir=tmp_path / "runs", run_figures=False, **settings)
     return TestClient(create_app(st, SitlFleetProvider(speedup=50.0)))
 

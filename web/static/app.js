@@ -125,7 +125,12 @@
   // ------------------------------------------------------------------ vehicle table
   function bar(frac, cls) {
     const f = frac === null || frac === undefined ? 0 : Math.max(0, Math.min(1, frac));
-    return `<span class="bar ${cls || ""}"><span style="width:${(100 * f).toFixed(0)}%"></span></span>`;
+    return `<span class="bar ${cls || ""}"><span data-width="${(100 * f).toFixed(0)}%"></span></span>`;
+  }
+  // the CSP has no 'unsafe-inline' for styles: widths and colours are set through CSSOM, never as style attributes
+  function applyWidths(el) {
+    for (const s of el.querySelectorAll("[data-width]")) s.style.width = s.dataset.width;
+    return el;
   }
   function updateTable(vehicles) {
     const tb = document.querySelector("#vehicle-table tbody");
@@ -134,7 +139,8 @@
       for (const name of VEH) {
         const tr = document.createElement("tr");
         tr.dataset.name = name;
-        tr.innerHTML = `<td class="name"><b style="background:${COLORS[name]}"></b>${name}</td><td class="link"></td><td class="mode"></td><td class="armed"></td><td class="mission"></td><td class="alt"></td><td class="speed"></td><td class="hb"></td><td class="upload"></td>`;
+        tr.innerHTML = `<td class="name"><b></b>${name}</td><td class="link"></td><td class="mode"></td><td class="armed"></td><td class="mission"></td><td class="alt"></td><td class="speed"></td><td class="hb"></td><td class="upload"></td>`;
+        tr.querySelector("td.name b").style.background = COLORS[name];
         tb.appendChild(tr);
       }
     }
@@ -147,11 +153,13 @@
       c("armed").textContent = v.armed === null ? "–" : v.armed ? "armed" : "disarmed";
       const seq = v.mission_seq, total = v.mission_total;
       c("mission").innerHTML = total ? `${bar(seq / Math.max(total - 1, 1))}<span class="mtext">${seq}/${total}</span>` : `<span class="mtext">${seq === null ? "–" : seq}</span>`;
+      applyWidths(c("mission"));
       tr.classList.toggle("lost", v.link === "lost");
       c("alt").textContent = v.alt_m === null || v.alt_m === undefined ? "–" : `${fmt(v.alt_m, 0)} m`;
       c("speed").textContent = v.speed_m_s === null ? "–" : `${fmt(v.speed_m_s)} m/s`;
       c("hb").textContent = v.heartbeat_age_s === null ? "–" : `${fmt(v.heartbeat_age_s)} s`;
       c("upload").innerHTML = v.upload_progress === null ? "–" : `${bar(v.upload_progress, "up")}${Math.round(100 * v.upload_progress)}%`;
+      applyWidths(c("upload"));
     }
   }
 
