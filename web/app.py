@@ -28,9 +28,10 @@ from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from web.deps import ServiceDep
+from web.deps import ReadAuth, ServiceDep
 from web.errors import Invalid, ServiceError
 from web.fleet import FleetProvider
+from web.openapi_errors import document_errors
 from web.routes import belief, events, live, missions, plans, run, scenarios, vehicles
 from web.schemas import ConfigPublic
 from web.security import BodyLimit, HostAllowList, SameOrigin, SecurityHeaders, content_security_policy
@@ -93,8 +94,11 @@ def create_app(settings: Settings, fleet: FleetProvider, service: RunService | N
                                 status_code=status.HTTP_422_UNPROCESSABLE_CONTENT)
         return JSONResponse({"detail": exc.detail}, status_code=exc.status_code, headers=exc.headers)
 
-    for r in (scenarios, plans, missions, vehicles, run, belief, events, live):
-        app.include_router(r.router)
+    for r in (plans, missions, vehicles, run, belief, events):  # all reveal paths, the run or detections
+        app.include_router(r.router, dependencies=[ReadAuth])
+    app.include_router(scenarios.router)  # the list is public, a scenario (its target) and its map are not
+    app.include_router(live.router)  # the WebSocket checks the token itself (web.deps.live_authorized)
+    app.openapi = lambda: document_errors(app)  # type: ignore[method-assign]
 
     @app.get("/config", response_model=ConfigPublic, tags=["config"])
     def get_config(service: ServiceDep) -> dict[str, Any]:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import os
 import socket
 import sys
 from pathlib import Path
@@ -24,6 +25,9 @@ def _cli_error(message: str) -> Exception:
     return CliError(message)
 
 
+TOKEN_ENV = "MTS_GCS_TOKEN"
+"""Environment variable with the server's token (used when neither --token nor --token-file is given)."""
+
 #: Simulated-time speed-up of the in-process fleet, in (0, 1000].
 _speedup = argtypes.number(positive=True, maximum=1000.0)
 
@@ -36,7 +40,12 @@ def add_serve_parser(subparsers: Any) -> argparse.ArgumentParser:
     src = sv.add_mutually_exclusive_group()
     src.add_argument("--vehicles", metavar="URLS", help="URL1,URL2,URL3 of leader, follower 1, follower 2")
     src.add_argument("--sitl", type=int, metavar="N", help="simulate N=3 ArduPlanes in-process (default)")
-    sv.add_argument("--token", help="require 'Authorization: Bearer TOKEN' on POST/PUT/DELETE")
+    tok = sv.add_mutually_exclusive_group()
+    tok.add_argument("--token", help="require 'Authorization: Bearer TOKEN' on commands and on GETs that reveal the "
+                                     "target, paths or run (visible in ps: prefer --token-file or MTS_GCS_TOKEN)")
+    tok.add_argument("--token-file", metavar="FILE",
+                     help="read the token from FILE (its first line; the file must not be readable by group or "
+                          f"others); default: the {TOKEN_ENV} environment variable, if set")
     sv.add_argument("--speedup", type=_speedup, default=20.0, help="simulated-time speed-up with --sitl")
     sv.add_argument("--origin", help="LAT,LON,ALT of the local frame's origin with --vehicles for scenarios without "
                          "geo.origin (must agree with it when they have one; no default)")
@@ -91,6 +100,43 @@ def _make_settings(**kw: Any) -> Settings:
                          if loc else e["msg"].removeprefix("Value error, ")) from None
 
 
+def read_token_file(path: Path) -> str:
+    """The token in ``path`` (first line, stripped); :class:`CliError` when unreadable, empty or too open.
+
+    A token file readable by group or others is refused (like ssh's private keys):
+    anyone on the machine could read it and command the vehicles.
+    """
+    try:
+        st = path.stat()
+        if not path.is_file():
+            raise _cli_error(f"--token-file: {path} is not a regular file")
+        if st.st_mode & 0o077:
+            raise _cli_error(f"--token-file: {path} is readable or writable by group/others (mode "
+                             f"{st.st_mode & 0o777:o}); expected mode 600 (chmod 600 {path})")
+        if st.st_size > 4096:
+            raise _cli_error(f"--token-file: {path} has {st.st_size} bytes, expected a token of at most 4096")
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise _cli_error(f"--token-file: cannot read {path} ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise _cli_error(f"--token-file: {path} is not UTF-8 text") from None
+    lines = text.splitlines()
+    token = lines[0].strip() if lines else ""
+    if not token:
+        raise _cli_error(f"--token-file: {path} is empty; expected the token on its first line")
+    return token
+
+
+def server_token(args: argparse.Namespace) -> str | None:
+    """``--token``, else ``--token-file``, else ``$MTS_GCS_TOKEN`` (empty: none), else ``None``."""
+    if args.token is not None:
+        return str(args.token)
+    if args.token_file is not None:
+        return read_token_file(Path(args.token_file))
+    env = os.environ.get(TOKEN_ENV, "").strip()
+    return env or None
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
@@ -98,8 +144,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
     from web.app import create_app
     from web.fleet import FleetProvider, SitlFleetProvider, UrlFleet
 
-    if not is_loopback(args.host) and not args.token:
-        raise _cli_error(f"--host: {args.host!r} is not a loopback address; serving it needs --token T")
+    token = server_token(args)
+    if not is_loopback(args.host) and not token:
+        raise _cli_error(f"--host: {args.host!r} is not a loopback address; serving it needs a token "
+                         f"(--token-file FILE or {TOKEN_ENV})")
     fleet: FleetProvider
     if args.vehicles:
         origin = None  # each scenario's geo.origin; --origin for scenarios without one (no default)
@@ -116,14 +164,14 @@ def cmd_serve(args: argparse.Namespace) -> int:
         if args.sitl not in (None, 3):
             raise _cli_error(f"--sitl: expected 3 (leader and two followers), got {args.sitl}")
         fleet = SitlFleetProvider(speedup=args.speedup)
-    settings = _make_settings(host=args.host, port=args.port, token=args.token, runs_dir=Path(args.runs_dir),
+    settings = _make_settings(host=args.host, port=args.port, token=token, runs_dir=Path(args.runs_dir),
                               allowed_origins=tuple(args.allowed_origin), tiles_url=args.tiles,
                               allowed_hosts=tuple(args.allowed_host), docs=args.docs)
     sock = _bind(args.host, args.port)
     app = create_app(settings, fleet)
     docs = f" (docs at {_url(sock)}docs)" if args.docs else ""
     print(f"mts-gcs serve: panel and API at {_url(sock)}{docs}, {fleet.kind} fleet"
-          + (", token required for commands" if args.token else ""), flush=True)
+          + (", token required" if token else ""), flush=True)
     server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="on", ws="auto"))
     server.run(sockets=[sock])
     return 0

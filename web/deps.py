@@ -8,6 +8,7 @@ import secrets
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request, WebSocket, status
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from web.service import RunService
 from web.settings import Settings
@@ -27,8 +28,19 @@ ServiceDep = Annotated[RunService, Depends(get_service)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 
 
-def require_token(request: Request, settings: SettingsDep) -> None:
-    """Commanding endpoints: ``Authorization: Bearer <token>`` when the server has a token."""
+bearer_scheme = HTTPBearer(auto_error=False, scheme_name="bearer",
+                            description="the server's token (serve --token-file, MTS_GCS_TOKEN or --token); "
+                                        "required only when the server has one")
+BearerDep = Annotated[HTTPAuthorizationCredentials | None, Depends(bearer_scheme)]
+
+
+def require_token(request: Request, settings: SettingsDep, _creds: BearerDep) -> None:
+    """``Authorization: Bearer <token>`` when the server has a token (401 otherwise).
+
+    Used by every command and by every GET that reveals the hidden target, the planned
+    or flown paths or the run (:data:`CommandAuth`, :data:`ReadAuth`); ``_creds`` only
+    puts the bearer scheme in the OpenAPI document (the header is compared here).
+    """
     if settings.token is None:
         return
     auth = request.headers.get("authorization", "")
@@ -42,6 +54,8 @@ def require_token(request: Request, settings: SettingsDep) -> None:
 
 
 CommandAuth = Depends(require_token)
+ReadAuth = Depends(require_token)
+"""The same check on GETs that reveal the target, paths or run state (all but the scenario list, config, health)."""
 
 LIVE_SUBPROTOCOL = "mts-gcs.live"
 """The WebSocket subprotocol ``/live`` selects when a client offers it (browsers need one selected)."""

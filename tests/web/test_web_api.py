@@ -311,10 +311,20 @@ def test_upload_of_an_unfinished_plan_is_409(client: TestClient) -> None:
 # ---------------------------------------------------------------- auth
 
 
-def test_bearer_token_is_required_on_commands_but_not_on_reads(tmp_path: Path) -> None:
+def test_bearer_token_is_required_on_commands_and_on_reads_that_reveal_target_paths_or_run(tmp_path: Path) -> None:
     with make_client(tmp_path, token="s3cret-token") as c:
         assert c.get("/config").json()["auth_required"] is True
-        assert c.get("/scenarios").status_code == 200 and c.get("/vehicles").status_code == 200
+        for public in ("/config", "/health", "/scenarios", "/openapi.json", "/"):
+            assert c.get(public).status_code == 200, public
+        secret = ["/scenarios/scenario-2", "/scenarios/scenario-2/map", "/plans", "/plans/nope", "/plans/nope/result",
+                  "/missions", "/missions/nope", "/run", "/vehicles", "/vehicles/leader", "/belief",
+                  "/belief?scenario_id=scenario-2", "/events"]
+        for path in secret:
+            for headers in ({}, {"Authorization": "Bearer wrong"}):
+                r = c.get(path, headers=headers)
+                assert r.status_code == 401, (path, headers, r.status_code)
+            r = c.get(path, headers={"Authorization": "Bearer s3cret-token"})
+            assert r.status_code in (200, 404, 409), (path, r.status_code, r.text)
         cmds = [("post", "/scenarios", small_scenario()), ("post", "/scenarios/validate", small_scenario()),
                 ("post", "/plans", {"scenario_id": "nope"}), ("delete", "/plans/nope", None),
                 ("post", "/missions", {"plan_id": "nope"}), ("post", "/run", {"scenario_id": "nope"}),

@@ -181,3 +181,23 @@ def test_chunked_50_mb_body_gets_413_while_streaming(srv: LiveServer) -> None:
     assert st == 413, got[:300]
     assert b"expected at most 100000 bytes" in got
     assert sent < 50_000_000, "the server read the whole 50 MB before answering"
+
+
+def test_openapi_documents_the_bearer_scheme_and_every_error_status(srv: LiveServer) -> None:
+    st, _, body = request(srv, "GET", "/openapi.json")
+    spec = json.loads(body)
+    assert spec["components"]["securitySchemes"]["bearer"] == {
+        "type": "http", "scheme": "bearer", "description": spec["components"]["securitySchemes"]["bearer"]["description"]}
+    ops = {(m, p): op for p, item in spec["paths"].items() for m, op in item.items()}
+    for (method, path), op in ops.items():
+        codes = set(op["responses"])
+        assert {"400", "422"} <= codes, (method, path, codes)
+        if method != "get":
+            assert {"401", "403", "413"} <= codes and op["security"] == [{"bearer": []}], (method, path, codes)
+        if "{" in path:
+            assert "404" in codes, (method, path)
+    assert "409" in ops[("post", "/run")]["responses"] and "504" in ops[("post", "/run/abort")]["responses"]
+    for revealing in ("/run", "/plans/{plan_id}", "/scenarios/{scenario_id}/map", "/belief", "/events", "/vehicles"):
+        assert ops[("get", revealing)]["security"] == [{"bearer": []}], revealing
+    for public in ("/config", "/health", "/scenarios"):
+        assert "security" not in ops[("get", public)] and "401" not in ops[("get", public)]["responses"], public

@@ -100,3 +100,67 @@ class LiveServer:
         self.thread.join(30.0)
         self.sock.close()
         assert not self.thread.is_alive(), "uvicorn did not stop within 30 s"
+
+
+class ServeProcess:
+    """``mts-gcs serve --sitl 3 --port 0 ARGS`` in a subprocess (this checkout first on the path).
+
+    ``with ServeProcess(runs_dir, "--token-file", f) as s:`` then ``s.url``, ``s.port`` and ``s.pid``
+    (for its RSS); the first stdout line names the port the server listens on.
+    """
+
+    def __init__(self, runs_dir: Path, *args: str, env: dict[str, str] | None = None) -> None:
+        import os
+        import sys
+
+        root = Path(__file__).resolve().parents[2]
+        path = os.environ.get("PYTHONPATH")
+        self.env = {**os.environ, "PYTHONPATH": str(root) + (os.pathsep + path if path else ""), **(env or {})}
+        self.cmd = [sys.executable, "-m", "gcs.cli.main", "serve", "--sitl", "3", "--port", "0", "--speedup", "50",
+                    "--runs-dir", str(runs_dir), *args]
+        self.proc: Any = None
+        self.url = ""
+        self.port = 0
+
+    @property
+    def pid(self) -> int:
+        return int(self.proc.pid)
+
+    def __enter__(self) -> ServeProcess:
+        import re
+        import subprocess
+
+        self.proc = subprocess.Popen(self.cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                     env=self.env)
+        line = self.proc.stdout.readline()  # printed once the socket listens (the app starts right after)
+        m = re.search(r"at (http://127\.0\.0\.1:(\d+)/)", line)
+        if m is None:
+            rest = self.proc.stdout.read() if self.proc.poll() is not None else ""
+            self.__exit__()
+            raise AssertionError(f"mts-gcs serve did not start: {line}{rest}")
+        self.url, self.port = m.group(1), int(m.group(2))
+        import httpx
+
+        wait_for(lambda: self._healthy(httpx), 60.0, "mts-gcs serve to answer /health")
+        return self
+
+    def _healthy(self, httpx: Any) -> bool:
+        assert self.proc.poll() is None, f"mts-gcs serve exited with {self.proc.returncode}"
+        try:
+            return bool(httpx.get(self.url + "health", timeout=2.0).status_code == 200)
+        except httpx.HTTPError:
+            return False
+
+    def __exit__(self, *exc: object) -> None:
+        import subprocess
+
+        if self.proc is None:
+            return
+        self.proc.terminate()
+        try:
+            self.proc.wait(20)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(5)
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()

@@ -6,7 +6,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, status
 
-from web.deps import CommandAuth, ServiceDep
+from web.deps import CommandAuth, ReadAuth, ServiceDep
 from web.records import ScenarioEntry, slug
 from web.schemas import ScenarioDetail, ScenarioMap, ScenarioPublic, ScenariosPublic, ScenarioValid
 
@@ -45,12 +45,12 @@ def validate_scenario(service: ServiceDep, data: ScenarioBody) -> ScenarioValid:
     return ScenarioValid(valid=True, id=slug(sc.name), name=sc.name)
 
 
-@router.get("/{scenario_id}", response_model=ScenarioDetail)
+@router.get("/{scenario_id}", response_model=ScenarioDetail, dependencies=[ReadAuth])
 def get_scenario(service: ServiceDep, scenario_id: str) -> ScenarioDetail:
     return _detail(service.scenario(scenario_id))
 
 
-@router.get("/{scenario_id}/map", response_model=ScenarioMap)
+@router.get("/{scenario_id}/map", response_model=ScenarioMap, dependencies=[ReadAuth])
 def get_scenario_map(service: ServiceDep, scenario_id: str) -> dict[str, Any]:
     """Area, geofence, obstacles and their grown confidence areas, start pose and prior belief."""
     return service.scenario_map(scenario_id)

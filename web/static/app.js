@@ -39,7 +39,7 @@
     const headers = {};
     if (body !== undefined) headers["Content-Type"] = "application/json";
     const token = $("token").value.trim();
-    if (token && method !== "GET") headers["Authorization"] = "Bearer " + token;
+    if (token) headers["Authorization"] = "Bearer " + token; // GETs too: plans, run, map reveal paths and the target
     let res;
     try {
       res = await fetch(path, { method, headers, body: body === undefined ? undefined : JSON.stringify(body) });
@@ -333,7 +333,12 @@
     $("scenario").onchange = () => guarded(async () => {
       if (!(state.run && isActive(state.run.phase))) { state.mapFor = null; await loadMap(selected()); }
     });
-    $("token").onchange = () => { localStorage.setItem("mts-gcs-token", $("token").value); reconnect(); };
+    $("token").onchange = () => {
+      localStorage.setItem("mts-gcs-token", $("token").value);
+      reconnect();
+      state.mapFor = null;
+      guarded(() => loadMap(selected())); // the map (and the target) needs the token too
+    };
     $("btn-plan").onclick = () => guarded(async () => {
       const job = await api("POST", "/plans", { scenario_id: selected(), optimizer: $("optimizer").value, seed: Number($("seed").value) });
       state.planId = job.id; state.planStatus = job.status; state.planScenario = job.scenario_id;
