@@ -59,6 +59,8 @@ def add_serve_parser(subparsers: Any) -> argparse.ArgumentParser:
     sv.add_argument("--allowed-host", action="append", default=[], metavar="NAME",
                     help="another Host name (NAME or NAME:PORT) the server answers besides 127.0.0.1, localhost and "
                          "[::1]; repeatable (every other Host is refused: DNS rebinding)")
+    sv.add_argument("--plan-cpu-s", type=argtypes.number(positive=True, maximum=86_400.0), default=600.0,
+                    metavar="S", help="CPU seconds one planning job may use before it is stopped (default 600)")
     sv.add_argument("--docs", action="store_true",
                     help="serve Swagger UI at /docs (vendored assets, no network; default: off)")
     sv.set_defaults(func=cmd_serve)
@@ -166,7 +168,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
         fleet = SitlFleetProvider(speedup=args.speedup)
     settings = _make_settings(host=args.host, port=args.port, token=token, runs_dir=Path(args.runs_dir),
                               allowed_origins=tuple(args.allowed_origin), tiles_url=args.tiles,
-                              allowed_hosts=tuple(args.allowed_host), docs=args.docs)
+                              allowed_hosts=tuple(args.allowed_host), docs=args.docs,
+                              plan_cpu_limit_s=args.plan_cpu_s)
     sock = _bind(args.host, args.port)
     app = create_app(settings, fleet)
     docs = f" (docs at {_url(sock)}docs)" if args.docs else ""

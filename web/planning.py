@@ -2,7 +2,10 @@
 
 ``POST /plans`` queues a :class:`PlanJob`; a single worker thread runs the queue,
 each job in a fresh ``spawn`` process so the planner's CPU never competes for
-the API process's GIL.  The child reports every planned segment over a pipe
+the API process's GIL.  The process may use ``cpu_limit_s`` seconds of CPU
+(``Settings.plan_cpu_limit_s``); past that the kernel stops it and the job fails
+with "cpu limit" (the budget of :mod:`web.budget` is checked before, this is
+the backstop for what a budget cannot foresee).  The child reports every planned segment over a pipe
 (``on_segment``), then the whole plan as ``plan.json`` data
 (:func:`gcs.files.plan.plan_to_dict`).  Cancelling terminates the child.
 
@@ -16,6 +19,7 @@ from __future__ import annotations
 import math
 import multiprocessing
 import queue
+import signal
 import threading
 import time
 import uuid
@@ -58,14 +62,31 @@ def segment_summary(seg: Any) -> dict[str, Any]:
     }
 
 
-def _plan_child(scenario_json: str, optimizer: str, seed: int, conn: Connection) -> None:
-    """Body of the planning process (spawned: imports happen here)."""
+def limit_cpu(cpu_limit_s: float) -> None:
+    """Let this process use ``cpu_limit_s`` more seconds of CPU, then the kernel ends it (SIGXCPU, SIGKILL 5 s later).
+
+    Counted from now (the imports before are not the job's); a no-op where
+    ``resource`` has no ``RLIMIT_CPU``.
+    """
+    try:
+        import resource
+    except ImportError:  # pragma: no cover - not POSIX
+        return
+    used = resource.getrusage(resource.RUSAGE_SELF)
+    soft = math.ceil(used.ru_utime + used.ru_stime + cpu_limit_s)
+    resource.setrlimit(resource.RLIMIT_CPU, (soft, soft + 5))
+
+
+def _plan_child(scenario_json: str, optimizer: str, seed: int, conn: Connection, cpu_limit_s: float) -> None:
+    """Body of the planning process (spawned: imports happen here, then the CPU limit starts)."""
     try:
         import numpy as np
 
         from gcs.files.plan import plan_to_dict
         from planner.lawnmower import plan_lawnmower
         from planner.search import plan_mission
+
+        limit_cpu(cpu_limit_s)
 
         scenario = Scenario.model_validate_json(scenario_json)
         rng = np.random.default_rng(seed)
@@ -113,7 +134,9 @@ class PlanJob:
 class Planner:
     """The job registry and its worker thread (see module docstring)."""
 
-    def __init__(self, max_jobs: int = 100, on_change: Callable[[PlanJob, str], None] | None = None) -> None:
+    def __init__(self, max_jobs: int = 100, on_change: Callable[[PlanJob, str], None] | None = None,
+                 cpu_limit_s: float = 600.0) -> None:
+        self.cpu_limit_s = cpu_limit_s
         self.lock = threading.Lock()
         self.jobs: dict[str, PlanJob] = {}
         self.max_jobs = max_jobs
@@ -174,7 +197,7 @@ class Planner:
     def _run(self, job: PlanJob) -> None:
         parent, child = self._ctx.Pipe(duplex=False)
         proc = self._ctx.Process(target=_plan_child, args=(job.scenario.model_dump_json(), job.optimizer,
-                                                           job.seed, child), daemon=True)
+                                                           job.seed, child, self.cpu_limit_s), daemon=True)
         self._set(job, status="running", started_s=time.time())
         proc.start()
         child.close()
@@ -188,7 +211,8 @@ class Planner:
                     try:
                         kind, data = parent.recv()
                     except EOFError:
-                        outcome = ("error", f"planning process ended (exit code {proc.exitcode})")
+                        proc.join(5.0)
+                        outcome = ("error", self._ended(proc.exitcode))
                         break
                     if kind == "segment":
                         with self.lock:
@@ -196,7 +220,7 @@ class Planner:
                     elif kind in ("done", "error"):
                         outcome = (kind, data)
                 elif not proc.is_alive() and not parent.poll(0):
-                    outcome = ("error", f"planning process ended (exit code {proc.exitcode})")
+                    outcome = ("error", self._ended(proc.exitcode))
         finally:
             if proc.is_alive():
                 proc.terminate()
@@ -211,6 +235,14 @@ class Planner:
             self._set(job, status="cancelled", finished_s=now)
         else:
             self._set(job, status="failed", error=str(data), finished_s=now)
+
+    def _ended(self, exitcode: int | None) -> str:
+        """Why the planning process ended without a result (``cpu limit`` when the kernel stopped it)."""
+        if exitcode == -signal.SIGXCPU:
+            return f"cpu limit: planning used more than {self.cpu_limit_s:g} s of CPU and was stopped"
+        if exitcode == -signal.SIGKILL:
+            return f"cpu limit ({self.cpu_limit_s:g} s, hard) or out of memory: the planning process was killed"
+        return f"planning process ended (exit code {exitcode})"
 
     def get(self, job_id: str) -> PlanJob | None:
         with self.lock:

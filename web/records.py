@@ -26,8 +26,6 @@ from web.planning import finite_or_none
 
 RUN_OPTIMIZERS = ("acor", "pso")
 ACTIVE_PHASES = ("starting", "connecting", "planning", "uploading", "flying", "paused", "writing")
-MAX_UPLOAD_CELLS = 250_000
-MAX_UPLOAD_SIDE_M = 100_000.0
 TRACK_SPACING_M = 15.0
 TRACK_MAX_POINTS = 50_000
 _UNION_TAGS = ("gaussian_mixture", "grid")

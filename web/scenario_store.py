@@ -14,6 +14,7 @@ from shapely.geometry import Polygon
 
 from planner.belief import prior_cells
 from planner.scenario import Scenario
+from web import budget
 from web.errors import Conflict, Invalid, NotFound
 from web.geo_view import display_fit
 from web.records import (
@@ -22,9 +23,6 @@ from web.records import (
     slug,
     validation_errors,
 )
-
-MAX_UPLOAD_CELLS = 250_000
-MAX_UPLOAD_SIDE_M = 100_000.0
 
 
 class ScenarioStore:
@@ -51,19 +49,14 @@ class ScenarioStore:
         if isinstance(prior, dict) and "path" in prior:
             raise Invalid([(("body", "prior", "path"),
                             "not allowed in an uploaded scenario; give the grid as 'values'")])
+        budget.check_raw(data)  # list lengths validation itself would spend time on
         try:
             sc = Scenario.model_validate(data)
         except ValidationError as err:
             raise validation_errors(err) from None
         except (ValueError, TypeError, ArithmeticError) as exc:  # e.g. a shapely error on odd polygons
             raise Invalid([(("body",), f"cannot be used: {exc}")]) from None
-        a = sc.area
-        if a.nx * a.ny > MAX_UPLOAD_CELLS:
-            raise Invalid([(("body", "area", "nx"), f"nx * ny = {a.nx * a.ny}: expected at most {MAX_UPLOAD_CELLS} "
-                            "cells in an uploaded scenario")])
-        for name, v in (("width_m", a.width_m), ("height_m", a.height_m)):
-            if not v <= MAX_UPLOAD_SIDE_M:
-                raise Invalid([(("body", "area", name), f"expected at most {MAX_UPLOAD_SIDE_M:.0f} m, got {v}")])
+        budget.check(sc)  # before any work on it: cells x samples, optimiser work, prior cost...
         return sc
 
     def add_scenario(self, data: Any) -> ScenarioEntry:

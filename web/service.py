@@ -60,7 +60,8 @@ class RunService(ScenarioStore, PlanJobs, VehicleState, RunJobs, MissionUploads)
         self.settings = settings
         self.fleet = fleet
         self.engine = Engine()
-        self.planner = Planner(settings.max_plan_jobs, on_change=self._plan_changed)
+        self.planner = Planner(settings.max_plan_jobs, on_change=self._plan_changed,
+                               cpu_limit_s=settings.plan_cpu_limit_s)
         self.lock = threading.RLock()
         self.scenarios: dict[str, ScenarioEntry] = {}
         self._t0 = time.monotonic()

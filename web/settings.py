@@ -63,6 +63,9 @@ class Settings(BaseModel):
         Larger request bodies are refused with 413.
     max_uploaded_scenarios, max_plan_jobs
         Bounds of the in-memory registries (409 beyond).
+    plan_cpu_limit_s
+        CPU seconds one planning job may use; past that its process is stopped and the job fails
+        with "cpu limit" (:mod:`web.planning`).
     run_figures
         Write the PNG figures of a finished run (slow: a few seconds).
     allowed_origins
@@ -93,6 +96,7 @@ class Settings(BaseModel):
     max_body_bytes: Annotated[int, Field(ge=1024)] = 8_000_000
     max_uploaded_scenarios: Annotated[int, Field(ge=1)] = 50
     max_plan_jobs: Annotated[int, Field(ge=1)] = 100
+    plan_cpu_limit_s: Annotated[float, Field(gt=0.0, le=86_400.0)] = 600.0
     run_figures: bool = True
     allowed_origins: tuple[str, ...] = ()
     allowed_hosts: tuple[str, ...] = ()
