@@ -25,6 +25,7 @@ from typing import Any
 from fastapi import FastAPI, Request, status
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
+from fastapi.routing import APIRoute
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
@@ -48,6 +49,17 @@ def _validation_detail(errors: Any) -> list[dict[str, Any]]:
         out.append({"loc": [p if isinstance(p, int) else str(p) for p in e.get("loc", ())],
                     "msg": str(e.get("msg", "")), "type": str(e.get("type", "value_error"))})
     return out
+
+
+def _allowed_methods(app: FastAPI, request: Request) -> list[str]:
+    """Every method of every route whose path matches (``GET /plans/{id}`` and ``DELETE /plans/{id}`` are two)."""
+    methods: set[str] = set()
+    for route in app.router.routes:
+        if isinstance(route, APIRoute) and route.path_regex.match(request.url.path):
+            methods |= route.methods
+    if "GET" in methods:
+        methods.add("HEAD")
+    return sorted(methods)
 
 
 def create_app(settings: Settings, fleet: FleetProvider, service: RunService | None = None) -> FastAPI:
@@ -92,7 +104,10 @@ def create_app(settings: Settings, fleet: FleetProvider, service: RunService | N
             return JSONResponse({"detail": [{"loc": ["body"], "msg": "invalid JSON: the body is not UTF-8 JSON text",
                                              "type": "json_invalid"}]},
                                 status_code=status.HTTP_422_UNPROCESSABLE_CONTENT)
-        return JSONResponse({"detail": exc.detail}, status_code=exc.status_code, headers=exc.headers)
+        headers = dict(exc.headers or {})
+        if exc.status_code == 405:  # Starlette lists the first matching route's methods only
+            headers["Allow"] = ", ".join(_allowed_methods(app, request))
+        return JSONResponse({"detail": exc.detail}, status_code=exc.status_code, headers=headers or None)
 
     for r in (plans, missions, vehicles, run, belief, events):  # all reveal paths, the run or detections
         app.include_router(r.router, dependencies=[ReadAuth])

@@ -12,7 +12,9 @@ from web.schemas import ScenarioDetail, ScenarioMap, ScenarioPublic, ScenariosPu
 
 router = APIRouter(prefix="/scenarios", tags=["scenarios"])
 
-ScenarioBody = Annotated[Any, Body(description="a scenario JSON object (schemas/scenario.schema.json)")]
+ScenarioBody = Annotated[dict[str, Any], Body(description="a scenario JSON object (schemas/scenario.schema.json); "
+                                                        "its cross-field rules and the resource budget (web.budget) "
+                                                        "are checked after the schema: 422 names the field")]
 
 
 def _public(e: ScenarioEntry) -> ScenarioPublic:
