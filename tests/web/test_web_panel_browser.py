@@ -271,3 +271,32 @@ def test_panel_map_with_a_tile_url_requests_tiles_from_it_and_draws_no_graticule
         assert page.query_selector("#map .leaflet-control-scale") is not None
         assert errors == [], errors
         browser.close()
+
+
+def test_panel_and_swagger_ui_run_under_the_csp_without_a_violation(tmp_path: Path) -> None:
+    """The CSP (no inline script or style) breaks nothing: the panel fills its table, Swagger UI its operations."""
+    assert Path(CHROMIUM).is_file(), f"{CHROMIUM} missing: install Debian's chromium (apt-get install -y chromium)"
+    from playwright.sync_api import sync_playwright
+
+    port = _free_port()
+    proc = _serve(port, tmp_path / "runs", "--docs")
+    url = f"http://127.0.0.1:{port}/"
+    try:
+        _wait_healthy(url, proc)
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            try:
+                for path, selector in (("", "#vehicle-table tbody tr"), ("docs", ".opblock")):
+                    page = browser.new_page()
+                    refused: list[str] = []
+                    page.on("console", lambda m, r=refused: r.append(m.text) if "Content Security" in m.text else None)
+                    page.goto(url + path)
+                    page.wait_for_selector(selector, timeout=30_000)
+                    page.wait_for_timeout(1000)  # late scripts and styles
+                    assert page.locator(selector).count() >= 3, path
+                    assert not refused, f"/{path}: {refused[:3]}"
+                    page.close()
+            finally:
+                browser.close()
+    finally:
+        _stop(proc)
