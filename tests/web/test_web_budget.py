@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import json
+import re
 import threading
 from collections.abc import Callable
 from pathlib import Path
@@ -19,7 +20,7 @@ import httpx
 import psutil
 import pytest
 from fastapi.testclient import TestClient
-from webtest_helpers import ServeProcess, make_client, small_scenario, wait_for
+from webtest_helpers import ServeProcess, make_client, post_chunked, small_scenario, wait_for
 
 from web import budget
 
@@ -161,9 +162,15 @@ def test_server_rss_stays_under_500_mb_while_refusing_every_bound_and_serving_th
                 m = c.get(f"/scenarios/{sid}/map")
                 assert m.status_code == 200 and m.json()["nx"] == 500
                 assert c.get("/belief", params={"scenario_id": sid}).status_code == 200
+            st, got, sent = post_chunked(s.port, 50_000_000)  # the default limit: 8 MB
+            assert st == 413 and b"expected at most 8000000 bytes" in got, (st, got[-300:])
+            cut = re.search(rb"cut off at (\d+)", got)
+            assert cut is not None and int(cut.group(1)) < 8_100_000, got[-300:]  # the server read 8 MB + 1 block
+            assert sent < 50_000_000  # (what the client had sent includes socket buffers)
         finally:
             done.set()
             t.join(5)
+    print(f"mts-gcs serve RSS peak: {peak[0] / 2**20:.0f} MB")
     assert peak[0] < RSS_LIMIT_B, f"server RSS peaked at {peak[0] / 2**20:.0f} MB"
 
 

@@ -7,17 +7,15 @@ DNS name would send.
 
 from __future__ import annotations
 
-import contextlib
 import http.client
 import json
 import re
-import select
 import socket
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from webtest_helpers import LiveServer
+from webtest_helpers import LiveServer, post_chunked
 
 from web.fleet import SitlFleetProvider
 from web.settings import Settings
@@ -139,40 +137,6 @@ def test_docs_are_off_by_default_and_served_from_vendored_assets_with_docs(srv: 
             st, hdr, body = request(d, "GET", f"/static/vendor/swagger-ui/{asset}")
             assert st == 200 and len(body) > 100_000, asset
             assert hdr["x-content-type-options"] == "nosniff"
-
-
-def post_chunked(port: int, total_bytes: int, block_bytes: int = 65_536) -> tuple[int, bytes, int]:
-    """POST a chunked JSON-ish body of ``total_bytes`` over a raw socket; stop sending once the server answers.
-
-    Returns the status, the response bytes and how many body bytes were sent before the answer.
-    """
-    block = b"[" + b"0," * (block_bytes // 2 - 1) + b"0"
-    sent = 0
-    got = b""
-    with socket.create_connection(("127.0.0.1", port), timeout=30) as s:
-        s.sendall(f"POST /scenarios HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Type: application/json\r\n"
-                  "Transfer-Encoding: chunked\r\n\r\n".encode())
-        try:
-            while sent < total_bytes:
-                readable, _, _ = select.select([s], [], [], 0)
-                if readable:
-                    break
-                s.sendall(f"{len(block):x}\r\n".encode() + block + b"\r\n")
-                sent += len(block)
-            else:
-                s.sendall(b"0\r\n\r\n")
-        except (BrokenPipeError, ConnectionResetError):
-            pass  # the server answered and closed: read what it said
-        s.settimeout(30)
-        with contextlib.suppress(ConnectionResetError):
-            while b"\r\n\r\n" not in got or len(got) < got.index(b"\r\n\r\n") + 60:
-                part = s.recv(65536)
-                if not part:
-                    break
-                got += part
-    status_line = got.split(b"\r\n", 1)[0]
-    assert status_line.startswith(b"HTTP/1.1 "), got[:200]
-    return int(status_line.split()[1]), got, sent
 
 
 def test_chunked_50_mb_body_gets_413_while_streaming(srv: LiveServer) -> None:

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import json
+import select
+import socket
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -164,3 +167,37 @@ class ServeProcess:
             self.proc.wait(5)
         if self.proc.stdout is not None:
             self.proc.stdout.close()
+
+
+def post_chunked(port: int, total_bytes: int, block_bytes: int = 65_536) -> tuple[int, bytes, int]:
+    """POST a chunked JSON-ish body of ``total_bytes`` over a raw socket; stop sending once the server answers.
+
+    Returns the status, the response bytes and how many body bytes were sent before the answer.
+    """
+    block = b"[" + b"0," * (block_bytes // 2 - 1) + b"0"
+    sent = 0
+    got = b""
+    with socket.create_connection(("127.0.0.1", port), timeout=30) as s:
+        s.sendall(f"POST /scenarios HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Type: application/json\r\n"
+                  "Transfer-Encoding: chunked\r\n\r\n".encode())
+        try:
+            while sent < total_bytes:
+                readable, _, _ = select.select([s], [], [], 0)
+                if readable:
+                    break
+                s.sendall(f"{len(block):x}\r\n".encode() + block + b"\r\n")
+                sent += len(block)
+            else:
+                s.sendall(b"0\r\n\r\n")
+        except (BrokenPipeError, ConnectionResetError):
+            pass  # the server answered and closed: read what it said
+        s.settimeout(30)
+        with contextlib.suppress(ConnectionResetError):
+            while b"\r\n\r\n" not in got or len(got) < got.index(b"\r\n\r\n") + 60:
+                part = s.recv(65536)
+                if not part:
+                    break
+                got += part
+    status_line = got.split(b"\r\n", 1)[0]
+    assert status_line.startswith(b"HTTP/1.1 "), got[:200]
+    return int(status_line.split()[1]), got, sent
