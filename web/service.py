@@ -12,6 +12,15 @@ Threads
 * The planner's worker thread (:mod:`web.planning`) runs planning jobs, each in
   a worker process.
 
+Parts
+-----
+:class:`RunService` holds the state (``__init__``), the lifecycle and the event
+log; its methods come from one mixin per responsibility:
+:class:`web.scenario_store.ScenarioStore` (scenarios, their budget and map),
+:class:`web.plan_jobs.PlanJobs`, :class:`web.vehicle_state.VehicleState` (links,
+tick, live frames), :class:`web.run_jobs.RunJobs` (the closed-loop run) and
+:class:`web.uploads.MissionUploads`; plain records are in :mod:`web.records`.
+
 Errors are :mod:`web.errors` exceptions (404, 409, 422, 504), never bare
 exceptions for bad input.
 """
