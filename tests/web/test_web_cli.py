@@ -19,6 +19,8 @@ from web.settings import Settings
     (["--vehicles", "udp:127.0.0.1:1,udp:127.0.0.1:2,udp:127.0.0.1:3", "--origin", "95,0,0"], "--origin"),
     (["--allowed-origin", "example.com"], "--allowed-origin"),
     (["--allowed-origin", "https://ops.example.com", "--allowed-origin", "ftp://x"], "--allowed-origin"),
+    (["--allowed-host", "gcs.lan", "--allowed-host", "http://evil.example/"], "--allowed-host"),
+    (["--allowed-host", "a b"], "--allowed-host"),
 ])
 def test_serve_refuses_bad_flags_with_exit_2_naming_the_flag(argv: list[str], flag: str,
                                                              capsys: pytest.CaptureFixture[str]) -> None:
@@ -28,7 +30,8 @@ def test_serve_refuses_bad_flags_with_exit_2_naming_the_flag(argv: list[str], fl
     assert len(err.strip().splitlines()) == 1
 
 
-@pytest.mark.parametrize("argv", [["--port", "70000"], ["--speedup", "0"], ["--sitl", "3", "--vehicles", "a,b,c"]])
+@pytest.mark.parametrize("argv", [["--port", "70000"], ["--speedup", "0"], ["--sitl", "3", "--vehicles", "a,b,c"],
+                                  ["--plan-cpu-s", "0"], ["--plan-cpu-s", "1e9"]])
 def test_serve_argument_errors_exit_2(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as exc:
         main(["serve", *argv])
