@@ -6,13 +6,15 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, status
 
-from web.deps import CommandAuth, ServiceDep
+from web.deps import CommandAuth, ReadAuth, ServiceDep
+from web.records import ScenarioEntry, slug
 from web.schemas import ScenarioDetail, ScenarioMap, ScenarioPublic, ScenariosPublic, ScenarioValid
-from web.service import ScenarioEntry, slug
 
 router = APIRouter(prefix="/scenarios", tags=["scenarios"])
 
-ScenarioBody = Annotated[Any, Body(description="a scenario JSON object (schemas/scenario.schema.json)")]
+ScenarioBody = Annotated[dict[str, Any], Body(description="a scenario JSON object (schemas/scenario.schema.json); "
+                                                        "its cross-field rules and the resource budget (web.budget) "
+                                                        "are checked after the schema: 422 names the field")]
 
 
 def _public(e: ScenarioEntry) -> ScenarioPublic:
@@ -45,12 +47,12 @@ def validate_scenario(service: ServiceDep, data: ScenarioBody) -> ScenarioValid:
     return ScenarioValid(valid=True, id=slug(sc.name), name=sc.name)
 
 
-@router.get("/{scenario_id}", response_model=ScenarioDetail)
+@router.get("/{scenario_id}", response_model=ScenarioDetail, dependencies=[ReadAuth])
 def get_scenario(service: ServiceDep, scenario_id: str) -> ScenarioDetail:
     return _detail(service.scenario(scenario_id))
 
 
-@router.get("/{scenario_id}/map", response_model=ScenarioMap)
+@router.get("/{scenario_id}/map", response_model=ScenarioMap, dependencies=[ReadAuth])
 def get_scenario_map(service: ServiceDep, scenario_id: str) -> dict[str, Any]:
     """Area, geofence, obstacles and their grown confidence areas, start pose and prior belief."""
     return service.scenario_map(scenario_id)
