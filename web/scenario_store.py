@@ -102,8 +102,9 @@ class ScenarioStore:
             "formation_distance_m": sc.formation_distance_m,
             "obstacles": [{"name": ob.name, "polygon_m": [list(p) for p in ob.polygon_m]} for ob in sc.obstacles],
             "grown_obstacles_m": grown,
-            "geofence_m": [[0.0, 0.0], [sc.area.width_m, 0.0], [sc.area.width_m, sc.area.height_m],
-                           [0.0, sc.area.height_m]],
+            "geofence_m": ([list(p) for p in sc.area.polygon_m] if sc.area.polygon_m is not None else
+                           [[0.0, 0.0], [sc.area.width_m, 0.0], [sc.area.width_m, sc.area.height_m],
+                            [0.0, sc.area.height_m]]),
             "start": sc.start.model_dump(),
             "prior": self._belief_dict(cells, sc, "prior", scenario_id, None, float(cells.max())),
             "geo": self._geo_view(sc),

@@ -70,7 +70,8 @@ class MissionUploads:
             fence_items: list[MissionItemInt] = []
             if up.fence:
                 sc = job.scenario
-                fence_items = build_fence(sc.area.width_m, sc.area.height_m, plan["grown_obstacles_m"], frame)
+                fence_items = build_fence(sc.area.width_m, sc.area.height_m, plan["grown_obstacles_m"], frame,
+                                          sc.area.polygon_m)
 
             async def one(i: int, name: str) -> None:
                 vu = up.vehicles[name]
