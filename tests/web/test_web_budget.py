@@ -165,7 +165,9 @@ def test_server_rss_stays_under_500_mb_while_refusing_every_bound_and_serving_th
             st, got, sent = post_chunked(s.port, 50_000_000)  # the default limit: 8 MB
             assert st == 413 and b"expected at most 8000000 bytes" in got, (st, got[-300:])
             cut = re.search(rb"cut off at (\d+)", got)
-            assert cut is not None and int(cut.group(1)) < 8_100_000, got[-300:]  # the server read 8 MB + 1 block
+            # the server stops reading within one receive block past 8 MB (how much one block holds depends on
+            # how fast the client filled the socket: bounded by 1 MiB here, whatever the machine's load)
+            assert cut is not None and int(cut.group(1)) < 8_000_000 + 1_048_576, got[-300:]
             assert sent < 50_000_000  # (what the client had sent includes socket buffers)
         finally:
             done.set()
