@@ -15,7 +15,10 @@ Two layers:
 
 Addressing is ``udpin``-like: a vehicle sends to the last address it heard
 a valid MAVLink message from, and, when ``gcs_address`` is set, also to that
-address from the start (``udpout``-like).
+address from the start (``udpout``-like) and to no one else: datagrams from
+another address are then dropped.  Unknown-id and bad-CRC frames never count
+as a valid message; with ``signing`` only frames signed with the key do
+(:mod:`sitl_stub.link_guard`).
 
 Clocks
 ------
@@ -84,6 +87,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.geo.local_frame import GeoOrigin
+from gcs.link.signing import SigningConfig
 from gcs.protocol import MissionServer, MissionType, TransferConfig
 from gcs.protocol.messages import mission_ack
 from sitl_stub import telemetry
@@ -91,6 +95,7 @@ from sitl_stub.arduplane import ArduPlaneBehaviour, boot_offsets_s
 from sitl_stub.arduplane_link import ArduPlaneLink
 from sitl_stub.faults import FaultyLink
 from sitl_stub.guidance import XY
+from sitl_stub.link_guard import LinkGuard
 from sitl_stub.vehicle import (
     DEFAULT_ORIGIN,
     AirframeParams,
@@ -169,7 +174,11 @@ class SitlOptions:
     seed : int or None
         Seed of the fault randomness.
     gcs_address : (host, port) or None
-        Also send everything to this address (``udpout``-like).
+        The known GCS: send everything to this address from the start (``udpout``-like) and
+        accept datagrams from it only.
+    signing : SigningConfig or None
+        Sign every frame out and accept only frames signed with this key (``mts-gcs sitl
+        --signing-key``); vehicle ``i`` uses link id ``i``.
     start : StartState
         Start of vehicle 0; vehicle ``i`` starts ``i * spacing_m`` to the
         right of it (perpendicular to the start heading).
@@ -221,6 +230,7 @@ class SitlOptions:
     starts: tuple[StartState, ...] | None = None
     slow_until_auto: bool = False
     arduplane: ArduPlaneBehaviour | None = None
+    signing: SigningConfig | None = None
 
     def __post_init__(self) -> None:
         _finite("speedup", self.speedup, positive=True)
@@ -335,7 +345,7 @@ class VehicleEndpoint:
         )
         self._buffer = _PacketBuffer()
         self._mav = mavlink2.MAVLink(self._buffer, srcSystem=system_id, srcComponent=_COMPONENT_ID)
-        self._rx = self._new_parser()
+        self.guard = LinkGuard(self._mav, options.signing, system_id - 1)
         self._server = self._new_server(None)
         self._inbound: FaultyLink[tuple[bytes, Address]] = FaultyLink(
             options.loss, options.latency_s, options.duplicate, rng_in
@@ -350,7 +360,6 @@ class VehicleEndpoint:
         self._next_position = 0.0
         self._repeats: list[tuple[float, int, list[Any]]] = []
         self.received_messages = 0
-        self.bad_datagrams = 0
         self.handler_errors = 0
         self.link_cut_until_s = -math.inf  # wall time; everything in and out is dropped before it
         self._rate = 1.0 if options.slow_until_auto else options.speedup  # simulated s per wall s
@@ -359,11 +368,10 @@ class VehicleEndpoint:
 
     # ----------------------------------------------------------------- setup
 
-    @staticmethod
-    def _new_parser() -> Any:
-        parser = mavlink2.MAVLink(None)
-        parser.robust_parsing = True
-        return parser
+    @property
+    def bad_datagrams(self) -> int:
+        """Datagrams holding bytes that did not parse (bad CRC, unknown ids, truncation)."""
+        return self.guard.bad_datagrams
 
     def _new_server(self, missions: dict[int, tuple[Any, ...]] | None) -> MissionServer:
         opt = self._opt
@@ -400,17 +408,18 @@ class VehicleEndpoint:
         self.link_cut_until_s = now_s + duration_s
 
     def _parse(self, data: bytes) -> list[Any]:
+        guard = self.guard
         try:
-            msgs = self._rx.parse_buffer(data) or []
+            msgs = guard.parser.parse_buffer(data) or []
         except Exception:
-            self.bad_datagrams += 1
-            self._rx = self._new_parser()
+            guard.bad_datagrams += 1
+            guard.parser = guard.new_parser()
             return []
-        if self._rx.buf_len() > 0:
-            self._rx = self._new_parser()  # truncated packet: never join it to the next datagram
-        good = [m for m in msgs if m.get_type() != "BAD_DATA"]
-        if len(good) != len(msgs):
-            self.bad_datagrams += 1
+        if guard.parser.buf_len() > 0:
+            guard.parser = guard.new_parser()  # truncated packet: never join it to the next datagram
+        good, broken = guard.sort(msgs)
+        if broken:
+            guard.bad_datagrams += 1
         return good
 
     # ----------------------------------------------------------------- output
@@ -499,6 +508,9 @@ class VehicleEndpoint:
         """Run physics up to ``now_s``, handle due input, timers and telemetry."""
         self._step_physics(now_s)
         for data, addr in self._inbound.pop_due(now_s):
+            if self._opt.gcs_address is not None and addr != self._opt.gcs_address:
+                self.guard.foreign_datagrams += 1  # a known GCS: nobody else is heard
+                continue
             for msg in self._parse(data):
                 self._last_addr = addr
                 self.received_messages += 1
@@ -579,6 +591,7 @@ class VehicleEndpoint:
             self._repeats = keep
         if msgs:
             self._send(msgs, now_s)
+            self.guard.note()
 
     # ----------------------------------------------------------------- handlers
 
@@ -605,6 +618,8 @@ class VehicleEndpoint:
                 self._send([telemetry.mission_current(self.sim.state())], now_s)
         elif kind.startswith("MISSION_"):
             self._handle_mission(msg, now_s)
+        elif kind == "SETUP_SIGNING" and self._for_me(msg):
+            self.guard.setup_signing(msg)
 
     def _ack(self, msg: Any, command: int, result: CommandResult | int, now_s: float) -> None:
         self._announce(self.sim.drain_events(), now_s)

@@ -80,15 +80,29 @@ def test_wait_returns_when_the_state_is_reached_and_false_on_timeout() -> None:
 
 
 def test_a_truncated_datagram_is_counted_broken_and_never_joins_the_next() -> None:
-    chunks: list[tuple[list[str], int]] = []
-    transport = Transport(LinkUrl.parse("udp:127.0.0.1:9"), "leader",
-                          lambda msgs, broken: chunks.append(([m.get_type() for m in msgs], broken)))
+    chunks: list[tuple[list[str], int, object]] = []
+    transport = Transport(LinkUrl.parse("udpin:127.0.0.1:9"), "leader",
+                          lambda msgs, broken, sender: chunks.append(([m.get_type() for m in msgs], broken, sender)))
     packet = gcs_heartbeat().pack(mavlink2.MAVLink(None, srcSystem=1, srcComponent=1))
     transport._on_datagram(packet[:-3], ("127.0.0.1", 9))
+    transport.adopt_peer(("127.0.0.1", 9))
     transport._on_datagram(packet, ("127.0.0.1", 9))
-    assert chunks == [([], 1), (["HEARTBEAT"], 0)]
+    # before the link adopted the vehicle's address its datagrams come tagged with it, after untagged
+    assert chunks == [([], 1, ("127.0.0.1", 9)), (["HEARTBEAT"], 0, None)]
+
+
+def test_a_udp_link_drops_datagrams_from_any_address_but_the_vehicles() -> None:
+    chunks: list[list[str]] = []
+    transport = Transport(LinkUrl.parse("udp:127.0.0.1:9"), "leader",
+                          lambda msgs, broken, sender: chunks.append([m.get_type() for m in msgs]))
+    transport._peer = ("127.0.0.1", 9)  # what open() resolves
+    packet = gcs_heartbeat().pack(mavlink2.MAVLink(None, srcSystem=1, srcComponent=1))
+    transport._on_datagram(packet, ("127.0.0.1", 10))
+    transport._on_datagram(packet, ("127.0.0.2", 9))
+    transport._on_datagram(packet, ("127.0.0.1", 9))
+    assert chunks == [["HEARTBEAT"]] and transport.foreign_datagrams == 2
 
 
 def test_transmit_without_a_socket_reports_nowhere_to_send() -> None:
-    transport = Transport(LinkUrl.parse("udp:127.0.0.1:9"), "leader", lambda msgs, broken: None)
+    transport = Transport(LinkUrl.parse("udp:127.0.0.1:9"), "leader", lambda msgs, broken, sender: None)
     assert transport.transmit(b"\xfd") is False

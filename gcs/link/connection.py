@@ -14,6 +14,9 @@ given (:mod:`gcs.link.heartbeat`).  The :class:`~gcs.link.state.LinkState` is
 pass without one, ``UP`` again at the next.  Every message in and out is written to the ``.tlog`` when one is
 given (:mod:`gcs.link.tlog`).
 
+Only the vehicle is heard (:mod:`gcs.link.admission`); with ``signing``
+(:mod:`gcs.link.signing`) frames out are signed and unsigned or wrongly signed frames in dropped.
+
 Incoming messages reach subscribers: plain callbacks (:meth:`MavLink.add_listener`,
 called synchronously from the receive path, as the transfer driver needs) and
 asyncio queues (:meth:`MavLink.subscribe`, :mod:`gcs.link.subscription`).
@@ -43,12 +46,15 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from gcs.link.admission import Admission
 from gcs.link.commands import LinkCommands
 from gcs.link.heartbeat import VehicleHeartbeat, gcs_heartbeat, vehicle_heartbeat
+from gcs.link.params import check_link_numbers
+from gcs.link.signing import SigningConfig, SigningParser
 from gcs.link.state import LinkState, StateListener, StateTracker
 from gcs.link.subscription import MessageSubscription
 from gcs.link.tlog import TlogWriter
-from gcs.link.transport import Transport
+from gcs.link.transport import Transport, new_parser
 from gcs.link.url import LinkUrl
 
 __all__ = ["LinkError", "LinkStats", "MavLink"]
@@ -77,6 +83,10 @@ class LinkStats:
         ``udpin`` link that has not heard from anyone yet).
     listener_errors : int
         Exceptions raised by listeners (logged and swallowed).
+    foreign : int
+        Frames dropped because another address or system id sent them.
+    unsigned, bad_signature : int
+        Frames dropped by signing: without a signature / with a wrong one (another key, a replay).
     """
 
     sent: int
@@ -84,6 +94,9 @@ class LinkStats:
     bad_packets: int
     unsent: int
     listener_errors: int
+    foreign: int = 0
+    unsigned: int = 0
+    bad_signature: int = 0
 
 
 class _PacketSink:
@@ -121,6 +134,10 @@ class MavLink(LinkCommands):
         GCS heartbeat period (> 0).
     lost_after_s : float
         Silence after which the link is ``LOST`` (> 0).
+    signing : SigningConfig, optional
+        Sign everything out and accept only signed frames in (:mod:`gcs.link.signing`).
+    link_id : int, optional
+        This link's signing link id (default: the config's next one).
 
     Examples
     --------
@@ -144,25 +161,13 @@ class MavLink(LinkCommands):
         clock: Callable[[], float] | None = None,
         heartbeat_period_s: float = 1.0,
         lost_after_s: float = 3.0,
+        signing: SigningConfig | None = None,
+        link_id: int | None = None,
     ) -> None:
         self.url = url if isinstance(url, LinkUrl) else LinkUrl.parse(url)
         self.name = name if name is not None else str(self.url)
-        for field, value, low in (
-            ("system_id", system_id, 1),
-            ("component_id", component_id, 0),
-            ("target_component", target_component, 0),
-        ):
-            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= 255:
-                raise ValueError(f"{field}: expected an int in [{low}, 255], got {value!r}")
-        if target_system is not None and (
-            isinstance(target_system, bool) or not isinstance(target_system, int) or not 1 <= target_system <= 255
-        ):
-            raise ValueError(f"target_system: expected None or an int in [1, 255], got {target_system!r}")
-        for field, period in (("heartbeat_period_s", heartbeat_period_s), ("lost_after_s", lost_after_s)):
-            if isinstance(period, bool) or not isinstance(period, int | float) or not math.isfinite(period):
-                raise ValueError(f"{field}: expected a finite number of seconds > 0, got {period!r}")
-            if period <= 0:
-                raise ValueError(f"{field}: expected a finite number of seconds > 0, got {period!r}")
+        check_link_numbers(system_id, component_id, target_component, target_system, heartbeat_period_s,
+                           lost_after_s)  # fmt: skip
         self.system_id = system_id
         self.component_id = component_id
         self._target_system = target_system
@@ -177,16 +182,23 @@ class MavLink(LinkCommands):
         self.transfer_lock = asyncio.Lock()
         self._sink = _PacketSink()
         self._mav = mavlink2.MAVLink(self._sink, srcSystem=system_id, srcComponent=component_id)
-        self._transport = Transport(self.url, self.name, self._receive)
+        self._signing = signing
+        self._signing_state = signing.new_state(link_id) if signing is not None else None
+        if self._signing_state is not None:
+            self._mav.signing = state = self._signing_state
+            factory: Callable[[], Any] = lambda: SigningParser(state)  # noqa: E731
+        else:
+            factory = new_parser
+        self._transport = Transport(self.url, self.name, self._receive, factory)
         self._states = StateTracker(self.name)
         self._heartbeat: VehicleHeartbeat | None = None
         self._listeners: list[Callable[[Any], None]] = []
         self._tasks: list[asyncio.Task[None]] = []
         self._sent = 0
         self._received = 0
-        self._bad = 0
         self._unsent = 0
         self._listener_errors = 0
+        self._admission = Admission()
         self._rx_s = math.nan
         self._rx_unix_s = math.nan
 
@@ -220,7 +232,15 @@ class MavLink(LinkCommands):
     def stats(self) -> LinkStats:
         """Message counters."""
         errors = self._listener_errors + self._states.listener_errors
-        return LinkStats(self._sent, self._received, self._bad, self._unsent, errors)
+        adm = self._admission
+        foreign = adm.foreign + self._transport.foreign_datagrams
+        return LinkStats(self._sent, self._received, adm.bad, self._unsent, errors, foreign, adm.unsigned,
+                         adm.bad_signature)  # fmt: skip
+
+    @property
+    def signed(self) -> bool:
+        """``True`` when this link signs and checks signatures."""
+        return self._signing_state is not None
 
     @property
     def tlog(self) -> TlogWriter | None:
@@ -291,6 +311,7 @@ class MavLink(LinkCommands):
                 await task
         self._transport.close()
         self._close_own_tlog()
+        self._note_signing(force=True)
         if self._tlog is not None:
             self._tlog.flush()
         self._states.set(LinkState.CLOSED)
@@ -343,20 +364,34 @@ class MavLink(LinkCommands):
     async def _heartbeat_loop(self) -> None:
         while True:
             self.send(gcs_heartbeat())
+            self._note_signing()
             await asyncio.sleep(self.heartbeat_period_s)
 
+    def _note_signing(self, force: bool = False) -> None:
+        if self._signing is not None and self._signing_state is not None:
+            try:
+                self._signing.note(self._signing_state, force=force)
+            except OSError:
+                _LOG.exception("%s: cannot persist the signing timestamp", self.name)
+
     # --------------------------------------------------------------- receive
-    def _receive(self, msgs: list[Any], broken: int) -> None:
-        """What one chunk of bytes parsed into (:class:`~gcs.link.transport.Transport` calls this)."""
-        self._bad += broken
-        bad = False
-        for msg in msgs:
-            if msg.get_type() == "BAD_DATA":
-                bad = True
+    def _receive(self, msgs: list[Any], broken: int, sender: Any = None) -> None:
+        """What one chunk of bytes parsed into (:class:`~gcs.link.transport.Transport` calls this).
+
+        Filtered by :class:`~gcs.link.admission.Admission`; ``sender`` is a ``udpin`` datagram's
+        address when it is not the adopted peer.
+        """
+        adm = self._admission
+        for msg in adm.admit(msgs, broken, sender, self._target_system, self._adopts, self._transport.adopt_peer):
+            if self._target_system is not None and msg.get_srcSystem() != self._target_system:
+                adm.foreign += 1  # the heartbeat earlier in this chunk named another system
                 continue
             self._deliver(msg)
-        if bad:
-            self._bad += 1
+
+    def _adopts(self, msg: Any) -> bool:
+        if msg.get_type() != "HEARTBEAT" or (self._transport.peer is not None and self.is_up):
+            return False
+        return vehicle_heartbeat(msg, self._target_system, self.target_component, self._clock()) is not None
 
     def _deliver(self, msg: Any) -> None:
         self._received += 1
@@ -458,6 +493,7 @@ class MavLink(LinkCommands):
         if self._target_system is None:
             raise LinkError(f"{self.name}: vehicle system id unknown (no heartbeat yet)")
         return self._target_system
+
 
 def _no_clock() -> float:
     raise LinkError("link clock used before open(): pass clock= or open the link first")

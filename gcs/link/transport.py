@@ -1,8 +1,13 @@
 """Bytes to and from one vehicle: the UDP or TCP socket of a link and the MAVLink parser behind it.
 
-``udp`` sends to the vehicle's address from an ephemeral local port, ``udpin`` listens and
-answers the address a datagram last came from, ``tcp`` is a client that reconnects
-:data:`TCP_RECONNECT_S` after a drop (:mod:`gcs.link.url`).  Parsing runs in pymavlink's
+``udp`` sends to the vehicle's address from an ephemeral local port bound to loopback (or to
+the URL's ``?bind=``) and drops every datagram that does not come from that address;
+``udpin`` listens and answers one peer, the address the link adopted (:meth:`Transport.adopt_peer`,
+on the vehicle's heartbeat), never simply the last sender; ``tcp`` is a client that reconnects
+:data:`TCP_RECONNECT_S` after a drop (:mod:`gcs.link.url`).  Datagrams from anyone else reach
+the link tagged with their address (``udpin`` before and besides its peer) or not at all
+(``udp``, counted in :attr:`Transport.foreign_datagrams`): a stranger on the same machine can
+no longer answer for the vehicle (issue 14).  Parsing runs in pymavlink's
 ``robust_parsing`` mode and never raises: garbage, truncated packets and bad CRCs come out
 as ``BAD_DATA`` messages or a count of broken chunks; each UDP datagram is parsed on its own
 so a truncated packet never joins the next datagram.
@@ -15,6 +20,7 @@ state keeping does not depend on which transport carries it.
 from __future__ import annotations
 
 import asyncio
+import ipaddress
 import logging
 import socket
 from collections.abc import Callable
@@ -32,9 +38,10 @@ _LOG = logging.getLogger(__name__)
 TCP_RECONNECT_S = 1.0
 _TCP_READ_BYTES = 65536
 
-#: Receives what one chunk of bytes parsed into: the messages (``BAD_DATA`` ones included)
-#: and how many chunks were broken before them (a parser error or a truncated datagram).
-MessagesHandler = Callable[[list[Any], int], None]
+#: Receives what one chunk of bytes parsed into: the messages (``BAD_DATA`` ones included),
+#: how many chunks were broken before them (a parser error or a truncated datagram) and the
+#: sender's address when it is not the link's peer (``udpin`` only; ``None`` = from the peer).
+MessagesHandler = Callable[[list[Any], int, Any], None]
 
 
 def new_parser() -> Any:
@@ -42,6 +49,13 @@ def new_parser() -> Any:
     parser = mavlink2.MAVLink(None)
     parser.robust_parsing = True
     return parser
+
+
+def _loopback(address: Any) -> bool:
+    try:
+        return ipaddress.ip_address(str(address[0]).split("%")[0]).is_loopback
+    except ValueError:
+        return False
 
 
 class _Datagram(asyncio.DatagramProtocol):
@@ -65,15 +79,21 @@ class Transport:
     name : str
         Label for logs.
     on_messages : callable
-        Called with ``(messages, broken)`` for every chunk of bytes received
+        Called with ``(messages, broken, sender)`` for every chunk of bytes received
         (see :data:`MessagesHandler`).
+    parser_factory : callable
+        Makes the (robust) parser; the link's adds its signing state (:mod:`gcs.link.signing`).
     """
 
-    def __init__(self, url: LinkUrl, name: str, on_messages: MessagesHandler) -> None:
+    def __init__(self, url: LinkUrl, name: str, on_messages: MessagesHandler,
+                 parser_factory: Callable[[], Any] = new_parser) -> None:  # fmt: skip
         self.url = url
         self.name = name
         self._on_messages = on_messages
-        self._parser = new_parser()
+        self._new_parser = parser_factory
+        self._parser = parser_factory()
+        #: datagrams dropped because they did not come from the vehicle's address (``udp``)
+        self.foreign_datagrams = 0
         self._udp: asyncio.DatagramTransport | None = None
         self._tcp_writer: asyncio.StreamWriter | None = None
         self._tcp_reader: asyncio.StreamReader | None = None
@@ -104,9 +124,16 @@ class Transport:
             )
             self._peer = None
         else:
-            wildcard = "::" if family == socket.AF_INET6 else "0.0.0.0"
+            bind = self.url.bind
+            if bind is None:
+                if not _loopback(address):
+                    raise OSError(
+                        f"{self.url}: the vehicle is not on loopback and udp links bind to loopback; "
+                        f"name the local address to bind: {self.url}?bind=0.0.0.0 (or an interface address)"
+                    )
+                bind = "::1" if family == socket.AF_INET6 else "127.0.0.1"
             transport, _ = await loop.create_datagram_endpoint(
-                lambda: _Datagram(self), local_addr=(wildcard, 0), family=family
+                lambda: _Datagram(self), local_addr=(bind, 0), family=family
             )
             self._peer = address
         self._udp = transport
@@ -117,7 +144,7 @@ class Transport:
         self._tcp_writer = writer
         self.local_address = writer.get_extra_info("sockname")
         self._peer = writer.get_extra_info("peername")
-        self._parser = new_parser()
+        self._parser = self._new_parser()
         self._tcp_reader = reader
         return reader
 
@@ -170,20 +197,32 @@ class Transport:
             return False
         return True
 
-    def _on_datagram(self, data: bytes, addr: Any) -> None:
+    @property
+    def peer(self) -> Any:
+        """The address this transport sends to and trusts (``None``: a ``udpin`` link that has none yet)."""
+        return self._peer
+
+    def adopt_peer(self, addr: Any) -> None:
+        """``udpin``: answer ``addr`` from now on and treat its datagrams as the vehicle's."""
         if self.url.scheme == "udpin":
             self._peer = addr
-        self._feed(data, stream=False)
 
-    def _feed(self, data: bytes, *, stream: bool) -> None:
+    def _on_datagram(self, data: bytes, addr: Any) -> None:
+        from_peer = self._peer is not None and tuple(addr[:2]) == tuple(self._peer[:2])
+        if not from_peer and self.url.scheme != "udpin":
+            self.foreign_datagrams += 1  # udp: only the vehicle's address answers for the vehicle
+            return
+        self._feed(data, stream=False, sender=None if from_peer else addr)
+
+    def _feed(self, data: bytes, *, stream: bool, sender: Any = None) -> None:
         try:
             msgs = self._parser.parse_buffer(data) or []
         except Exception:
-            self._parser = new_parser()
-            self._on_messages([], 1)
+            self._parser = self._new_parser()
+            self._on_messages([], 1, sender)
             return
         broken = 0
         if not stream and self._parser.buf_len() > 0:
             broken = 1
-            self._parser = new_parser()  # truncated packet: never join it to the next datagram
-        self._on_messages(msgs, broken)
+            self._parser = self._new_parser()  # truncated packet: never join it to the next datagram
+        self._on_messages(msgs, broken, sender)

@@ -8,6 +8,12 @@
 * ``tcp:HOST:PORT`` - TCP client (ArduPilot SITL serves ``tcp:127.0.0.1:5760``
   and ``5760 + 10 * i`` for instance ``i``); reconnects after a drop.
 
+A ``udp:`` link binds its local socket to loopback (``127.0.0.1`` / ``::1``) and answers only
+datagrams from the vehicle's ``HOST:PORT``; a vehicle that is not on loopback needs the local
+address said out loud, ``udp:HOST:PORT?bind=0.0.0.0`` (or an interface address), so that no
+socket is opened on every interface by default (issue 14).  ``udpin:HOST:PORT`` binds where it
+is told: ``udpin:0.0.0.0:14550`` is the explicit form for listening on every interface.
+
 Apart from the link itself because the CLI and the web panel check addresses typed by a
 user (one clear line naming ``url``) long before any socket is opened.
 
@@ -17,6 +23,8 @@ Examples
 LinkUrl(scheme='udp', host='127.0.0.1', port=14550)
 >>> str(LinkUrl.parse("tcp:localhost:5760"))
 'tcp:localhost:5760'
+>>> str(LinkUrl.parse("udp:10.0.0.7:14550?bind=0.0.0.0"))
+'udp:10.0.0.7:14550?bind=0.0.0.0'
 >>> LinkUrl.parse("serial:/dev/ttyUSB0")
 Traceback (most recent call last):
 ...
@@ -46,33 +54,51 @@ class LinkUrl:
         Host name or address.
     port : int
         Port; ``udpin`` also accepts 0 (any free port, see :attr:`gcs.link.connection.MavLink.local_address`).
+    bind : str or None
+        ``udp`` only: the local address to bind (``?bind=ADDR``); ``None`` = loopback, which only
+        reaches a vehicle on loopback.
     """
 
     scheme: str
     host: str
     port: int
+    bind: str | None = None
 
     @classmethod
     def parse(cls, text: str) -> LinkUrl:
         """Parse ``SCHEME:HOST:PORT``; raises ``ValueError`` naming ``url`` on bad input."""
         if not isinstance(text, str):
             raise ValueError(f"url: {_URL_HELP}, got {text!r}")
-        scheme, sep, rest = text.strip().partition(":")
+        text_in = text
+        text, qmark, query = text.strip().partition("?")
+        bind: str | None = None
+        if qmark:
+            key, eq, value = query.partition("=")
+            if key != "bind" or not eq or not value.strip() or "?" in value:
+                raise ValueError(f"url: expected ?bind=ADDR after the port, got {'?' + query!r} in {text_in!r}")
+            bind = value.strip().strip("[]")
+        scheme, sep, rest = text.partition(":")
         host, sep2, port_text = rest.rpartition(":")
         scheme = scheme.lower()
         if not sep or not sep2 or scheme not in _SCHEMES or not host:
-            raise ValueError(f"url: {_URL_HELP}, got {text!r}")
+            raise ValueError(f"url: {_URL_HELP}, got {text_in!r}")
         if host.startswith("[") and host.endswith("]"):
             host = host[1:-1]
         try:
             port = int(port_text)
         except ValueError:
-            raise ValueError(f"url: port: expected an integer in [1, 65535], got {port_text!r} in {text!r}") from None
+            raise ValueError(
+                f"url: port: expected an integer in [1, 65535], got {port_text!r} in {text_in!r}"
+            ) from None
         low = 0 if scheme == "udpin" else 1
         if not low <= port <= 65535:
-            raise ValueError(f"url: port: expected an integer in [{low}, 65535], got {port} in {text!r}")
-        return cls("udp" if scheme == "udpout" else scheme, host, port)
+            raise ValueError(f"url: port: expected an integer in [{low}, 65535], got {port} in {text_in!r}")
+        scheme = "udp" if scheme == "udpout" else scheme
+        if bind is not None and scheme != "udp":
+            raise ValueError(f"url: ?bind= is only for udp:HOST:PORT (udpin binds HOST itself), got {text_in!r}")
+        return cls(scheme, host, port, bind)
 
     def __str__(self) -> str:
         host = f"[{self.host}]" if ":" in self.host else self.host
-        return f"{self.scheme}:{host}:{self.port}"
+        suffix = f"?bind={self.bind}" if self.bind is not None else ""
+        return f"{self.scheme}:{host}:{self.port}{suffix}"
