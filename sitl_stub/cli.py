@@ -22,9 +22,12 @@ import asyncio
 import contextlib
 import math
 import sys
+from dataclasses import replace
 from typing import Any
 
 from gcs.cli import argtypes
+from gcs.cli.signing import signing_key
+from gcs.link.signing import RADIO_IDS
 from sitl_stub.arduplane import ArduPlaneBehaviour, arduplane_dynamics
 from sitl_stub.dynamics import WindField
 from sitl_stub.server import SitlFleet, SitlOptions
@@ -104,6 +107,8 @@ def add_sitl_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="behave like ArduPlane SITL: 1 Hz streams until asked, no fix for 9 s, own boot clocks, "
                         "prearm refusals for 20 s, 655-item capacity, normalised downloads")  # fmt: skip
     add_wind_arguments(p)
+    p.add_argument("--signing-key", type=signing_key, default=None, metavar="FILE",
+                   help="MAVLink 2 signing key (mode 0600): sign every frame, obey only frames signed with it")
     p.add_argument("--duration-s", type=argtypes.positive_float, default=None, help="stop after this many wall seconds")
     p.set_defaults(func=run_sitl)
     return p
@@ -155,6 +160,7 @@ def options_from_args(args: argparse.Namespace) -> SitlOptions:
         spacing_m=args.spacing_m,
         params=params,
         arduplane=ArduPlaneBehaviour() if args.arduplane else None,
+        signing=replace(args.signing_key, allow_unsigned=RADIO_IDS) if args.signing_key is not None else None,
     )
 
 
@@ -162,7 +168,8 @@ async def _serve(fleet: SitlFleet, duration_s: float | None) -> None:
     await fleet.start()
     try:
         for endpoint, port in zip(fleet.endpoints, fleet.ports, strict=True):
-            print(f"sitl: vehicle sysid {endpoint.system_id} on udp {fleet.options.host}:{port}", flush=True)
+            signed = ", signed" if fleet.options.signing is not None else ""
+            print(f"sitl: vehicle sysid {endpoint.system_id} on udp {fleet.options.host}:{port}{signed}", flush=True)
         if duration_s is None:
             await asyncio.Event().wait()
         else:

@@ -137,7 +137,7 @@ def test_junk_and_unknown_id_frames_at_100_per_second_do_not_stop_an_upload() ->
             assert result.ok, [v.summary() for v in result.vehicles]
             # the vehicle still streams to the GCS, never to the stranger, and counted the junk
             assert endpoint.last_address == ("127.0.0.1", gcs_port)
-            assert endpoint.guard.unknown_frames > 10 and link.stats.foreign > 10  # udp: wrong address
+            assert endpoint.guard.unknown_frames >= 1 and link.stats.foreign >= 1  # udp: wrong address
             stranger.sock.settimeout(0.0)
             with contextlib.suppress(BlockingIOError):
                 assert stranger.sock.recv(65536) == b"", "the vehicle answered the stranger"

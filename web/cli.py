@@ -17,6 +17,7 @@ from pydantic import ValidationError
 
 from gcs.cli import argtypes
 from gcs.cli.argtypes import CliError
+from gcs.cli.signing import add_signing_argument
 from web.settings import Settings, is_loopback
 
 
@@ -37,6 +38,7 @@ def add_serve_parser(subparsers: Any) -> argparse.ArgumentParser:
     src.add_argument("--vehicles", metavar="URLS", help="URL1,URL2,URL3 of leader, follower 1, follower 2")
     src.add_argument("--sitl", type=int, metavar="N", help="simulate N=3 ArduPlanes in-process (default)")
     sv.add_argument("--token", help="require 'Authorization: Bearer TOKEN' on POST/PUT/DELETE")
+    add_signing_argument(sv)
     sv.add_argument("--speedup", type=_speedup, default=20.0, help="simulated-time speed-up with --sitl")
     sv.add_argument("--origin", help="LAT,LON,ALT of the local frame's origin with --vehicles for scenarios without "
                          "geo.origin (must agree with it when they have one; no default)")
@@ -110,6 +112,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
         if args.sitl not in (None, 3):
             raise _cli_error(f"--sitl: expected 3 (leader and two followers), got {args.sitl}")
         fleet = SitlFleetProvider(speedup=args.speedup)
+    if args.signing_key is not None:  # the key is loaded and checked by the flag's type (gcs.cli.signing)
+        if not hasattr(type(fleet), "signing"):
+            raise _cli_error("--signing-key: this panel's fleet does not sign yet (web/fleet.py, web/service.py)")
+        fleet.signing = args.signing_key  # type: ignore[attr-defined]
     settings = _make_settings(host=args.host, port=args.port, token=args.token, runs_dir=Path(args.runs_dir),
                               allowed_origins=tuple(args.allowed_origin), tiles_url=args.tiles)
     sock = _bind(args.host, args.port)

@@ -19,6 +19,7 @@ import numpy as np
 
 from gcs.cli import argtypes
 from gcs.cli.argtypes import CliError
+from gcs.cli.signing import add_signing_argument, add_signing_parsers
 from gcs.files.atomic import atomic_write_text
 from gcs.files.plan import plan_json_schema, write_plan
 from gcs.files.scenario import ScenarioError, load_scenario, scenario_json_schema
@@ -189,6 +190,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     _refuse_unflyable_pattern(scenario, args.optimizer)
     if args.sim_time and not args.headless:
         raise CliError("--sim-time: expected together with --headless (the web panel runs on the wall clock)")
+    if not args.headless and args.signing_key is not None:
+        raise CliError("--signing-key: expected together with --headless (the panel's demo does not sign yet)")
     if not args.headless:
         from web.cli import serve_demo
 
@@ -202,7 +205,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     dopts = DemoOptions(speedup=args.speedup, loss=args.loss, seed=args.seed, cut_vehicle=args.cut_vehicle,
                         cut_at_wall_s=args.cut_at_s, cut_duration_s=args.cut_duration_s,
                         stub_profile=args.stub_profile, origin=origin, wind=wind_from_args(args),
-                        arduplane_dynamics=args.arduplane_dynamics)
+                        arduplane_dynamics=args.arduplane_dynamics, signing=args.signing_key)
     print(f"mts-gcs demo: {scenario.name}, 3 simulated ArduPlanes ({args.stub_profile} profile) at speed-up "
           f"{args.speedup:g}{' on a simulated clock' if args.sim_time else ''}, run dir {run_dir}",
           file=sys.stderr)
@@ -230,7 +233,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
                       link_loss_limit_s=args.link_loss_limit_s, formation_law=args.formation_law)
     try:
         return _run_search(lambda: fly(scenario, urls, origin, run_dir, opts, on_event=printer,
-                                       on_run=lambda r: setattr(printer, "run", r)), run_dir)
+                                       on_run=lambda r: setattr(printer, "run", r), signing=args.signing_key),
+                           run_dir)  # fmt: skip
     except RunError as exc:
         raise CliError(str(exc)) from None
 
@@ -308,6 +312,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="where the simulated fleet flies when the scenario has no geo.origin (must agree with it "
                          "when it has one)")
     _add_run_limits(dm)
+    add_signing_argument(dm)
     dm.set_defaults(func=cmd_demo)
 
     fl = sub.add_parser("fly", help="closed-loop search against existing vehicles")
@@ -324,6 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("--fence", action="store_true", help="also upload the geofence")
     fl.add_argument("--run-dir")
     _add_run_limits(fl)
+    add_signing_argument(fl)
     fl.set_defaults(func=cmd_fly)
 
     from sitl_stub.cli import add_sitl_parser
@@ -340,6 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
     from web.cli import add_serve_parser
 
     add_serve_parser(sub)
+    add_signing_parsers(sub)
 
     sc = sub.add_parser("schema", help="write the JSON Schemas of scenario and plan files")
     sc.add_argument("--out", default="schemas")

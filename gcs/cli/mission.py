@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from gcs.cli import argtypes
+from gcs.cli.signing import add_signing_argument, security_lines
 from gcs.geo.local_frame import GeoOrigin, LocalFrame
 from gcs.link.connection import LinkError, MavLink
 from gcs.mission.fleet_upload import DEFAULT_DOWNLOAD_CONFIG, upload_and_verify
@@ -100,6 +101,7 @@ def add_upload_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="never compare item 0 (home) in full (automatic when the heartbeat says ArduPilot, "
                         "which reports its own home there)")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_signing_argument(p)
     p.set_defaults(func=cmd_upload)
     return p
 
@@ -120,6 +122,7 @@ def add_download_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="wait this long for the vehicle's heartbeat (default 10)")  # fmt: skip
     p.add_argument("--retries", type=_retries, default=3, help="retries of a failed download (default 3)")
     p.add_argument("--tlog", metavar="FILE", help="write the exchange to this .tlog")
+    add_signing_argument(p)
     p.set_defaults(func=cmd_download)
     return p
 
@@ -226,9 +229,10 @@ async def _upload(
     tlog_dir: Path | None,
 ) -> FleetUploadResult:
     links = [
-        MavLink(url, name=name, tlog=None if tlog_dir is None else tlog_dir / f"{name}.tlog")
+        MavLink(url, name=name, tlog=None if tlog_dir is None else tlog_dir / f"{name}.tlog", signing=args.signing_key)
         for name, url in zip(names, args.vehicles, strict=True)
     ]
+    args.links = links  # for the security lines of the output
     bars = _Bars(names, args.quiet)
     try:
         for link in links:
@@ -266,6 +270,8 @@ def cmd_upload(args: argparse.Namespace) -> int:
         print(f"{v.name} ({v.url}, {sysid}): {v.summary()} [{v.total_s:.1f} s]")
     good = sum(v.ok for v in result.vehicles)
     print(f"{good}/{len(result.vehicles)} vehicles verified in {result.elapsed_s:.1f} s")
+    for line in security_lines(args.links):
+        print(line)
     return EXIT_OK if result.ok else EXIT_FAILED
 
 
@@ -298,7 +304,8 @@ async def _download_list(link: MavLink, mission_type: int, retries: int) -> Tran
 
 
 async def _download(args: argparse.Namespace) -> tuple[TransferOutcome, TransferOutcome | None]:
-    async with MavLink(args.vehicle, tlog=args.tlog) as link:
+    async with MavLink(args.vehicle, tlog=args.tlog, signing=args.signing_key) as link:
+        args.links = [link]
         await link.wait_heartbeat(args.heartbeat_timeout_s)
         mission = await _download_list(link, MissionType.MISSION, args.retries)
         fence = None
@@ -345,6 +352,8 @@ def cmd_download(args: argparse.Namespace) -> int:
         return EXIT_FAILED
     extra = f" and {len(fence_items)} fence items" if fence is not None else ""
     print(f"wrote {args.out}: {len(items)} mission items{extra} from {args.vehicle}")
+    for line in security_lines(args.links):
+        print(line)
     return EXIT_OK
 
 

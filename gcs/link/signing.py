@@ -33,6 +33,7 @@ import os
 import secrets
 import stat
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -47,6 +48,7 @@ __all__ = [
     "SigningParser",
     "TimestampStore",
     "keygen",
+    "link_security",
     "load_key",
     "signature_failure",
     "signing_timestamp",
@@ -295,3 +297,13 @@ def signature_failure(msg: Any) -> str | None:
     data = bytes(getattr(msg, "data", b""))
     signed = len(data) > 2 and data[0] == mavlink2.PROTOCOL_MARKER_V2 and bool(data[2] & mavlink2.MAVLINK_IFLAG_SIGNED)
     return "bad_signature" if signed else "unsigned"
+
+
+def link_security(links: Sequence[Any]) -> dict[str, dict[str, Any]]:
+    """Per link: signed or not and the frames dropped (wrong address/system, unsigned, bad signature, broken)."""
+    out: dict[str, dict[str, Any]] = {}
+    for link in links:
+        s = link.stats
+        out[link.name] = {"signed": bool(link.signed), "foreign": s.foreign, "unsigned": s.unsigned,
+                          "bad_signature": s.bad_signature, "bad_packets": s.bad_packets}  # fmt: skip
+    return out

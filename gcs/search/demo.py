@@ -48,6 +48,7 @@ from gcs.files.atomic import atomic_write_text
 from gcs.geo.local_frame import GeoOrigin, LocalFrame
 from gcs.geo.origin import origin_of, with_origin
 from gcs.link.connection import MavLink
+from gcs.link.signing import RADIO_IDS, SigningConfig, link_security
 from gcs.link.tlog import TlogWriter
 from gcs.protocol import TransferConfig
 from gcs.search import simtime
@@ -98,6 +99,7 @@ class DemoOptions:
     origin: GeoOrigin | None = None  # where the simulated fleet flies (None: the scenario's geo.origin, else CMAC)
     wind: WindField = field(default_factory=WindField)  # the simulated air mass (calm by default)
     arduplane_dynamics: bool = False  # ArduPlane SITL's speed (TECS) and roll response, as `sitl --arduplane`
+    signing: SigningConfig | None = None  # sign both sides with this key (`--signing-key`, gcs.link.signing)
 
     def __post_init__(self) -> None:
         stub_behaviour(self.stub_profile)  # refuses an unknown name
@@ -169,8 +171,12 @@ async def fly(
     on_event: Callable[[RunEvent], None] | None = None,
     on_run: Callable[[SearchRun], None] | None = None,
     during: Callable[[SearchRun], Any] | None = None,
+    signing: SigningConfig | None = None,
 ) -> tuple[RunRecord, dict[str, Any]]:
     """Fly the search against existing vehicles at ``urls`` and write the run directory.
+
+    With ``signing`` every link signs and accepts only signed frames; ``summary.json``'s
+    ``link_security`` records per link what was dropped (strangers, unsigned, badly signed).
 
     On a :class:`~gcs.search.simtime.SimTimeLoop` the ``.tlog`` files are stamped on its
     simulated clock (so a recomputation from them pairs the same instants as the run did) and
@@ -184,7 +190,7 @@ async def fly(
     tlogs = [run_dir / "tlogs" / f"{n}.tlog" for n in VEHICLES]
     writers = [TlogWriter(p, clock=loop.unix_time) for p in tlogs] if isinstance(loop, simtime.SimTimeLoop) else []
     # (own writers on the simulated clock; MavLink opens and closes its own on the wall clock otherwise)
-    links = [MavLink(u, name=n, tlog=writers[i] if writers else tlogs[i])
+    links = [MavLink(u, name=n, tlog=writers[i] if writers else tlogs[i], signing=signing)
              for i, (u, n) in enumerate(zip(urls, VEHICLES, strict=True))]
     async with contextlib.AsyncExitStack() as stack:
         for w in writers:
@@ -210,6 +216,7 @@ async def fly(
             summary["clock"] = "simulated" if sim else "wall"
             on_disk = json.loads((run_dir / "summary.json").read_text())
             on_disk["clock"] = summary["clock"]
+            on_disk["link_security"] = summary["link_security"] = link_security(links)
             atomic_write_text(run_dir / "summary.json", json.dumps(on_disk, indent=2) + "\n")
     return run.record, summary
 
@@ -281,6 +288,7 @@ async def demo(
         slow_until_auto=True,
         transfer=SIM_AUTOPILOT_TRANSFER,
         arduplane=stub_behaviour(demo_options.stub_profile),
+        signing=replace(demo_options.signing, allow_unsigned=RADIO_IDS) if demo_options.signing else None,
     )
     options = sim_run_options(options, demo_options.speedup, demo_options.lookahead_wall_s)
     async with SitlFleet(3, base_port=0, options=sopt) as fleet:
@@ -291,7 +299,7 @@ async def demo(
                 await cut_link_after_auto(run, fleet, demo_options.cut_vehicle, demo_options.cut_at_wall_s,
                                           demo_options.cut_duration_s)
 
-        return await fly(scenario, urls, origin, run_dir, options, on_event, on_run, cut)
+        return await fly(scenario, urls, origin, run_dir, options, on_event, on_run, cut, demo_options.signing)
 
 
 def run_demo(
