@@ -4,6 +4,16 @@ A ``.plan`` comes from another program (QGroundControl, a user's editor), so eve
 is checked and a malformed one is refused with one line naming the file, the JSON path
 (``mission.items[3].params``) and what was expected.  The layout and conventions are those
 of :mod:`gcs.files.qgc_plan`.
+
+Altitudes and positions are never guessed (issue 14): QGroundControl writes ``null`` for an
+altitude it does not know (a terrain-relative item whose terrain query has not finished), and
+reading that as 0.0 in an absolute frame would command an aircraft to sea level.  So a ``null``
+or missing altitude of an item in a global frame or of a command that flies to a position, and a
+``null`` latitude/longitude of such a command, is refused naming the item.  QGC's per-item
+``Altitude`` / ``AltitudeMode`` are honoured and checked against ``frame`` and ``params[6]``:
+1 relative (frame 3), 2 AMSL (frame 0), 3 "calculated above terrain" (QGC's own AMSL from its
+terrain data: frame 0 and ``AMSLAltAboveTerrain``, refused while that is null), 4 terrain frame
+(frame 10: refused, mts-gcs has no terrain data to check or plan against).
 """
 
 import json
@@ -24,11 +34,22 @@ from gcs.mission.mav_codes import (
     MAV_FRAME_GLOBAL,
     MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
     from_file_frame,
+    is_global_frame,
     xy_scale,
 )
 from gcs.protocol.items import MissionItemInt, MissionType
 
 __all__ = ["qgc_plan_from_dict", "read_qgc_plan"]
+
+#: Commands that fly to (or point at) their params 5-7: latitude, longitude and altitude must be given.
+_POSITION_COMMANDS = frozenset({16, 17, 18, 19, 21, 22, 31, 82, 84, 85, 192, 195, 201})
+#: NAV_TAKEOFF: ArduPlane climbs out along its heading; only the altitude is needed.
+_ALTITUDE_ONLY_COMMANDS = frozenset({22})
+# QGC AltitudeMode values (QGroundControlQmlGlobal::AltMode) and the file frame each one implies
+_ALT_RELATIVE, _ALT_AMSL, _ALT_CALC_ABOVE_TERRAIN, _ALT_TERRAIN_FRAME = 1, 2, 3, 4
+_MODE_FRAMES = {_ALT_RELATIVE: (3, 6), _ALT_AMSL: (0, 5), _ALT_CALC_ABOVE_TERRAIN: (0, 5)}
+#: 0 (mixed: a mission-wide setting) and 5 (none: not an altitude) leave the meaning to ``frame``
+_ALT_BY_FRAME = (0, 5)
 
 
 class _Reader:
@@ -102,6 +123,7 @@ def _read_item(r: _Reader, raw: object, seq: int, where: str) -> MissionItemInt:
     auto = entry.get("autoContinue", True)
     if not isinstance(auto, bool):
         raise r.fail(f"{where}.autoContinue", "true or false", auto)
+    _check_altitude(r, entry, command, file_frame, params, where)
     frame = from_file_frame(file_frame)
     scale = xy_scale(frame)
     x_f = 0.0 if math.isnan(params[4]) else params[4]
@@ -121,6 +143,46 @@ def _read_item(r: _Reader, raw: object, seq: int, where: str) -> MissionItemInt:
         z=0.0 if math.isnan(params[6]) else params[6],
         mission_type=MissionType.MISSION,
     )
+
+
+def _check_altitude(r: _Reader, entry: dict[str, Any], command: int, file_frame: int, params: list[float],
+                    where: str) -> None:  # fmt: skip
+    """Refuse a null position/altitude where one is flown to; honour and check ``AltitudeMode`` (module doc).
+
+    ``params[6]`` may be replaced (AltitudeMode 3: QGC's ``AMSLAltAboveTerrain``).
+    """
+    if "AltitudeMode" in entry:
+        mode = entry["AltitudeMode"]
+        if mode == _ALT_TERRAIN_FRAME:
+            raise r.fail(f"{where}.AltitudeMode", "1 (relative) or 2 (AMSL); 4 (terrain frame) is not supported: "
+                         "mts-gcs has no terrain data (set the item relative or AMSL in QGC)", mode)
+        if isinstance(mode, bool) or (mode not in _MODE_FRAMES and mode not in _ALT_BY_FRAME):
+            raise r.fail(f"{where}.AltitudeMode", "0 or 5 (the frame decides), 1 (relative), 2 (AMSL) or 3 "
+                         "(calculated above terrain)", mode)
+        if mode in _MODE_FRAMES and file_frame not in _MODE_FRAMES[mode]:
+            raise r.fail(f"{where}.frame", f"frame {_MODE_FRAMES[mode][0]} for AltitudeMode {mode}", file_frame)
+        if mode == _ALT_CALC_ABOVE_TERRAIN:
+            amsl = entry.get("AMSLAltAboveTerrain")
+            if amsl is None:
+                raise r.fail(f"{where}.AMSLAltAboveTerrain", "the AMSL altitude QGC computed from terrain "
+                             "(AltitudeMode 3); null means its terrain query never finished", amsl)
+            params[6] = r.number(amsl, f"{where}.AMSLAltAboveTerrain")
+        elif mode in _MODE_FRAMES or entry.get("Altitude") is not None:
+            altitude = r.number(r.key(entry, "Altitude", where), f"{where}.Altitude", allow_null=True)
+            if math.isnan(altitude):
+                raise r.fail(f"{where}.Altitude", "a number (an altitude is never read as 0)", None)
+            if not math.isnan(params[6]) and abs(params[6] - altitude) > 1e-6:
+                raise r.fail(f"{where}.params[6]", f"the item's Altitude {altitude:g}", params[6])
+            params[6] = altitude
+    flies_to = command in _POSITION_COMMANDS
+    if (flies_to or is_global_frame(from_file_frame(file_frame))) and math.isnan(params[6]):
+        raise r.fail(f"{where}.params[6]", f"an altitude for command {command} in frame {file_frame} "
+                     "(null is never read as 0 m)", None)
+    if flies_to and command not in _ALTITUDE_ONLY_COMMANDS:
+        for k, name in ((4, "latitude"), (5, "longitude")):
+            if math.isnan(params[k]):
+                raise r.fail(f"{where}.params[{k}]", f"a {name} for command {command} (null is never read as 0)",
+                             None)
 
 
 def _read_fence(r: _Reader, raw: object) -> list[MissionItemInt]:
@@ -175,7 +237,7 @@ def _read_fence(r: _Reader, raw: object) -> list[MissionItemInt]:
         ret = r.seq(fence["breachReturn"], "geoFence.breachReturn")
         if len(ret) == 3:
             lat_lon = r.lat_lon(ret[:2], "geoFence.breachReturn")
-            alt = r.number(ret[2], "geoFence.breachReturn[2]", allow_null=True)
+            alt = r.number(ret[2], "geoFence.breachReturn[2]")  # null: refused, never 0 m
         else:
             lat_lon = r.lat_lon(ret, "geoFence.breachReturn")
             alt = 0.0
