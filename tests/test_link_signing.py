@@ -70,6 +70,9 @@ def test_keygen_writes_32_random_bytes_mode_0600_and_refuses_to_overwrite(tmp_pa
     ["upload", "plan.json", "--vehicles", "udp:127.0.0.1:9"],
     ["sitl", "--duration-s", "1"],
     ["sign-vehicle", "--vehicle", "udp:127.0.0.1:9"],
+    ["fly", "scenario.json", "--vehicles", "udp:127.0.0.1:9"],
+    ["demo", "--headless"],
+    ["serve"],
 ])
 def test_a_key_group_or_others_can_read_is_refused_in_one_line_with_exit_2(
         tmp_path: Path, capsys: Any, command: list[str]) -> None:  # fmt: skip
