@@ -2,6 +2,8 @@
 
 Apart from :mod:`sitl_stub.server` so the rules read in one place (issue 14):
 
+* only a frame that passed every check below teaches the vehicle where its GCS is (its telemetry
+  target), and while signing never one accepted unsigned;
 * a frame pymavlink could not check (``MAVLink_unknown``: an id it does not know, returned before
   any CRC or signature check) or a bad-CRC frame is never traffic: it does not teach the vehicle
   an address to stream telemetry to and is never handled;
@@ -86,6 +88,14 @@ class LinkGuard:
             else:
                 good.append(msg)
         return good, broken
+
+    def teaches_address(self, msg: Any) -> bool:
+        """Whether ``msg`` may make its sender the vehicle's telemetry target.
+
+        While signing, the frames accepted unsigned (``RADIO_STATUS``/``RADIO``) do not: anyone can
+        send those, and the telemetry would follow them.
+        """
+        return self._state is None or msg.get_msgId() not in RADIO_IDS
 
     def setup_signing(self, msg: Any) -> None:
         """Obey a ``SETUP_SIGNING`` addressed to this vehicle (all zero: signing off)."""

@@ -512,7 +512,8 @@ class VehicleEndpoint:
                 self.guard.foreign_datagrams += 1  # a known GCS: nobody else is heard
                 continue
             for msg in self._parse(data):
-                self._last_addr = addr
+                if self.guard.teaches_address(msg):
+                    self._last_addr = addr
                 self.received_messages += 1
                 try:
                     self._handle(msg, now_s)

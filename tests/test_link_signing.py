@@ -201,9 +201,12 @@ def test_unsigned_wrong_key_and_replayed_commands_change_nothing_on_a_signing_st
             stranger.mav.signing = SigningConfig(b"\x07" * 32).new_state(3)
             for _ in range(10):
                 attacks(stranger, fleet.ports[0])
+            stranger.mav.signing = mavlink2.MAVLinkSigning()  # unsigned again: RADIO_STATUS passes unsigned
+            stranger.send(mavlink2.MAVLink_radio_status_message(200, 180, 100, 50, 40, 0, 0), fleet.ports[0])
             await asyncio.sleep(0.3)
             assert ep.sim.armed and ep.sim.mode == FlightMode.AUTO and len(ep.mission_server.mission()) == 30
             assert ep.guard.unsigned >= 40 and ep.guard.bad_signature >= 40
+            assert ep.last_address == link.local_address[:2]  # the radio frame did not steal the telemetry
             # 3. a replay: a correctly signed RTL the vehicle obeyed once, sent again by the stranger
             insider = signed_packer(SigningConfig.from_file(path), system_id=255, link_id=42)
             rtl = mavlink2.MAVLink_set_mode_message(1, 1, int(FlightMode.RTL)).pack(insider)
