@@ -20,7 +20,7 @@ user (one clear line naming ``url``) long before any socket is opened.
 Examples
 --------
 >>> LinkUrl.parse("udp:127.0.0.1:14550")
-LinkUrl(scheme='udp', host='127.0.0.1', port=14550)
+LinkUrl(scheme='udp', host='127.0.0.1', port=14550, bind=None)
 >>> str(LinkUrl.parse("tcp:localhost:5760"))
 'tcp:localhost:5760'
 >>> str(LinkUrl.parse("udp:10.0.0.7:14550?bind=0.0.0.0"))
