@@ -249,3 +249,38 @@ def test_sign_vehicle_provisions_an_unsigned_stub_which_then_obeys_only_signed_f
             await stop_fleet(fleet)
 
     run(scenario)
+
+
+# --------------------------------------------------------------------------- the command line, processes apart
+
+
+def test_the_cli_signs_a_stub_fleet_process_after_which_only_a_signed_download_succeeds(
+        tmp_path: Path, capsys: Any) -> None:  # fmt: skip
+    """``mts-gcs sitl`` in its own process; ``sign-vehicle`` and ``download`` from this one."""
+    import subprocess
+    import sys
+
+    from test_link import free_udp_port
+
+    path = key_file(tmp_path)
+    port = free_udp_port()
+    repo = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, MAVLINK20="1", PYTHONPATH=str(repo))
+    stub = subprocess.Popen([sys.executable, "-m", "sitl_stub.cli", "sitl", "--vehicles", "1", "--base-port",
+                             str(port), "--duration-s", "60"], cwd=repo, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)  # fmt: skip
+    try:
+        assert stub.stdout is not None and b"sysid 1" in stub.stdout.readline()
+        url = f"udp:127.0.0.1:{port}"
+        assert main(["sign-vehicle", "--vehicle", url, "--signing-key", str(path)]) == 0
+        assert "signing set up; signed frames answered" in capsys.readouterr().out
+        out = tmp_path / "held.waypoints"
+        # without the key the stub drops every request: no download
+        assert main(["download", "--vehicle", url, "--out", str(out), "--retries", "0"]) == 1
+        capsys.readouterr()
+        assert main(["download", "--vehicle", url, "--out", str(out), "--signing-key", str(path)]) == 0
+        lines = capsys.readouterr().out.splitlines()
+        assert "unsigned link" not in lines[-1] and "signed; dropped 0 unsigned, 0 badly signed" in lines[-1]
+    finally:
+        stub.terminate()
+        stub.wait(10)
