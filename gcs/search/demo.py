@@ -48,6 +48,7 @@ from gcs.cli.errors import connect_error
 from gcs.geo.local_frame import GeoOrigin, LocalFrame
 from gcs.geo.origin import origin_of, with_origin
 from gcs.link.connection import MavLink
+from gcs.link.signing import RADIO_IDS, SigningConfig, link_security
 from gcs.link.tlog import TlogWriter
 from gcs.protocol import TransferConfig
 from gcs.search import simtime
@@ -99,6 +100,7 @@ class DemoOptions:
     origin: GeoOrigin | None = None  # where the simulated fleet flies (None: the scenario's geo.origin, else CMAC)
     wind: WindField = field(default_factory=WindField)  # the simulated air mass (calm by default)
     arduplane_dynamics: bool = False  # ArduPlane SITL's speed (TECS) and roll response, as `sitl --arduplane`
+    signing: SigningConfig | None = None  # sign both sides with this key (`--signing-key`, gcs.link.signing)
 
     def __post_init__(self) -> None:
         stub_behaviour(self.stub_profile)  # refuses an unknown name
@@ -171,6 +173,7 @@ async def fly(
     on_run: Callable[[SearchRun], None] | None = None,
     during: Callable[[SearchRun], Any] | None = None,
     speedup: float | None = None,
+    signing: SigningConfig | None = None,
 ) -> tuple[RunRecord, dict[str, Any]]:
     """Fly the search against existing vehicles at ``urls`` and write the run directory.
 
@@ -178,13 +181,16 @@ async def fly(
     vehicles on their own clock).  On Ctrl-C the record is written without figures (``mts-gcs replay``
     draws them) so that the process exits within a second.
 
+    With ``signing`` every link signs and accepts only signed frames; ``summary.json``'s
+    ``link_security`` records per link what was dropped (strangers, unsigned, badly signed).
+
     On a :class:`~gcs.search.simtime.SimTimeLoop` the ``.tlog`` files are stamped on its
     simulated clock (so a recomputation from them pairs the same instants as the run did) and
     ``summary.json`` gets ``"clock": "simulated"``; otherwise ``"wall"``.
     """
     created = not run_dir.exists()
     try:
-        return await _fly(scenario, urls, origin, run_dir, options, on_event, on_run, during, speedup)
+        return await _fly(scenario, urls, origin, run_dir, options, on_event, on_run, during, speedup, signing)
     except _NotConnected as exc:  # nothing flew: the run directory this call made is removed again
         if created:
             shutil.rmtree(run_dir, ignore_errors=True)
@@ -205,6 +211,7 @@ async def _fly(
     on_run: Callable[[SearchRun], None] | None,
     during: Callable[[SearchRun], Any] | None,
     speedup: float | None,
+    signing: SigningConfig | None,
 ) -> tuple[RunRecord, dict[str, Any]]:
     started_utc = utc_now()
     (run_dir / "tlogs").mkdir(parents=True, exist_ok=True)
@@ -215,7 +222,7 @@ async def _fly(
     tlogs = [run_dir / "tlogs" / f"{n}.tlog" for n in VEHICLES]
     writers = [TlogWriter(p, clock=loop.unix_time) for p in tlogs] if isinstance(loop, simtime.SimTimeLoop) else []
     # (own writers on the simulated clock; MavLink opens and closes its own on the wall clock otherwise)
-    links = [MavLink(u, name=n, tlog=writers[i] if writers else tlogs[i])
+    links = [MavLink(u, name=n, tlog=writers[i] if writers else tlogs[i], signing=signing)
              for i, (u, n) in enumerate(zip(urls, VEHICLES, strict=True))]
     async with contextlib.AsyncExitStack() as stack:
         for w in writers:
@@ -258,7 +265,8 @@ async def _fly(
                                   speedup=speedup, vehicles=[str(u) for u in urls], started_utc=started_utc,
                                   ended_utc=utc_now())
                 summary = write_run_outputs(run.record, run_dir, figures=not interrupted,
-                                            extra={"clock": "simulated" if sim else "wall", "provenance": info})
+                                            extra={"clock": "simulated" if sim else "wall", "provenance": info,
+                                                   "link_security": link_security(links)})
     return run.record, summary
 
 
@@ -329,6 +337,7 @@ async def demo(
         slow_until_auto=True,
         transfer=SIM_AUTOPILOT_TRANSFER,
         arduplane=stub_behaviour(demo_options.stub_profile),
+        signing=replace(demo_options.signing, allow_unsigned=RADIO_IDS) if demo_options.signing else None,
     )
     options = sim_run_options(options, demo_options.speedup, demo_options.lookahead_wall_s)
     async with SitlFleet(3, base_port=0, options=sopt) as fleet:
@@ -339,7 +348,8 @@ async def demo(
                 await cut_link_after_auto(run, fleet, demo_options.cut_vehicle, demo_options.cut_at_wall_s,
                                           demo_options.cut_duration_s)
 
-        return await fly(scenario, urls, origin, run_dir, options, on_event, on_run, cut, demo_options.speedup)
+        return await fly(scenario, urls, origin, run_dir, options, on_event, on_run, cut, demo_options.speedup,
+                         demo_options.signing)
 
 
 def run_demo(
