@@ -169,9 +169,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             raise _cli_error(f"--sitl: expected 3 (leader and two followers), got {args.sitl}")
         fleet = SitlFleetProvider(speedup=args.speedup)
     if args.signing_key is not None:  # the key is loaded and checked by the flag's type (gcs.cli.signing)
-        if not hasattr(type(fleet), "signing"):
-            raise _cli_error("--signing-key: this panel's fleet does not sign yet (web/fleet.py, web/service.py)")
-        fleet.signing = args.signing_key  # type: ignore[attr-defined]
+        fleet.signing = args.signing_key  # the panel's links sign; a simulated fleet enforces the key too
     settings = _make_settings(host=args.host, port=args.port, token=token, runs_dir=Path(args.runs_dir),
                               allowed_origins=tuple(args.allowed_origin), tiles_url=args.tiles,
                               allowed_hosts=tuple(args.allowed_host), docs=args.docs,

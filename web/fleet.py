@@ -18,11 +18,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
 from gcs.geo.local_frame import GeoOrigin
 from gcs.geo.origin import origin_of, resolve_origin
+from gcs.link.signing import RADIO_IDS, SigningConfig
 from gcs.link.url import LinkUrl
 from gcs.search.demo import (
     DEFAULT_ORIGIN,
@@ -79,6 +80,7 @@ class FleetProvider(Protocol):
     """What the run service needs from a fleet."""
 
     kind: str
+    signing: SigningConfig | None  # the links sign with this key and drop unsigned frames (serve --signing-key)
 
     def origin_for(self, scenario: Scenario | None) -> GeoOrigin:
         """Where ``scenario``'s local frame is on Earth (raises ``ValueError``, one line, when unknown)."""
@@ -129,6 +131,7 @@ class SitlFleetProvider:
     """
 
     kind = "sitl"
+    signing: SigningConfig | None = None  # set by `serve --signing-key`: the simulated vehicles enforce it too
 
     def __init__(self, speedup: float = 20.0, seed: int = 1, loss: float = 0.0, latency_ms: float = 0.0,
                  rate_hz: float | None = None, cut: LinkCut | None = None, stub_profile: str = "kind") -> None:
@@ -171,6 +174,7 @@ class SitlFleetProvider:
             params=airframe_for(scenario),
             transfer=SIM_AUTOPILOT_TRANSFER,
             arduplane=stub_behaviour(self.stub_profile),
+            signing=replace(self.signing, allow_unsigned=RADIO_IDS) if self.signing else None,
         )
         fleet = SitlFleet(N_VEHICLES, base_port=0, options=opts)
         await fleet.start()
@@ -231,6 +235,7 @@ class UrlFleet:
     """
 
     kind = "vehicles"
+    signing: SigningConfig | None = None  # set by `serve --signing-key`
 
     def __init__(self, urls: Sequence[str], origin: GeoOrigin | None = None) -> None:
         urls = [u.strip() for u in urls if u.strip()]

@@ -57,7 +57,8 @@ class VehicleState:
             tlog_dir.mkdir(parents=True, exist_ok=True)
         try:
             for u, n in zip(urls, VEHICLES, strict=True):
-                link = MavLink(u, name=n, tlog=(tlog_dir / f"{n}.tlog") if tlog_dir is not None else None)
+                link = MavLink(u, name=n, tlog=(tlog_dir / f"{n}.tlog") if tlog_dir is not None else None,
+                               signing=self.fleet.signing)
                 await link.open()
                 links.append(link)
         except BaseException:
