@@ -257,6 +257,11 @@ class AcorSettings(_Model):
     q: Annotated[float, Field(gt=0)] = 0.1
     heuristic_percent: Annotated[float, Field(ge=0, le=100)] = 10.0  # p
     iterations: Annotated[int, Field(ge=1)] = 30
+    # "paper": today's counting (iteration 0 is the archive, an iteration redraws ants until H are
+    # feasible, so a run spends 2-2.5x K + H x iterations); "budget": one batch of H per iteration,
+    # the run spends exactly max_evaluations (default K + H x iterations).  planner.optim.acor.
+    counting: Literal["paper", "budget"] = "paper"
+    max_evaluations: Annotated[int, Field(ge=1)] | None = None  # per segment; never exceeded
 
 
 class PsoSettings(_Model):
@@ -268,6 +273,7 @@ class PsoSettings(_Model):
     inertia_damping: Annotated[float, Field(gt=0, le=1)] = 0.99
     personal_coeff: float = 1.9
     global_coeff: float = 2.0
+    max_evaluations: Annotated[int, Field(ge=1)] | None = None  # per segment (default swarm x iterations)
 
 
 class Planning(_Model):

@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 from planner.belief import BeliefGrid
 from planner.cost import expected_detection_time, remaining_mass_curve
 from planner.formation import initial_follower_state
-from planner.optim import ACOR, PSO, MaxIterations, minimize
+from planner.optim import MaxIterations, build_algorithm, minimize
 from planner.optim.base import Algorithm, NoFeasibleSolution, OptimizeResult
 from planner.problem import N_VAR, EvalResult, FleetState, MissionContext, SegmentProblem
 from planner.scenario import Scenario
@@ -126,15 +126,12 @@ class MissionPlan:
 
 
 def make_algorithm(name: str, scenario: Scenario, rng: np.random.Generator) -> tuple[Algorithm, int]:
-    """The optimiser named ``name`` with the scenario's settings, and its iteration count."""
-    if name == "acor":
-        a = scenario.acor
-        return ACOR(a.archive_size, a.new_solutions, a.xi, a.q, a.heuristic_percent, rng), a.iterations
-    if name == "pso":
-        p = scenario.pso
-        algo = PSO(p.swarm_size, p.inertia, p.inertia_damping, p.personal_coeff, p.global_coeff, rng)
-        return algo, p.iterations
-    raise ValueError(f"optimizer: expected 'acor' or 'pso', got {name!r}")
+    """The optimiser named ``name`` with the scenario's settings, and its iteration count.
+
+    Budgeted runs (``acor.counting: budget``, ``max_evaluations``, ``acor+``) stop by themselves
+    once the budget is spent (:mod:`planner.optim.factory`), so their iteration count never binds.
+    """
+    return build_algorithm(name, scenario.acor, scenario.pso, rng)
 
 
 def _rows(t0: float, dt: float, states: FloatArray, speed: FloatArray | float) -> FloatArray:

@@ -2,11 +2,13 @@
 
 from planner.optim.acor import ACOR
 from planner.optim.base import Algorithm, OptimizeResult, Problem, minimize
+from planner.optim.factory import NAMES, acor_budget, build_algorithm
 from planner.optim.pso import PSO
 from planner.optim.termination import MaxEvaluations, MaxIterations, TerminateIfAny, Termination
 
 __all__ = [
     "ACOR",
+    "NAMES",
     "PSO",
     "Algorithm",
     "MaxEvaluations",
@@ -15,5 +17,7 @@ __all__ = [
     "Problem",
     "Termination",
     "TerminateIfAny",
+    "acor_budget",
+    "build_algorithm",
     "minimize",
 ]

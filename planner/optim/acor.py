@@ -19,12 +19,29 @@ an iteration keeps drawing full batches of ants (up to ``max_rounds``) until
 it has ``K`` (initial archive) or ``H`` (iteration) feasible ones; with no
 feasible ant at all after ``2 * max_rounds`` initial batches it raises
 :class:`~planner.optim.base.NoFeasibleSolution`.
+
+Counting (``counting``) and the budget (``max_evaluations``):
+
+- ``"paper"`` (default, today's plans bit for bit): the redraw rule above, so
+  an iteration costs ``H`` to ``max_rounds * H`` evaluations and a run with
+  ``MaxIterations(n)`` (the archive is iteration 0, then ``n - 1`` ant
+  iterations) spends 2-2.5x the nominal ``K + H * n`` on our segment problems.
+- ``"budget"``: every iteration is exactly one batch of ``H`` ants, feasible or
+  not (infeasible ants simply cost their evaluation); only the initial archive
+  is redrawn (batches of ``K``) until it holds two feasible solutions.  The run
+  spends ``max_evaluations`` (default ``K + H * iterations``, i.e. the archive
+  plus ``iterations`` ant batches) and stops there by itself.
+
+In both modes every candidate passed to ``evaluate`` is counted in
+``state.n_evaluations`` and, with ``max_evaluations`` set, never more than it
+are asked for: the last batch is truncated and ``state.budget_exhausted`` ends
+:func:`~planner.optim.base.minimize`.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Literal
 
 import numba
 import numpy as np
@@ -100,7 +117,13 @@ class ACOR:
         heuristic_percent: float,
         rng: np.random.Generator,
         max_rounds: int = 6,
+        counting: Literal["paper", "budget"] = "paper",
+        max_evaluations: int | None = None,
     ) -> None:
+        if counting not in ("paper", "budget"):
+            raise ValueError(f"counting: expected 'paper' or 'budget', got {counting!r}")
+        if max_evaluations is not None and max_evaluations < 1:
+            raise ValueError(f"max_evaluations must be >= 1, got {max_evaluations}")
         if archive_size < 2:
             raise ValueError(f"archive_size (K) must be >= 2, got {archive_size}")
         if new_solutions < 1:
@@ -112,6 +135,8 @@ class ACOR:
         self.p = heuristic_percent / 100.0
         self.rng = rng
         self.max_rounds = max_rounds
+        self.counting = counting
+        self.max_evaluations = max_evaluations
         self.state = AlgorithmState()
 
     def setup(self, problem: Problem) -> None:
@@ -131,6 +156,12 @@ class ACOR:
         return np.asarray(h(n, self.rng), dtype=np.float64)
 
     def ask(self) -> FloatArray:
+        x = self._ask()
+        if self.max_evaluations is not None:
+            x = x[: max(self.max_evaluations - self.state.n_evaluations, 0)]  # the last batch, truncated
+        return x
+
+    def _ask(self) -> FloatArray:
         # Every round draws a full batch (K ants for the initial archive, H per
         # iteration); rounds repeat until enough of them were feasible.  Extra
         # feasible ants simply compete for the archive.
@@ -154,6 +185,8 @@ class ACOR:
     def tell(self, x: FloatArray, f: FloatArray) -> None:
         st = self.state
         st.n_evaluations += x.shape[0]
+        spent = self.max_evaluations is not None and st.n_evaluations >= self.max_evaluations
+        st.budget_exhausted = spent
         ok = np.isfinite(f)
         self._found += int(ok.sum())
         self._iter_f.extend(f[ok].tolist())
@@ -163,13 +196,15 @@ class ACOR:
         self.archive_x, self.archive_f = ax[order], af[order]
         self._round += 1
         target = self.K if st.iteration == 0 else self.H
-        if self._found < target and self._round < self.max_rounds:
+        if self.counting == "budget":
+            target = 2 if st.iteration == 0 else 0  # one batch per iteration, whatever its feasibility
+        if self._found < target and self._round < self.max_rounds and not spent:
             return  # keep drawing ants for this iteration (Algorithm 1, lines 2 / 12)
         if self.archive_f.size == 0:
-            if st.iteration == 0 and self._round < 2 * self.max_rounds:
+            if st.iteration == 0 and self._round < 2 * self.max_rounds and not spent:
                 return
             raise NoFeasibleSolution("ACO_R: no feasible candidate found for the initial archive")
-        if st.iteration == 0 and self.archive_f.size < 2:
+        if st.iteration == 0 and self.archive_f.size < 2 and not spent:
             return
         st.best_f = float(self.archive_f[0])
         st.best_x = self.archive_x[0].copy()

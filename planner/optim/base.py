@@ -57,6 +57,7 @@ class AlgorithmState:
     best_x: FloatArray | None = None
     best_f_history: list[float] = field(default_factory=list)
     f_history: list[FloatArray] = field(default_factory=list)
+    budget_exhausted: bool = False  # set by an algorithm whose evaluation budget is spent
 
 
 class Algorithm(Protocol):
@@ -94,6 +95,10 @@ def minimize(problem: Problem, algorithm: Algorithm, termination: Termination) -
     """Run ``algorithm`` on ``problem`` until ``termination``.
 
     Iteration 0 evaluates the initial population (``ask`` after ``setup``).
+    The loop also stops once the algorithm reports its own evaluation budget
+    spent (``state.budget_exhausted``), so a budgeted algorithm never needs a
+    second termination object, and ``problem.evaluate`` is never called with an
+    empty batch.
     """
     algorithm.setup(problem)
     termination.reset()
@@ -101,7 +106,7 @@ def minimize(problem: Problem, algorithm: Algorithm, termination: Termination) -
         x = algorithm.ask()
         f = np.asarray(problem.evaluate(x).F, dtype=np.float64)
         algorithm.tell(x, f)
-        if termination.update(algorithm.state):
+        if termination.update(algorithm.state) or algorithm.state.budget_exhausted:
             break
     st = algorithm.state
     if st.best_x is None:

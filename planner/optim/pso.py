@@ -5,7 +5,11 @@ inertia ``w`` damped by ``inertia_damping`` each iteration, velocities limited
 to 10 % of each variable's range, periodic variables' differences wrapped and
 positions wrapped (angles) or reflected (bounded variables) by the problem's
 ``repair``.  Infeasible particles get ``F = inf`` and never become a personal
-or global best.  Iteration 0 is the random initial swarm.
+or global best.  Iteration 0 is the random initial swarm, so ``MaxIterations(n)``
+spends exactly ``swarm_size * n`` evaluations (the swarm plus ``n - 1`` moves).
+With ``max_evaluations`` the last move is truncated to the particles the budget
+still pays for (the run ends there, so the rest are never evaluated) and ``state.budget_exhausted``
+ends :func:`~planner.optim.base.minimize`.
 """
 
 from __future__ import annotations
@@ -29,7 +33,10 @@ class PSO:
         personal_coeff: float,
         global_coeff: float,
         rng: np.random.Generator,
+        max_evaluations: int | None = None,
     ) -> None:
+        if max_evaluations is not None and max_evaluations < 1:
+            raise ValueError(f"max_evaluations must be >= 1, got {max_evaluations}")
         if swarm_size < 2:
             raise ValueError(f"swarm_size must be >= 2, got {swarm_size}")
         self.n = swarm_size
@@ -38,6 +45,7 @@ class PSO:
         self.c1 = personal_coeff
         self.c2 = global_coeff
         self.rng = rng
+        self.max_evaluations = max_evaluations
         self.state = AlgorithmState()
 
     def setup(self, problem: Problem) -> None:
@@ -56,6 +64,12 @@ class PSO:
         return np.where(self.problem.periodic, (d + math.pi) % (2 * math.pi) - math.pi, d)
 
     def ask(self) -> FloatArray:
+        x = self._ask()
+        if self.max_evaluations is not None:
+            x = x[: max(self.max_evaluations - self.state.n_evaluations, 0)]
+        return x
+
+    def _ask(self) -> FloatArray:
         if self.state.iteration == 0 and self.state.n_evaluations == 0:
             return self.x
         g = self.state.best_x if self.state.best_x is not None else self.pbest_x[0]
@@ -74,9 +88,12 @@ class PSO:
     def tell(self, x: FloatArray, f: FloatArray) -> None:
         st = self.state
         st.n_evaluations += x.shape[0]
-        better = f < self.pbest_f
-        self.pbest_x[better] = x[better]
-        self.pbest_f[better] = f[better]
+        st.budget_exhausted = self.max_evaluations is not None and st.n_evaluations >= self.max_evaluations
+        m = x.shape[0]  # < swarm_size only for a truncated last batch
+        better = np.zeros(self.n, dtype=bool)
+        better[:m] = f < self.pbest_f[:m]
+        self.pbest_x[better] = x[better[:m]]
+        self.pbest_f[better] = f[better[:m]]
         i = int(np.argmin(self.pbest_f))
         if np.isfinite(self.pbest_f[i]) and self.pbest_f[i] < st.best_f:
             st.best_f = float(self.pbest_f[i])

@@ -1,0 +1,143 @@
+"""Evaluation accounting: every candidate counts, budgets are never exceeded, paper counting is unchanged."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from planner.optim import ACOR, PSO, MaxIterations, acor_budget, build_algorithm, minimize
+from planner.optim.base import NoFeasibleSolution
+from planner.scenario import AcorSettings, PsoSettings, Scenario
+from planner.search import MissionPlan, plan_mission
+
+ROOT = Path(__file__).resolve().parents[1]
+GOLDEN = json.loads((ROOT / "tests/data/optim_paper_plans_seed1.json").read_text())["plans"]
+
+
+class _Ev:
+    def __init__(self, f: np.ndarray) -> None:
+        self.F = f
+
+
+class CountingProblem:
+    """A 4-variable problem (one periodic) with an infeasible half; counts every row it is given."""
+
+    n_var = 4
+    lower = np.array([0.0, -math.pi, -1.0, -1.0])
+    upper = np.array([1.0, math.pi, 1.0, 1.0])
+    periodic = np.array([False, True, False, False])
+
+    def __init__(self, feasible_fraction: float = 0.5) -> None:
+        self.calls: list[int] = []
+        self.cut = 1.0 - feasible_fraction
+
+    def evaluate(self, x: np.ndarray) -> _Ev:
+        assert x.ndim == 2 and x.shape[0] >= 1, "evaluate called with an empty batch"
+        self.calls.append(x.shape[0])
+        f = (x[:, 0] - 0.7) ** 2 + (1 - np.cos(x[:, 1] - 2.0)) + x[:, 2] ** 2 + x[:, 3] ** 2
+        return _Ev(np.where(x[:, 0] >= self.cut, f, np.inf))
+
+    def random(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        return rng.uniform(self.lower, self.upper, size=(n, 4))
+
+    def heuristic(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        x = self.random(n, rng)
+        x[:, 0] = rng.uniform(0.6, 0.8, size=n)
+        return x
+
+    def repair(self, x: np.ndarray) -> np.ndarray:
+        y = np.clip(x, self.lower, self.upper)
+        y[:, 1] = (x[:, 1] + math.pi) % (2 * math.pi) - math.pi
+        return y
+
+
+@pytest.mark.parametrize("budget", [1, 7, 50, 333, 1000])
+@pytest.mark.parametrize("counting", ["paper", "budget"])
+def test_acor_never_asks_for_more_than_its_budget_and_counts_every_candidate(counting: str, budget: int) -> None:
+    prob = CountingProblem(feasible_fraction=0.3)
+    algo = ACOR(40, 15, 0.2, 0.1, 20, np.random.default_rng(3), counting=counting,  # type: ignore[arg-type]
+                max_evaluations=budget)
+    try:
+        res = minimize(prob, algo, MaxIterations(1_000_000))
+        assert res.n_evaluations == sum(prob.calls)
+    except NoFeasibleSolution:
+        assert budget < 40  # only a budget smaller than one archive can leave it empty
+    assert sum(prob.calls) == algo.state.n_evaluations
+    assert sum(prob.calls) <= budget
+    assert sum(prob.calls) == budget or algo.state.n_evaluations < budget and not algo.state.budget_exhausted
+
+
+def test_budget_counting_spends_exactly_archive_plus_h_per_iteration() -> None:
+    a = AcorSettings(archive_size=40, new_solutions=15, iterations=20, counting="budget")
+    prob = CountingProblem(feasible_fraction=0.3)
+    algo, iters = build_algorithm("acor", a, PsoSettings(), np.random.default_rng(5))
+    res = minimize(prob, algo, MaxIterations(iters))
+    assert acor_budget(a) == 40 + 15 * 20 == sum(prob.calls) == res.n_evaluations
+    assert prob.calls[0] == 40 and set(prob.calls[1:]) == {15}  # one batch per iteration, none redrawn
+    assert res.iterations == 21  # the archive (iteration 0) plus 20 batches
+
+
+def test_paper_counting_spends_more_than_the_nominal_budget_on_a_mostly_infeasible_problem() -> None:
+    prob = CountingProblem(feasible_fraction=0.3)
+    res = minimize(prob, ACOR(40, 15, 0.2, 0.1, 20, np.random.default_rng(5)), MaxIterations(20))
+    assert res.n_evaluations == sum(prob.calls) > 40 + 15 * 19  # the redraw rule of Algorithm 1
+
+
+@pytest.mark.parametrize("budget", [1, 79, 80, 81, 555])
+def test_pso_truncates_its_last_move_to_the_budget(budget: int) -> None:
+    prob = CountingProblem(feasible_fraction=1.0)
+    p = PsoSettings(swarm_size=80, iterations=40, max_evaluations=budget)
+    algo, iters = build_algorithm("pso", AcorSettings(), p, np.random.default_rng(2))
+    res = minimize(prob, algo, MaxIterations(iters))
+    assert sum(prob.calls) == res.n_evaluations == budget
+    assert prob.calls[-1] == (budget - 1) % 80 + 1
+
+
+def test_pso_counts_swarm_times_iterations_without_a_budget() -> None:
+    prob = CountingProblem()
+    res = minimize(prob, PSO(20, 1.0, 0.99, 1.9, 2.0, np.random.default_rng(0)), MaxIterations(7))
+    assert sum(prob.calls) == res.n_evaluations == 140
+
+
+def segments_sha256(plan: MissionPlan) -> str:
+    """Everything a segment of plan.json carries, trajectories included, as one digest."""
+    h = hashlib.sha256()
+    for s in plan.segments:
+        h.update(repr((s.index, s.t_start_s, s.t_end_s, s.waypoint_m, s.final_heading_rad, s.azimuth_deg, s.J,
+                       s.ET, s.CB, s.tail, s.best_J_per_iteration, s.iterations_used, s.converged_iteration,
+                       s.n_evaluations, s.origin)).encode())
+        for a in s.J_per_iteration:
+            h.update(np.asarray(a).tobytes())
+        for k in sorted(s.trajectories):
+            h.update(np.asarray(s.trajectories[k]).tobytes())
+    return h.hexdigest()
+
+
+def _scenario(name: str, **acor: Any) -> Scenario:
+    d = json.loads((ROOT / f"scenarios/{name}.json").read_text())
+    d["acor"].update(acor)
+    return Scenario.model_validate(d)
+
+
+@pytest.mark.parametrize("key", sorted(GOLDEN))
+def test_paper_counting_reproduces_the_plans_from_before_budgets_bit_for_bit(key: str) -> None:
+    name, optimizer = key.split(":")
+    plan = plan_mission(_scenario(name), optimizer, np.random.default_rng(1), seed=1)
+    want = GOLDEN[key]
+    assert [s.n_evaluations for s in plan.segments] == want["n_evaluations"]
+    assert [s.J for s in plan.segments] == want["J"]
+    assert segments_sha256(plan) == want["sha256"]
+
+
+def test_budget_counting_plans_report_exactly_the_budget_per_segment_and_repeat_per_seed() -> None:
+    sc = _scenario("scenario-1", counting="budget", max_evaluations=400)
+    a = plan_mission(sc, "acor", np.random.default_rng(4), seed=4)
+    b = plan_mission(sc, "acor", np.random.default_rng(4), seed=4)
+    assert segments_sha256(a) == segments_sha256(b)
+    assert {s.n_evaluations for s in a.segments if s.origin == "optimizer"} == {400}
