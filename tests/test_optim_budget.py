@@ -75,12 +75,22 @@ def test_acor_never_asks_for_more_than_its_budget_and_counts_every_candidate(cou
 
 def test_budget_counting_spends_exactly_archive_plus_h_per_iteration() -> None:
     a = AcorSettings(archive_size=40, new_solutions=15, iterations=20, counting="budget")
-    prob = CountingProblem(feasible_fraction=0.3)
+    prob = CountingProblem(feasible_fraction=1.0)  # the archive fills in one batch
     algo, iters = build_algorithm("acor", a, PsoSettings(), np.random.default_rng(5))
     res = minimize(prob, algo, MaxIterations(iters))
     assert acor_budget(a) == 40 + 15 * 20 == sum(prob.calls) == res.n_evaluations
     assert prob.calls[0] == 40 and set(prob.calls[1:]) == {15}  # one batch per iteration, none redrawn
     assert res.iterations == 21  # the archive (iteration 0) plus 20 batches
+
+
+def test_budget_counting_redraws_only_the_archive_on_a_mostly_infeasible_problem() -> None:
+    a = AcorSettings(archive_size=40, new_solutions=15, iterations=20, counting="budget")
+    prob = CountingProblem(feasible_fraction=0.3)
+    algo, iters = build_algorithm("acor", a, PsoSettings(), np.random.default_rng(5))
+    res = minimize(prob, algo, MaxIterations(iters))
+    rounds = next(i for i, n in enumerate(prob.calls) if n != 40)
+    assert rounds > 1 and sum(prob.calls) == res.n_evaluations == 40 + 15 * 20
+    assert set(prob.calls[rounds:-1]) == {15} and 1 <= prob.calls[-1] <= 15
 
 
 def test_paper_counting_spends_more_than_the_nominal_budget_on_a_mostly_infeasible_problem() -> None:

@@ -28,7 +28,9 @@ Counting (``counting``) and the budget (``max_evaluations``):
   iterations) spends 2-2.5x the nominal ``K + H * n`` on our segment problems.
 - ``"budget"``: every iteration is exactly one batch of ``H`` ants, feasible or
   not (infeasible ants simply cost their evaluation); only the initial archive
-  is redrawn (batches of ``K``) until it holds two feasible solutions.  The run
+  is redrawn (batches of ``K``, up to ``max_rounds``) until it holds ``K``
+  feasible solutions, as in paper counting (a thin archive makes Eq. 12's
+  kernels collapse onto a few ants).  The run
   spends ``max_evaluations`` (default ``K + H * iterations``, i.e. the archive
   plus ``iterations`` ant batches) and stops there by itself.
 
@@ -197,7 +199,7 @@ class ACOR:
         self._round += 1
         target = self.K if st.iteration == 0 else self.H
         if self.counting == "budget":
-            target = 2 if st.iteration == 0 else 0  # one batch per iteration, whatever its feasibility
+            target = self.K if st.iteration == 0 else 0  # one batch per iteration, whatever its feasibility
         if self._found < target and self._round < self.max_rounds and not spent:
             return  # keep drawing ants for this iteration (Algorithm 1, lines 2 / 12)
         if self.archive_f.size == 0:
