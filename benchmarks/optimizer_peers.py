@@ -84,6 +84,9 @@ def main(argv: list[str] | None = None) -> int:
         for name, rows in runs[cp.name].items():
             bj = np.array([r["best_J"] for r in rows])
             ev = np.array([_evals_to(r["trace_n"], r["trace_f"], best_known * 1.01) for r in rows])  # type: ignore[arg-type]
+            for r, e in zip(rows, ev, strict=True):  # the JSON keeps per-run numbers, not the traces
+                r["evals_to_1pct"] = float(e)
+                del r["trace_n"], r["trace_f"]
             used = sum(r["used"] for r in rows)
             summ[name] = {
                 "median_J": float(np.median(bj)), "q1_J": float(np.percentile(bj, 25)),

@@ -151,3 +151,33 @@ def test_budget_counting_plans_report_exactly_the_budget_per_segment_and_repeat_
     b = plan_mission(sc, "acor", np.random.default_rng(4), seed=4)
     assert segments_sha256(a) == segments_sha256(b)
     assert {s.n_evaluations for s in a.segments if s.origin == "optimizer"} == {400}
+
+
+@pytest.mark.parametrize("budget", [1, 39, 41, 250, 777])
+def test_acor_plus_spends_exactly_its_budget_and_never_more(budget: int) -> None:
+    prob = CountingProblem(feasible_fraction=0.3)
+    a = AcorSettings(archive_size=40, new_solutions=15, iterations=20, max_evaluations=budget)
+    algo, iters = build_algorithm("acor+", a, PsoSettings(), np.random.default_rng(8))
+    try:
+        res = minimize(prob, algo, MaxIterations(iters))
+        assert res.n_evaluations == budget
+    except NoFeasibleSolution:
+        assert budget < 40
+    assert sum(prob.calls) == algo.state.n_evaluations <= budget
+
+
+def test_acor_plus_refines_to_the_optimum_of_a_smooth_problem() -> None:
+    prob = CountingProblem(feasible_fraction=0.5)
+    algo, iters = build_algorithm("acor+", AcorSettings(archive_size=40, new_solutions=15, iterations=30),
+                                  PsoSettings(), np.random.default_rng(1))
+    res = minimize(prob, algo, MaxIterations(iters))
+    assert res.n_evaluations == 40 + 15 * 30
+    assert res.f < 1e-3  # optimum 0 at (0.7, 2.0, 0, 0)
+
+
+def test_acor_plus_gives_the_same_plan_for_the_same_seed() -> None:
+    sc = _scenario("scenario-1", max_evaluations=300)
+    a = plan_mission(sc, "acor+", np.random.default_rng(2), seed=2)
+    b = plan_mission(sc, "acor+", np.random.default_rng(2), seed=2)
+    assert segments_sha256(a) == segments_sha256(b)
+    assert {s.n_evaluations for s in a.segments if s.origin == "optimizer"} == {300}

@@ -265,7 +265,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plan", help="plan a minimum-time search mission")
     pl.add_argument("scenario", help="scenario JSON file")
     pl.add_argument("--seed", type=argtypes.seed, default=1)
-    pl.add_argument("--optimizer", choices=["acor", "pso", "lawnmower", "expanding-square", "sector"],
+    pl.add_argument("--optimizer", choices=["acor", "acor+", "pso", "lawnmower", "expanding-square", "sector"],
                     default="acor")
     pl.add_argument("--out", default="plan.json", help="plan file to write (default plan.json)")
     pl.add_argument("--figures", metavar="DIR", help="write PNG figures into DIR")

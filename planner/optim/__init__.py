@@ -1,6 +1,7 @@
 """Optimisers sharing one ask/tell contract: ACO_R (the paper's) and PSO (baseline)."""
 
 from planner.optim.acor import ACOR
+from planner.optim.acor_plus import ACORPlus
 from planner.optim.base import Algorithm, OptimizeResult, Problem, minimize
 from planner.optim.factory import NAMES, acor_budget, build_algorithm
 from planner.optim.pso import PSO
@@ -8,6 +9,7 @@ from planner.optim.termination import MaxEvaluations, MaxIterations, TerminateIf
 
 __all__ = [
     "ACOR",
+    "ACORPlus",
     "NAMES",
     "PSO",
     "Algorithm",

@@ -11,6 +11,8 @@ Iteration and budget semantics (also in the README):
   are feasible, so the evaluations spent are not ``K + H x iterations``.
 - ``acor`` with ``counting: budget`` spends exactly ``max_evaluations`` (default
   ``K + H x iterations``: the archive plus ``iterations`` single batches).
+- ``acor+`` (:class:`~planner.optim.acor_plus.ACORPlus`, the ``acor`` block's K, H, xi, q, p)
+  always spends exactly the ``acor`` budget, ``max_evaluations`` or ``K + H x iterations``.
 - ``pso`` spends ``swarm_size x iterations`` (the swarm is iteration 0), or
   ``max_evaluations`` when set.
 
@@ -25,13 +27,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from planner.optim.acor import ACOR
+from planner.optim.acor_plus import ACORPlus
 from planner.optim.base import Algorithm
 from planner.optim.pso import PSO
 
 if TYPE_CHECKING:
     from planner.scenario import AcorSettings, PsoSettings
 
-NAMES = ("acor", "pso")
+NAMES = ("acor", "pso", "acor+")
 UNBOUNDED_ITERATIONS = 1_000_000  # budgeted runs end on their budget, not on this
 
 
@@ -63,6 +66,11 @@ def build_algorithm(
         algo = ACOR(a.archive_size, a.new_solutions, a.xi, a.q, a.heuristic_percent, rng,
                     counting=a.counting, max_evaluations=budget)
         return algo, a.iterations if a.counting == "paper" else UNBOUNDED_ITERATIONS
+    if name == "acor+":
+        a = acor
+        budget_plus = a.max_evaluations or a.archive_size + a.new_solutions * a.iterations
+        plus = ACORPlus(a.archive_size, a.new_solutions, a.xi, a.q, a.heuristic_percent, rng, budget_plus)
+        return plus, UNBOUNDED_ITERATIONS
     if name == "pso":
         p = pso
         algo_p = PSO(p.swarm_size, p.inertia, p.inertia_damping, p.personal_coeff, p.global_coeff, rng,

@@ -1,0 +1,196 @@
+"""ACO_R+ : the paper's ACO_R on an exact evaluation budget, with a batched local search.
+
+Why (``benchmarks/optimizer_peers.py``, issue 18): on the captured segment problems ACO_R stops
+improving after a few hundred evaluations (its archive collapses onto one basin) and a good part of
+every batch is spent far from the best.  ACO_R+ keeps the paper's machinery and adds:
+
+1. **An exact budget** ``max_evaluations``: every candidate counts, the last batch is truncated.
+2. **The paper's archive** (``K`` feasible ants from up to ``max_rounds`` batches, ``p`` % heuristic)
+   and ACO_R iterations (one batch of ``H`` per iteration, Eqs. 12-14).
+3. **Stagnation**: when ``stall_iterations`` ACO_R iterations improved the best by less than
+   0.1 % together, a local search burst (up to ``burst_batches`` batches) runs around the archive's best;
+   the following ``stall_iterations`` ACO_R iterations sample with every kernel's sigma floored at
+   ``diversity_floor`` of the variable's range (a collapsed archive has sigma ~ 0, so widening
+   ``xi`` alone does not help), so the archive can leave the basin the burst just polished
+   (scenario II segment 4: median best J 71.9 -> 68.4 over 5 seeds at 1280 evaluations).
+4. **Exploring ants**: ``explore_fraction`` of every iteration's ants are drawn from the same
+   kernels with sigma floored at ``explore_floor`` of each range, so a basin the archive never
+   reached can still be found late (scenario II segment 3, 5 seeds: the worst seeds' best J
+   134/176 -> 129/125; the medians of the other problems within their seed noise).
+5. **Final refinement**: the last ``refine_fraction`` of the budget is a local search around the best.
+
+The local search is a batched compass (pattern) search: the ``2 d`` points ``best +- step_j e_j``
+plus ``d`` random-direction points, evaluated as one batch (the batched ``evaluate`` is several
+times cheaper per candidate than single calls); on improvement the best moves and the steps
+double, otherwise they halve.  The first steps are the best kernel's Eq. 12 sigma, floored at
+1 % of each variable's range.  Infeasible probes are cheap (the rollout exits at the first
+violated step) and simply count.  Every feasible candidate (ACO_R or local) competes for the archive.
+
+One iteration is one ``tell`` (a batch of ants or one local-search batch); iteration 0 is the archive.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from planner.optim.acor import kernel_sigma, rank_weights
+from planner.optim.base import AlgorithmState, NoFeasibleSolution, Problem
+
+FloatArray = NDArray[np.float64]
+
+
+class ACORPlus:
+    """ACO_R with an exact budget, stagnation bursts of pattern search and a final refinement."""
+
+    def __init__(
+        self,
+        archive_size: int,
+        new_solutions: int,
+        xi: float,
+        q: float,
+        heuristic_percent: float,
+        rng: np.random.Generator,
+        max_evaluations: int,
+        max_rounds: int = 6,
+        stall_iterations: int = 3,
+        refine_fraction: float = 0.2,
+        burst_batches: int = 6,
+        diversity_floor: float = 0.05,
+        explore_fraction: float = 0.2,
+        explore_floor: float = 0.3,
+    ) -> None:
+        if archive_size < 2 or new_solutions < 1 or max_evaluations < 1:
+            raise ValueError(f"ACORPlus: need archive_size >= 2, new_solutions >= 1, max_evaluations >= 1; got "
+                             f"{archive_size}, {new_solutions}, {max_evaluations}")
+        if not 0.0 <= refine_fraction < 1.0:
+            raise ValueError(f"refine_fraction must be in [0, 1), got {refine_fraction}")
+        self.K, self.H, self.xi, self.q = archive_size, new_solutions, xi, q
+        self.p = heuristic_percent / 100.0
+        self.rng = rng
+        self.max_evaluations = max_evaluations
+        self.max_rounds = max_rounds
+        self.stall_iterations = stall_iterations
+        self.refine_fraction = refine_fraction
+        self.burst_batches = burst_batches
+        self.diversity_floor = diversity_floor
+        self.explore_fraction = explore_fraction
+        self.explore_floor = explore_floor
+        self.state = AlgorithmState()
+
+    def setup(self, problem: Problem) -> None:
+        self.problem = problem
+        self.state = AlgorithmState()
+        self.archive_x = np.empty((0, problem.n_var))
+        self.archive_f = np.empty(0)
+        self._weights = rank_weights(self.K, self.q)
+        self._round = 0
+        self._found = 0
+        self._aco_best: list[float] = []  # best J after each ACO_R iteration since the last burst
+        self._diverse = 0  # ACO_R iterations left with a widened xi
+        self._burst = 0  # local-search batches left in the current burst
+        self._step: FloatArray | None = None
+        self._span = np.asarray(problem.upper - problem.lower, dtype=np.float64)
+        self._last_local = False
+
+    # ---- proposals -------------------------------------------------------------------------
+    def _heuristic(self, n: int) -> FloatArray:
+        h = getattr(self.problem, "heuristic", None)
+        if h is None or n <= 0:
+            return self.problem.random(n, self.rng)
+        return np.asarray(h(n, self.rng), dtype=np.float64)
+
+    def _refining(self) -> bool:
+        left = self.max_evaluations - self.state.n_evaluations
+        return left <= self.refine_fraction * self.max_evaluations
+
+    def ask(self) -> FloatArray:
+        st = self.state
+        if st.iteration == 0:
+            n_h = int(round(self.p * self.K))
+            x = np.concatenate([self._heuristic(n_h), self.problem.random(self.K - n_h, self.rng)])
+            self._last_local = False
+        elif self._burst > 0 or self._refining():
+            x = self._local_batch()
+            self._last_local = True
+        else:
+            n_h = int(round(self.p * self.H))
+            floor = self.diversity_floor if self._diverse > 0 else 0.0
+            n_e = int(round(self.explore_fraction * self.H))
+            x = np.concatenate([self._heuristic(n_h), self._sample(self.H - n_h - n_e, floor),
+                                self._sample(n_e, self.explore_floor)])
+            self._last_local = False
+        x = self.problem.repair(x)
+        return x[: max(self.max_evaluations - st.n_evaluations, 0)]
+
+    def _sample(self, n: int, floor: float) -> FloatArray:
+        k = self.archive_x.shape[0]
+        w = self._weights[:k]
+        idx = self.rng.choice(k, size=n, p=w / w.sum())
+        sigma = np.maximum(kernel_sigma(self.archive_x, self.xi, self.problem.periodic), floor * self._span)
+        mu = self.archive_x[idx]
+        return np.asarray(mu + sigma[idx] * self.rng.standard_normal(mu.shape), dtype=np.float64)
+
+    def _local_batch(self) -> FloatArray:
+        best = self.archive_x[0]
+        d = best.size
+        if self._step is None:
+            sig = kernel_sigma(self.archive_x, self.xi, self.problem.periodic)[0]
+            self._step = np.maximum(sig, 1e-2 * self._span)
+        step = self._step
+        pts = [best + s * step[j] * np.eye(d)[j] for j in range(d) for s in (1.0, -1.0)]
+        u = self.rng.standard_normal((d, d))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        pts.extend(best + u[i] * step for i in range(d))
+        return np.asarray(pts, dtype=np.float64)
+
+    # ---- learning --------------------------------------------------------------------------
+    def tell(self, x: FloatArray, f: FloatArray) -> None:
+        st = self.state
+        st.n_evaluations += x.shape[0]
+        spent = st.n_evaluations >= self.max_evaluations
+        st.budget_exhausted = spent
+        ok = np.isfinite(f)
+        before = float(self.archive_f[0]) if self.archive_f.size else np.inf
+        ax = np.concatenate([self.archive_x, x[ok]])
+        af = np.concatenate([self.archive_f, f[ok]])
+        order = np.argsort(af, kind="stable")[: self.K]
+        self.archive_x, self.archive_f = ax[order], af[order]
+        if st.iteration == 0:
+            self._round += 1
+            self._found += int(ok.sum())
+            if self._found < self.K and self._round < self.max_rounds and not spent:
+                return
+            if self.archive_f.size == 0:
+                if self._round < 2 * self.max_rounds and not spent:
+                    return
+                raise NoFeasibleSolution("ACO_R+: no feasible candidate found for the initial archive")
+            if self.archive_f.size < 2 and not spent:
+                return
+        else:
+            if self._last_local:
+                self._adapt_step(bool(self.archive_f[0] < before))
+            else:
+                self._diverse = max(self._diverse - 1, 0)
+                self._aco_best.append(float(self.archive_f[0]))
+                n = self.stall_iterations
+                if len(self._aco_best) > n and self._aco_best[-1] > self._aco_best[-1 - n] - 1e-3 * abs(
+                        self._aco_best[-1 - n]):
+                    self._aco_best.clear()  # less than 0.1 % better over the last n iterations: stalled
+                    self._burst = self.burst_batches
+                    self._step = None
+        st.best_f = float(self.archive_f[0])
+        st.best_x = self.archive_x[0].copy()
+        st.best_f_history.append(st.best_f)
+        st.f_history.append(np.asarray(f[ok]))
+        st.iteration += 1
+
+    def _adapt_step(self, improved: bool) -> None:
+        assert self._step is not None
+        self._step = self._step * (2.0 if improved else 0.5)
+        if self._burst > 0:
+            self._burst -= 1
+            if self._burst == 0 or bool(np.all(self._step < 1e-4 * self._span)):
+                self._burst = 0
+                self._step = None
+                self._diverse = self.stall_iterations
