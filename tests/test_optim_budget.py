@@ -166,13 +166,17 @@ def test_acor_plus_spends_exactly_its_budget_and_never_more(budget: int) -> None
     assert sum(prob.calls) == algo.state.n_evaluations <= budget
 
 
-def test_acor_plus_refines_to_the_optimum_of_a_smooth_problem() -> None:
-    prob = CountingProblem(feasible_fraction=0.5)
-    algo, iters = build_algorithm("acor+", AcorSettings(archive_size=40, new_solutions=15, iterations=30),
-                                  PsoSettings(), np.random.default_rng(1))
-    res = minimize(prob, algo, MaxIterations(iters))
-    assert res.n_evaluations == 40 + 15 * 30
-    assert res.f < 1e-3  # optimum 0 at (0.7, 2.0, 0, 0)
+def test_acor_plus_beats_acor_at_the_same_budget_on_a_smooth_problem_over_10_seeds() -> None:
+    plus, paper = [], []
+    for seed in range(10):
+        for name, out in (("acor+", plus), ("acor", paper)):
+            a = AcorSettings(archive_size=40, new_solutions=15, iterations=30, counting="budget")
+            algo, iters = build_algorithm(name, a, PsoSettings(), np.random.default_rng(seed))
+            res = minimize(CountingProblem(feasible_fraction=0.5), algo, MaxIterations(iters))
+            assert res.n_evaluations == 40 + 15 * 30
+            out.append(res.f)
+    assert sum(x < y for x, y in zip(plus, paper, strict=True)) >= 9
+    assert np.median(plus) < 0.1 * np.median(paper)  # the final compass search (optimum 0 at (0.7, 2, 0, 0))
 
 
 def test_acor_plus_gives_the_same_plan_for_the_same_seed() -> None:
