@@ -185,3 +185,37 @@ def test_acor_plus_gives_the_same_plan_for_the_same_seed() -> None:
     b = plan_mission(sc, "acor+", np.random.default_rng(2), seed=2)
     assert segments_sha256(a) == segments_sha256(b)
     assert {s.n_evaluations for s in a.segments if s.origin == "optimizer"} == {300}
+
+
+@pytest.mark.parametrize("optimizer,acor", [("acor", {}), ("acor", {"counting": "budget"}), ("acor+", {}), ("pso", {})])
+def test_plan_reports_every_candidate_its_optimiser_evaluated(
+    optimizer: str, acor: dict[str, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import planner.search as search
+
+    counted: list[int] = []
+    real = search.minimize
+
+    class Counting:
+        def __init__(self, inner: Any) -> None:
+            self.inner, self.rows = inner, 0
+            self.n_var, self.lower, self.upper, self.periodic = inner.n_var, inner.lower, inner.upper, inner.periodic
+
+        def evaluate(self, x: np.ndarray) -> Any:
+            self.rows += np.atleast_2d(x).shape[0]
+            return self.inner.evaluate(x)
+
+        def __getattr__(self, name: str) -> Any:
+            return getattr(self.inner, name)
+
+    def counting_minimize(problem: Any, algorithm: Any, termination: Any) -> Any:
+        wrapped = Counting(problem)
+        res = real(wrapped, algorithm, termination)
+        counted.append(wrapped.rows)
+        assert res.n_evaluations == wrapped.rows
+        return res
+
+    monkeypatch.setattr(search, "minimize", counting_minimize)
+    plan = plan_mission(_scenario("scenario-1", **acor), optimizer, np.random.default_rng(3), seed=3)
+    used = [s.n_evaluations for s in plan.segments if s.origin == "optimizer"]
+    assert used and all(n in counted for n in used)
