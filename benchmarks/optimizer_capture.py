@@ -86,3 +86,13 @@ def capture(scenario: Scenario, label: str, segments: list[int], seed: int = 1) 
 def standard_problems() -> list[CapturedProblem]:
     """Scenario II segments 0-4 and scenario I segments 0-1 (seed 1), as in issue 18."""
     return capture(load("scenario-2"), "II", [0, 1, 2, 3, 4]) + capture(load("scenario-1"), "I", [0, 1])
+
+
+def ring_problems() -> list[CapturedProblem]:
+    """Segments 0-2 of instance 0 of ``search_effectiveness.py``'s ring2 family (distance-rings prior,
+    r50 ~ 2 km, 30 km area, default ``acor`` settings: K 50, H 20, 30 iterations), seed 1."""
+    from search_effectiveness import build_instance
+
+    d = build_instance("ring2", 0)
+    d["stop"] = {"mode": "segments", "segments": 3}
+    return capture(Scenario.model_validate(d), "ring2", [0, 1, 2])

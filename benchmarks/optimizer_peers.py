@@ -1,7 +1,7 @@
 """ACO_R against independent optimisers on segment problems captured from real plans (issue 18).
 
 Problems (``benchmarks/optimizer_capture.py``): scenario II segments 0-4 and scenario I segments 0-1
-of the seed-1 ACO_R plans, each rebuilt at its planned start state and checked to re-evaluate the
+of the seed-1 ACO_R plans (``--ring``: also segments 0-2 of a distance-rings prior plan), each rebuilt at its planned start state and checked to re-evaluate the
 plan's chosen candidate to the plan's exact J.  Every method gets the same number of evaluations,
 the scenario's nominal budget ``K + H x iterations`` (1280 for II, 650 for I; ``--budget-scale``
 multiplies it), enforced by :class:`optimizer_peer_methods.Budgeted` whatever the method asks.
@@ -15,7 +15,7 @@ method's rank by median best J.  JSON to ``benchmarks/results/optimizer_peers.js
 Peers need the ``bench`` extra (mealpy, pymoo, cmaes): benchmark-only, never runtime dependencies.
 
 Usage: ``nice -n 15 python benchmarks/optimizer_peers.py [--seeds 10] [--methods a,b] [--problems
-II-seg0,...] [--budget-scale 1] [--out benchmarks/results/optimizer_peers.json]``
+II-seg0,...] [--budget-scale 1] [--ring] [--out benchmarks/results/optimizer_peers.json]``
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from optimizer_capture import standard_problems  # noqa: E402
+from optimizer_capture import ring_problems, standard_problems  # noqa: E402
 from optimizer_peer_methods import Budgeted, methods, timed  # noqa: E402
 
 
@@ -49,12 +49,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--methods", default="")
     ap.add_argument("--problems", default="")
     ap.add_argument("--budget-scale", type=float, default=1.0)
+    ap.add_argument("--ring", action="store_true", help="add 3 segments of a distance-rings prior plan")
     ap.add_argument("--out", default="benchmarks/results/optimizer_peers.json")
     args = ap.parse_args(argv)
     if args.seeds < 1 or args.budget_scale <= 0:
         print("--seeds: expected >= 1; --budget-scale: expected > 0", file=sys.stderr)
         return 2
-    problems = standard_problems()
+    problems = standard_problems() + (ring_problems() if args.ring else [])
     if args.problems:
         want = args.problems.split(",")
         problems = [p for p in problems if p.name in want]
