@@ -49,8 +49,10 @@ def load(name: str, **acor: Any) -> Scenario:
     return Scenario.model_validate(d)
 
 
-def capture(scenario: Scenario, label: str, segments: list[int], seed: int = 1) -> list[CapturedProblem]:
-    """Plan ``scenario`` (ACO_R, ``seed``) and return the problems of the listed segment indices."""
+def capture(
+    scenario: Scenario, label: str, segments: list[int], seed: int = 1, optimizer: str = "acor"
+) -> list[CapturedProblem]:
+    """Plan ``scenario`` (``optimizer``, ``seed``) and return the problems of the listed segment indices."""
     real = search._optimise
     calls: list[tuple[Any, ...]] = []
 
@@ -61,7 +63,7 @@ def capture(scenario: Scenario, label: str, segments: list[int], seed: int = 1) 
 
     search._optimise = recording  # type: ignore[assignment]
     try:
-        plan = search.plan_mission(scenario, "acor", np.random.default_rng(seed), seed=seed)
+        plan = search.plan_mission(scenario, optimizer, np.random.default_rng(seed), seed=seed)
     finally:
         search._optimise = real  # type: ignore[assignment]
     out: list[CapturedProblem] = []
