@@ -47,8 +47,8 @@ from numpy.typing import NDArray
 from planner.belief import prior_cells
 from planner.dubins import shortest_paths
 from planner.lawnmower import GUARD_MARGIN_M, LANE_OVERLAP, _find_gates, _fly, _Leg, _Setup, _swath_m
+from planner.mission_plan import MissionPlan
 from planner.scenario import DistanceRingsPrior, Scenario, SumPrior
-from planner.search import MissionPlan
 
 FloatArray = NDArray[np.float64]
 BaselineName = Literal["expanding-square", "sector"]

@@ -22,7 +22,7 @@ still cover it all.  The choice is made explicit:
   the sweep; followers assumed in their slots), else the one covering most.
 * :meth:`SweepHandover.hand_over` decides, for each planned MTS segment
   (planned and judged without the hidden target) once more than 2 % of the
-  prior has been searched (``planner.search.armed``: a transit to the mass is
+  prior has been searched (``planner.handover_rule.armed``: a transit to the mass is
   no reason to sweep), whether to fly the sweep instead:
 
   - **deadline**: no sweep planned from the segment's end (with the
@@ -68,8 +68,8 @@ from planner.cost import remaining_mass_curve
 from planner.dubins import DubinsPaths, pose_at, shortest_paths
 from planner.formation import simulate_followers
 from planner.lawnmower import Gate, Lane, LaneLayout, _layout, _Leg, _Option, _Planner, _Setup, leg_segment
+from planner.mission_plan import Detection, SegmentPlan, SegmentStep, first_detection
 from planner.problem import FleetState, MissionContext
-from planner.search import Detection, SegmentPlan, SegmentStep, first_detection
 
 FloatArray = NDArray[np.float64]
 LEFT_OUT_FRACTION = 0.003
@@ -244,6 +244,15 @@ class SweepHandover:
         self.history = [(float(t_s), float(mass))]
         self._now = None
 
+    def resume(self, history: tuple[tuple[float, float], ...]) -> None:
+        """Continue from a rate window kept elsewhere (the closed loop's :class:`planner.handover_rule.HandoverMemory`).
+
+        The cached sweep of the previous decision is dropped: it was planned on
+        that decision's predicted belief, not on the one the caller has now.
+        """
+        self.history = [(float(t), float(m)) for t, m in history]
+        self._now = None
+
     def segment_accepted(self, t_s: float, mass: float) -> None:
         """Record an MTS segment's end (time, remaining mass)."""
         self.history.append((float(t_s), float(mass)))
@@ -415,6 +424,17 @@ class SweepHandover:
             target: tuple[float, float] | None, max_segments: int
             ) -> tuple[list[SegmentPlan], BeliefGrid, Detection | None, FleetState]:
         """Fly ``option`` from ``state`` (followers simulated): one segment per leg, cut at the cap or a detection."""
+        steps, detection, nxt = self._fly(option, state, belief, index0, target, max_segments)
+        return [st.segment for st in steps], steps[-1].belief if steps else belief, detection, nxt
+
+    def fly_steps(self, option: SweepOption, state: FleetState, belief: BeliefGrid, index0: int,
+                  max_segments: int) -> list[SegmentStep]:
+        """:meth:`fly` without a target, each segment with the belief and fleet state at its end (the closed loop)."""
+        return self._fly(option, state, belief, index0, None, max_segments)[0]
+
+    def _fly(self, option: SweepOption, state: FleetState, belief: BeliefGrid, index0: int,
+             target: tuple[float, float] | None, max_segments: int
+             ) -> tuple[list[SegmentStep], Detection | None, FleetState]:
         ctx, st = self.ctx, self.layouts[option.layout_index][0]
         dt, v = ctx.dt_s, st.speed_m_s
         n_max = int(math.floor((self.time_cap_s - state.t_s) / dt + 1e-9)) + 1
@@ -427,6 +447,9 @@ class SweepHandover:
             out[:, 0], out[:, 1:4], out[:, 4] = t, states[:, :3], speed
             return out
 
+        def state_at(i: int) -> FleetState:
+            return FleetState(float(t[i]), leader[i].copy(), fol[:, i].copy(), float(psi[i]))
+
         full = {"leader": rows(leader, v), "follower_1": rows(fol[0], fol[0, :, 3]),
                 "follower_2": rows(fol[1], fol[1, :, 3])}
         n = t.size
@@ -438,7 +461,7 @@ class SweepHandover:
                 row = full[hit[1]][hit[0]]
                 detection = Detection(float(row[0]), hit[1], (float(row[1]), float(row[2])))
         bounds = np.searchsorted(leg_of, np.arange(len(option.legs) + 1))
-        segments: list[SegmentPlan] = []
+        steps: list[SegmentStep] = []
         prev = 0
         for j, lg in enumerate(option.legs):
             end = min(int(bounds[j + 1]), n - 1) if j < len(option.legs) - 1 else n - 1
@@ -446,14 +469,12 @@ class SweepHandover:
                 if int(bounds[j]) >= n - 1:
                     break
                 continue
-            if index0 + len(segments) >= max_segments:
+            if index0 + len(steps) >= max_segments:
                 break
             seg, belief = leg_segment(ctx, belief, full, paths, psi, j, lg, slice(prev, end + 1),
-                                      index0 + len(segments), option.origin)
-            segments.append(seg)
+                                      index0 + len(steps), option.origin)
+            steps.append(SegmentStep(seg, belief, None, state_at(end)))
             prev = end
-        last = prev
-        nxt = FleetState(float(t[last]), leader[last].copy(), fol[:, last].copy(), float(psi[last]))
-        if detection is not None and (not segments or segments[-1].t_end_s < detection.t_s):
+        if detection is not None and (not steps or steps[-1].segment.t_end_s < detection.t_s):
             detection = None  # cut off by the segment limit before the detection
-        return segments, belief, detection, nxt
+        return steps, detection, state_at(prev)

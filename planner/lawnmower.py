@@ -114,10 +114,10 @@ from planner.formation import (
     simulate_followers,
     slot_positions_m,
 )
+from planner.mission_plan import Detection, MissionPlan, SegmentPlan, assemble_plan, first_detection
 from planner.obstacles import ObstacleField
 from planner.problem import FleetState, MissionContext, SegmentProblem, SegmentTrajectories
 from planner.scenario import Scenario
-from planner.search import Detection, MissionPlan, SegmentPlan, assemble_plan, first_detection
 
 __all__ = [
     "GUARD_MARGIN_M",

@@ -16,6 +16,11 @@ from whose end the next segment can be optimised.  :func:`plan_segment` alone
 segment once the next one is found (or the plan ends), so every reported
 segment is final.
 
+The plan types live in :mod:`planner.mission_plan`, the fan and the recorder of
+feasible candidates in :mod:`planner.candidates`, the rule of the sweep
+hand-over (when to arm, its memory) in :mod:`planner.handover_rule`; this
+module re-exports the names its callers used to import from here.
+
 Examples
 --------
 >>> import numpy as np
@@ -33,29 +38,43 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from planner.belief import BeliefGrid
-from planner.cost import expected_detection_time, remaining_mass_curve
+from planner.candidates import CandidateRecorder, fallback_candidate, has_continuation
 from planner.formation import initial_follower_state
+from planner.handover import SweepHandover
+from planner.handover_rule import ARM_FRACTION, HandoverRule, armed
+from planner.mission_plan import (
+    VEHICLES,
+    Detection,
+    MissionPlan,
+    SegmentPlan,
+    SegmentStep,
+    assemble_plan,
+    concat_trajectories,
+    first_detection,
+    mission_expected_time_s,
+    mission_positions,
+)
 from planner.optim import ACOR, PSO, MaxIterations, minimize
 from planner.optim.base import Algorithm, NoFeasibleSolution, OptimizeResult
-from planner.problem import N_VAR, EvalResult, FleetState, MissionContext, SegmentProblem
+from planner.problem import FleetState, MissionContext, SegmentProblem
 from planner.scenario import Scenario
 from planner.stall import stall_recovery_for
 
-if TYPE_CHECKING:
-    from planner.handover import SweepHandover
+__all__ = ["ARM_FRACTION", "EXHAUSTED_FRACTION", "MAX_ALTERNATIVES", "MAX_REPLANS", "VEHICLES", "Detection",
+           "MissionPlan", "NoFeasibleStart", "SegmentPlan", "SegmentStep", "armed", "assemble_plan",
+           "concat_trajectories", "first_detection", "has_continuation", "initial_fleet_state", "make_algorithm",
+           "mission_expected_time_s", "mission_positions", "plan_mission", "plan_segment", "segment_tolerances"]
 
 FloatArray = NDArray[np.float64]
 OptimizerName = Literal["acor", "pso"]
-VEHICLES = ("leader", "follower_1", "follower_2")
 MAX_ALTERNATIVES = 8  # other feasible candidates of a segment considered by a backtrack
 MAX_REPLANS = 3  # next-segment optimisations a backtrack may spend
-ARM_FRACTION = 0.02  # the sweep hand-over is considered once this share of the prior is searched
 EXHAUSTED_FRACTION = 1e-6  # the plan ends when at most this share of the prior is left (no practical chance)
 
 
@@ -66,63 +85,6 @@ class NoFeasibleStart(ValueError):
     the area's edge heading out, or a corridor too narrow for the initial
     formation): the caller reports it as bad input, there is no plan to write.
     """
-
-
-@dataclass(frozen=True)
-class Detection:
-    t_s: float
-    vehicle: str
-    position_m: tuple[float, float]
-
-
-@dataclass(frozen=True)
-class SegmentPlan:
-    """One planned segment; trajectories are rows ``[t_s, x_m, y_m, heading_rad, speed_m_s]``."""
-
-    index: int
-    t_start_s: float
-    t_end_s: float
-    waypoint_m: tuple[float, float]
-    final_heading_rad: float
-    azimuth_deg: float
-    J: float
-    ET: float
-    CB: float
-    tail: float
-    best_J_per_iteration: tuple[float, ...]
-    J_per_iteration: tuple[FloatArray, ...]
-    iterations_used: int
-    converged_iteration: int
-    n_evaluations: int
-    trajectories: dict[str, FloatArray]
-    remaining_mass_end: float
-    origin: str = "optimizer"  # "optimizer", "relaxed" (re-plan, wider tolerances), "fan" (last resort)
-    backtrack: bool = False  # re-chosen among its optimiser's other candidates after a dead end
-    stall_recovery_goal_m: tuple[float, float] | None = None  # planned toward this point (planner.stall)
-    tolerances: dict[str, float] | None = None  # azimuth_deg, distance_m, waypoint_min_m used
-
-
-@dataclass(frozen=True)
-class MissionPlan:
-    """A whole planned mission (what ``plan.json`` serialises)."""
-
-    scenario: Scenario
-    optimizer: str
-    seed: int | None
-    dt_s: float
-    segments: tuple[SegmentPlan, ...]
-    trajectories: dict[str, FloatArray]  # name -> (T, 5)
-    initial_belief: BeliefGrid
-    final_belief: BeliefGrid
-    detection: Detection | None
-    mission_et_s: float
-    remaining_mass: FloatArray  # (T,) remaining mass after each step, predicted
-    grown_obstacles_m: list[list[list[float]]]
-    stop_reason: str = ""
-
-    @property
-    def duration_s(self) -> float:
-        return float(self.trajectories["leader"][-1, 0])
 
 
 def make_algorithm(name: str, scenario: Scenario, rng: np.random.Generator) -> tuple[Algorithm, int]:
@@ -144,19 +106,6 @@ def _rows(t0: float, dt: float, states: FloatArray, speed: FloatArray | float) -
     out[:, 1:4] = states[:, :3]
     out[:, 4] = speed
     return out
-
-
-def first_detection(
-    trajectories: dict[str, FloatArray], target_xy_m: tuple[float, float], sensor_radius_m: float
-) -> tuple[int, str] | None:
-    """Index of the first row where any vehicle has the target inside its disk."""
-    best: tuple[int, str] | None = None
-    for name, tr in trajectories.items():
-        d = np.hypot(tr[:, 1] - target_xy_m[0], tr[:, 2] - target_xy_m[1])
-        hit = np.flatnonzero(d <= sensor_radius_m)
-        if hit.size and (best is None or hit[0] < best[0]):
-            best = (int(hit[0]), name)
-    return best
 
 
 def plan_mission(
@@ -183,7 +132,8 @@ def plan_mission(
     stall = stall_recovery_for(scenario, ctx.waypoint_max_m)
     if stall is not None:
         stall.segment_done(belief0.mass)
-    handover: SweepHandover | None = None  # built once armed (planner.handover.armed)
+    rule = HandoverRule.for_context(ctx, belief0.mass)  # planner.handover_rule: when to sweep instead
+    handover: SweepHandover | None = None  # built once armed
     while len(segments) < max_segments and state.t_s < stop.time_cap_s:
         if belief.mass <= EXHAUSTED_FRACTION * belief0.mass:
             stop_reason = "belief exhausted (less than 1e-6 of the prior left unsearched)"
@@ -193,8 +143,8 @@ def plan_mission(
         if stall is not None:
             goal = stall.goal_for_next_segment(belief, (float(state.leader[0]), float(state.leader[1])))
         opt = _optimise(ctx, state, belief, optimizer, rng, goal)
-        if handover is None and scenario.planning.sweep_handover and (opt is None or armed(belief0, belief)):
-            handover = _handover(ctx, belief0.mass, state.t_s, belief.mass)
+        if rule is not None:
+            handover = rule.arm(state.t_s, belief, opt is None)
         if handover is not None:
             blind = None if opt is None else _make_step(ctx, state, belief, opt, opt.best, index, None,
                                                         stop.time_cap_s)
@@ -259,26 +209,6 @@ def plan_mission(
     return assemble_plan(scenario, optimizer, seed, ctx, belief0, belief, segments, detection, stop_reason)
 
 
-def _handover(ctx: MissionContext, prior_mass: float, t_s: float, mass: float) -> SweepHandover | None:
-    from planner.handover import SweepHandover  # planner.handover builds on planner.lawnmower, which imports us
-
-    h = SweepHandover.for_context(ctx)
-    if h is not None:
-        h.prior_mass = prior_mass
-        h.restart(t_s, mass)
-    return h
-
-
-def armed(belief0: BeliefGrid, belief: BeliefGrid) -> bool:
-    """Whether the sweep hand-over is considered yet: the mass has dropped by more than 2 % of the prior.
-
-    Before that the formation is still on its way to the mass (scenario II's
-    first segments): no reason to sweep, and nothing to plan a sweep for
-    (the hand-over's set-up and gate search cost more than the segments).
-    """
-    return belief0.mass - belief.mass > ARM_FRACTION * belief0.mass
-
-
 def _no_start_message(scenario: Scenario) -> str:
     """One line naming why no plan exists (what :class:`NoFeasibleStart` carries)."""
     st, a = scenario.start, scenario.area
@@ -312,7 +242,7 @@ def _backtrack(
 ) -> tuple[SegmentStep, _Optimised | None, _Choice] | None:
     """Replace the latest segment by another feasible candidate of its optimiser run.
 
-    The alternatives (:meth:`_Recorder.alternatives`, by increasing J) are
+    The alternatives (:meth:`CandidateRecorder.alternatives`, by increasing J) are
     flown; those whose end state passes :func:`has_continuation` are tried
     first, and one is accepted when the next segment can be optimised from its
     end (or it detects the target).  At most ``MAX_REPLANS`` next-segment
@@ -334,131 +264,6 @@ def _backtrack(
     return None
 
 
-@dataclass(frozen=True)
-class SegmentStep:
-    """One planned segment and what follows from it."""
-
-    segment: SegmentPlan
-    belief: BeliefGrid  # after this segment's coverage (line 24)
-    detection: Detection | None
-    next_state: FleetState  # where the formation is at the segment's end
-
-
-def _fan(problem: SegmentProblem) -> FloatArray:
-    """A deterministic fan of 252 short candidates around straight ahead (repaired).
-
-    Bearing within +-0.4 rad of the current heading, small final turns,
-    1.5-6 Rmin, azimuth at its bounds or kept; the straight-ahead ones first.
-    """
-    ctx, st = problem.ctx, problem.state
-    h = float(st.leader[2])
-    grid = np.array(np.meshgrid(
-        np.array([0.0, -0.3, 0.3]),
-        h + np.array([0.0, -0.1, 0.1, -0.2, 0.2, -0.4, 0.4]),
-        np.array([1.5, 2.5, 4.0, 6.0]) * ctx.rmin_m,
-        np.array([ctx.azimuth_min_deg, st.azimuth_deg, ctx.azimuth_max_deg]),
-        indexing="ij",
-    )).reshape(4, -1).T
-    return problem.repair(grid[:, [2, 1, 0, 3]])
-
-
-def _fallback_candidate(problem: SegmentProblem) -> tuple[FloatArray, float, int] | None:
-    """Last resort: the best feasible member of :func:`_fan` on the (relaxed) problem.
-
-    Random and heuristic ants can all miss the narrow feasible set right after
-    a follower transient (e.g. in front of a corridor).
-    """
-    x = _fan(problem)
-    f = problem.evaluate(x).F
-    if not np.isfinite(f).any():
-        return None
-    i = int(np.argmin(f))
-    return x[i], float(f[i]), int(x.shape[0])
-
-
-class _Recorder:
-    """Wraps a problem and keeps every feasible candidate it evaluates (for alternatives)."""
-
-    def __init__(self, problem: SegmentProblem) -> None:
-        self.problem = problem
-        self.n_var = problem.n_var
-        self.lower = problem.lower
-        self.upper = problem.upper
-        self.periodic = problem.periodic
-        self.x: list[FloatArray] = []
-        self.f: list[FloatArray] = []
-
-    def evaluate(self, x: FloatArray) -> EvalResult:
-        ev = self.problem.evaluate(x)
-        ok = ev.feasible
-        if ok.any():
-            self.x.append(self.problem.repair(x)[ok])
-            self.f.append(ev.J[ok])
-        return ev
-
-    def random(self, n: int, rng: np.random.Generator) -> FloatArray:
-        return self.problem.random(n, rng)
-
-    def heuristic(self, n: int, rng: np.random.Generator) -> FloatArray:
-        return self.problem.heuristic(n, rng)
-
-    def repair(self, x: FloatArray) -> FloatArray:
-        return self.problem.repair(x)
-
-    def alternatives(self, first: FloatArray, limit: int) -> FloatArray:
-        """Up to ``limit`` feasible candidates by increasing J, each unlike ``first`` and the others.
-
-        "Unlike": waypoints more than Rmin apart, or final headings more than
-        0.3 rad, or azimuths more than 5 deg apart.
-        """
-        if not self.x:
-            return np.empty((0, N_VAR))
-        x = np.concatenate(self.x)
-        f = np.concatenate(self.f)
-        x = x[np.argsort(f, kind="stable")]
-        ctx = self.problem.ctx
-        wp = x[:, 0:1] * np.stack([np.cos(x[:, 1]), np.sin(x[:, 1])], axis=1)
-        head = x[:, 1] + x[:, 2]
-        ref_wp = first[0] * np.array([math.cos(first[1]), math.sin(first[1])])
-        refs = [(ref_wp, float(first[1] + first[2]), float(first[3]))]
-        out: list[int] = []
-        for i in range(x.shape[0]):
-            if len(out) >= limit:
-                break
-            unlike = all(
-                float(np.hypot(*(wp[i] - rw))) > ctx.rmin_m
-                or abs(math.remainder(float(head[i]) - rh, 2 * math.pi)) > 0.3
-                or abs(float(x[i, 3]) - ra) > 5.0
-                for rw, rh, ra in refs
-            )
-            if unlike:
-                out.append(i)
-                refs.append((wp[i], float(head[i]), float(x[i, 3])))
-        return np.asarray(x[out], dtype=np.float64)
-
-
-def _end_state(problem: SegmentProblem, x: FloatArray) -> FleetState:
-    """Where the formation is at the end of candidate ``x`` (full length)."""
-    tr = problem.simulate(x[None, :], full_length=True)
-    last = int(tr.count[0]) - 1
-    t = problem.state.t_s + last * problem.ctx.dt_s
-    fol = np.stack([tr.followers[0, 0, last], tr.followers[0, 1, last]])
-    return FleetState(t, tr.leader[0, last].copy(), fol, float(np.degrees(tr.azimuth_rad[0, last])))
-
-
-def has_continuation(ctx: MissionContext, state: FleetState, belief: BeliefGrid) -> bool:
-    """Whether a segment can follow ``state``: some member of the fan is feasible on the relaxed problem.
-
-    That is exactly the last resort of :func:`plan_segment`, so a state that
-    passes never ends the plan with "no feasible segment".  The straight-ahead
-    third of the fan is tried first.
-    """
-    problem = SegmentProblem(ctx, state, belief, relaxed=True)
-    fan = _fan(problem)
-    third = fan.shape[0] // 3
-    return bool(problem.feasible(fan[:third]).any() or problem.feasible(fan[third:]).any())
-
-
 def initial_fleet_state(ctx: MissionContext, scenario: Scenario) -> FleetState:
     """The formation at the scenario's start: followers in their slots at the initial azimuth."""
     st = scenario.start
@@ -475,7 +280,7 @@ class _Optimised:
 
     problem: SegmentProblem
     result: OptimizeResult
-    recorder: _Recorder
+    recorder: CandidateRecorder
     origin: str = "optimizer"  # or "relaxed" / "fan": which stage of _optimise found it
 
     @property
@@ -493,20 +298,20 @@ def _optimise(
     """
     scenario = ctx.scenario
     problem = SegmentProblem(ctx, state, belief, goal_m=goal_m)
-    rec = _Recorder(problem)
+    rec = CandidateRecorder(problem)
     algo, iters = make_algorithm(optimizer, scenario, rng)
     origin = "optimizer"
     try:
         res = minimize(rec, algo, MaxIterations(iters))
     except NoFeasibleSolution:
         problem = SegmentProblem(ctx, state, belief, relaxed=True, geodesic=problem.geodesic, goal_m=goal_m)
-        rec = _Recorder(problem)
+        rec = CandidateRecorder(problem)
         algo, iters = make_algorithm(optimizer, scenario, rng)
         origin = "relaxed"
         try:
             res = minimize(rec, algo, MaxIterations(iters))
         except NoFeasibleSolution:
-            best = _fallback_candidate(problem)
+            best = fallback_candidate(problem)
             if best is None:
                 return None
             res = OptimizeResult(best[0], best[1], (best[1],), (np.array([best[1]]),), 0, best[2])
@@ -631,61 +436,3 @@ def segment_tolerances(problem: SegmentProblem) -> dict[str, float]:
     c = problem.ctx
     return {"azimuth_deg": c.azimuth_tolerance_deg, "distance_m": c.distance_tolerance_m,
             "waypoint_min_m": c.waypoint_min_m}
-
-
-def concat_trajectories(segments: list[SegmentPlan]) -> dict[str, FloatArray]:
-    """Whole-mission trajectories; each segment's first row repeats the previous end and is dropped."""
-    out: dict[str, FloatArray] = {}
-    for name in VEHICLES:
-        parts = [s.trajectories[name] if i == 0 else s.trajectories[name][1:] for i, s in enumerate(segments)]
-        out[name] = np.concatenate(parts) if parts else np.empty((0, 5))
-    return out
-
-
-def mission_positions(trajectories: dict[str, FloatArray]) -> FloatArray:
-    """``(U, T, 2)`` positions of all vehicles (equal-length trajectories)."""
-    return np.stack([trajectories[n][:, 1:3] for n in VEHICLES])
-
-
-def mission_expected_time_s(
-    belief0: BeliefGrid, trajectories: dict[str, FloatArray], sensor_radius_m: float, dt_s: float,
-    horizon_steps: int | None = None,
-) -> float:
-    """Eq. 6 over the whole mission (or a longer common horizon, holding the mass after the end)."""
-    pos = mission_positions(trajectories)
-    t = pos.shape[1]
-    h = t if horizon_steps is None else max(horizon_steps, t)
-    et, _ = expected_detection_time(
-        belief0.values, belief0.spacing_m, pos[None], np.array([t]), h, sensor_radius_m, dt_s
-    )
-    return float(et[0])
-
-
-def assemble_plan(
-    scenario: Scenario,
-    optimizer: str,
-    seed: int | None,
-    ctx: MissionContext,
-    belief0: BeliefGrid,
-    belief: BeliefGrid,
-    segments: list[SegmentPlan],
-    detection: Detection | None,
-    stop_reason: str = "",
-) -> MissionPlan:
-    trajs = concat_trajectories(segments)
-    rs = ctx.sensor_radius_m
-    return MissionPlan(
-        scenario=scenario,
-        optimizer=optimizer,
-        seed=seed,
-        dt_s=ctx.dt_s,
-        segments=tuple(segments),
-        trajectories=trajs,
-        initial_belief=belief0,
-        final_belief=belief,
-        detection=detection,
-        mission_et_s=mission_expected_time_s(belief0, trajs, rs, ctx.dt_s),
-        remaining_mass=remaining_mass_curve(belief0.values, belief0.spacing_m, mission_positions(trajs), rs),
-        grown_obstacles_m=ctx.obstacles.grown_rings_m(),
-        stop_reason=stop_reason,
-    )
