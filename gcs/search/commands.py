@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 from gcs.search.records import RunError, RunEvent
 from planner.belief import BeliefGrid
+from planner.handover_rule import HandoverMemory
 from planner.problem import FleetState
 
 __all__ = ["ChangeSpeed", "Command", "Done", "Emit", "Fail", "Plan", "RequestRates", "SetCurrent", "SetMode",
@@ -20,12 +21,17 @@ __all__ = ["ChangeSpeed", "Command", "Done", "Emit", "Fail", "Plan", "RequestRat
 
 @dataclass(frozen=True)
 class Plan:
-    """Plan segment ``index`` from ``state`` on ``belief`` (``goal_m``: a stall recovery's goal)."""
+    """Plan segment ``index`` from ``state`` on ``belief`` (``goal_m``: a stall recovery's goal).
+
+    ``handover``: the sweep hand-over's memory (:mod:`gcs.search.handover`); ``None`` when the run
+    has no hand-over (a pattern, or ``planning.sweep_handover = false``).
+    """
 
     index: int
     state: FleetState
     belief: BeliefGrid
     goal_m: tuple[float, float] | None = None
+    handover: HandoverMemory | None = None
 
 
 @dataclass(frozen=True)

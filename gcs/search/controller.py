@@ -74,11 +74,13 @@ from gcs.search.commands import (
 )
 from gcs.search.flight import FlightMixin
 from gcs.search.formation_loop import FormationLoop, LagLaw
+from gcs.search.handover import LoopHandover
 from gcs.search.intake import PositionMsg, ReportIntake
 from gcs.search.lookahead import LookaheadSizer
 from gcs.search.records import RunError, RunEvent, RunOptions, RunRecord, VehicleState
 from gcs.search.stall import PATTERNS, LoopStall
 from planner.belief import BeliefGrid
+from planner.handover_rule import Planned
 from planner.problem import MissionContext
 from planner.scenario import Scenario
 from planner.search import SegmentStep, initial_fleet_state
@@ -139,6 +141,7 @@ class SearchController(FlightMixin):
         self._stall = LoopStall.for_run(scenario, opts.optimizer, ctx.waypoint_max_m)
         if self._stall is not None:
             self._stall.start(belief0.mass)
+        self._handover = LoopHandover.for_run(scenario, opts.optimizer)
         lo, hi = scenario.uav.speed_range_m_s
         self.formation: LagLaw | FormationLoop = (
             FormationLoop(self.vehicles, (lo, hi), self.sizer.vehicle_time_rate, self._emit)
@@ -272,9 +275,7 @@ class SearchController(FlightMixin):
         if step is not None:
             self.append(step)
             if self._startup_wants_more():
-                last = self.planned[-1]
-                self._out.append(self.request_plan(
-                    len(self.planned), last.next_state, self.predicted_belief(self.planned)))
+                self.next_plan(len(self.planned), self.planned[-1].next_state, self.planned)
                 return
         if self.opts.fence:
             fence = build_fence(self.scenario.area.width_m, self.scenario.area.height_m,
@@ -354,12 +355,32 @@ class SearchController(FlightMixin):
             self._advance()
 
     # ------------------------------------------------------------------ planning
-    def on_plan_ready(self, index: int, step: SegmentStep | None, planning_s: float, now_s: float) -> list[Command]:
-        """The worker planned segment ``index`` (``None``: no feasible segment) in ``planning_s``."""
+    def on_plan_ready(self, index: int, step: SegmentStep | Planned | None, planning_s: float,
+                      now_s: float) -> list[Command]:
+        """The worker planned segment ``index`` (``None``: no feasible segment) in ``planning_s``.
+
+        A :class:`~planner.handover_rule.Planned` (runs with the sweep hand-over) is one segment or
+        a sweep's segments: the first is flown now, the rest queued (:mod:`gcs.search.handover`).
+        """
         self._tick(now_s)
         if self.plan_busy != index:
             return self.take_commands()  # dropped (the run is ending)
+        self.plan_ready(index, step, planning_s)
+        return self.take_commands()
+
+    def plan_ready(self, index: int, step: SegmentStep | Planned | None, planning_s: float) -> None:
+        """Segment ``index`` is planned (by the worker, or taken from the sweep being flown)."""
         self.plan_busy = None
+        if isinstance(step, Planned):
+            planned = step
+            step = self._handover.accept(planned) if self._handover is not None else \
+                (planned.steps[0] if planned.steps else None)
+            if planned.swept and step is not None:
+                last = planned.steps[-1].segment
+                self._emit("handover", f"segment {index}: the remaining belief (mass {step.belief.mass:.3f} after "
+                           f"it) is handed over to a {last.origin} of {len(planned.steps)} segments, "
+                           f"{last.t_end_s - step.segment.t_start_s:.0f} s to t={last.t_end_s:.0f} s",
+                           segment=index, segments=len(planned.steps), origin=last.origin)
         self.record_plan(index, step, planning_s)
         if self.phase == "planning":
             self._startup_plan_ready(index, step)
@@ -372,7 +393,6 @@ class SearchController(FlightMixin):
         else:
             self.append(step)
             self._upload_all(step.segment.index)
-        return self.take_commands()
 
     # ------------------------------------------------------------------ flying
     def on_timer(self, now_s: float) -> list[Command]:

@@ -12,10 +12,12 @@ from gcs.geo.local_frame import LocalFrame
 from gcs.mission.options import follower_mission_options
 from gcs.search.appending import append_segment, hold_point, rejoin_seq
 from gcs.search.commands import Command, Plan
+from gcs.search.handover import LoopHandover
 from gcs.search.lookahead import LookaheadSizer
 from gcs.search.records import RunOptions, RunRecord, VehicleState
 from gcs.search.stall import LoopStall
 from planner.belief import BeliefGrid
+from planner.handover_rule import Planned
 from planner.problem import FleetState, MissionContext
 from planner.scenario import Scenario
 from planner.search import SegmentPlan, SegmentStep
@@ -46,6 +48,7 @@ class FlightMixin:
     uploads_busy: set[str]
     _out: list[Command]
     _stall: LoopStall | None
+    _handover: LoopHandover | None
     _segment_end_heading: dict[int, float]
     _cycle_t0_s: float
 
@@ -64,6 +67,9 @@ class FlightMixin:
     def predicted_belief(self, steps: list[SegmentStep]) -> BeliefGrid:
         raise NotImplementedError
 
+    def plan_ready(self, index: int, step: SegmentStep | Planned | None, planning_s: float) -> None:
+        raise NotImplementedError
+
     # ------------------------------------------------------------------ planning
     def request_plan(self, index: int, state: FleetState, belief: BeliefGrid) -> Plan:
         """The ``Plan`` command for segment ``index``; the stall detector is asked for a goal first.
@@ -80,7 +86,20 @@ class FlightMixin:
                            f"cluster at ({goal[0]:.0f}, {goal[1]:.0f}) m", segment=index, goal_m=list(goal),
                            remaining_mass=belief.mass)
         self.plan_busy = index
-        return Plan(index, state, belief, goal)
+        return Plan(index, state, belief, goal, None if self._handover is None else self._handover.memory)
+
+    def next_plan(self, index: int, state: FleetState, uploaded: list[SegmentStep]) -> None:
+        """Ask the worker for segment ``index``, or take it from the sweep being flown (:mod:`gcs.search.handover`).
+
+        A worker's plan starts from ``state`` on the belief from reports plus the not yet flown
+        rest of ``uploaded``; a queued sweep segment was planned with the sweep.
+        """
+        queued = self._handover.take(index) if self._handover is not None else None
+        if queued is None:
+            self._out.append(self.request_plan(index, state, self.predicted_belief(uploaded)))
+            return
+        self.plan_busy = index
+        self.plan_ready(index, queued, 0.0)
 
     def record_plan(self, index: int, step: SegmentStep | None, planning_s: float) -> None:
         """Record a planned segment, feed the stall detector its predicted remaining mass, emit ``planned``."""
@@ -165,8 +184,7 @@ class FlightMixin:
                     self.final_segment = True
                 else:
                     self._cycle_t0_s = self.now_s
-                    self._out.append(self.request_plan(len(self.planned), last.next_state,
-                                                       self.predicted_belief(self.planned[self.k:])))
+                    self.next_plan(len(self.planned), last.next_state, self.planned[self.k:])
                     return
             seg = self.planned[self.k].segment
             lead = self.vehicles[0]

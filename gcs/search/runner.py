@@ -230,7 +230,7 @@ class SearchRun(WindowedUploads, FleetModes):
         assert self._loop is not None and self._pool is not None
         step, dt = await self._loop.run_in_executor(
             self._pool, _worker_plan, cmd.state, cmd.belief.values, self.opts.optimizer, self.opts.seed, cmd.index,
-            self.scenario.stop.time_cap_s, cmd.goal_m)
+            self.scenario.stop.time_cap_s, cmd.goal_m, cmd.handover)
         self._execute(self.ctl.on_plan_ready(cmd.index, step, dt, loop_time()))
 
     async def _plan(self, loop: asyncio.AbstractEventLoop, pool: concurrent.futures.Executor,

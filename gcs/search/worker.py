@@ -1,8 +1,11 @@
 """The planning worker: plans one segment in a separate process so the event loop keeps the links alive.
 
 Stateless between segments except for what :func:`_worker_init` builds from the scenario (and a
-fixed pattern, planned once): the stall detector's state lives in the controller
-(:mod:`gcs.search.stall`) and only the goal of a recovery segment travels here.  The time it
+fixed pattern, planned once; the sweep hand-over's lane layouts and gates, which depend on the
+area only): the stall detector's state lives in the controller (:mod:`gcs.search.stall`) and only
+the goal of a recovery segment travels here; the sweep hand-over's memory
+(:mod:`gcs.search.handover`) travels here with each request and back with the answer, which is
+then a :class:`~planner.handover_rule.Planned` (one MTS segment, or the sweep's segments).  The time it
 returns is the worker's own planning time, for reporting; no decision of the loop is taken on it.
 """
 
@@ -10,13 +13,14 @@ from __future__ import annotations
 
 import time
 from dataclasses import replace
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 from numpy.typing import NDArray
 
 from gcs.search.stall import PATTERNS, plan_pattern
 from planner.belief import BeliefGrid
+from planner.handover_rule import HandoverMemory, HandoverRule, Planned
 from planner.problem import FleetState, MissionContext
 from planner.scenario import Scenario
 from planner.search import SegmentStep, initial_fleet_state, plan_segment
@@ -31,6 +35,7 @@ def _worker_init(scenario_json: str) -> None:
     _WORKER.clear()  # a fresh run (or a test planning in process) never sees the previous run's pattern
     _WORKER["ctx"] = MissionContext.from_scenario(scenario)
     _WORKER["belief0"] = BeliefGrid.from_scenario(scenario)
+    _WORKER["handover"] = HandoverRule.for_context(_WORKER["ctx"], _WORKER["belief0"].mass)
 
 
 def _pattern_step(optimizer: str, index: int, seed: int) -> SegmentStep | None:
@@ -55,11 +60,30 @@ def _pattern_step(optimizer: str, index: int, seed: int) -> SegmentStep | None:
     return SegmentStep(seg, _WORKER["belief0"], None, nxt)
 
 
+@overload
 def _worker_plan(
     state: FleetState, belief_values: FloatArray, optimizer: str, seed: int, index: int, time_cap_s: float,
-    goal_m: tuple[float, float] | None = None,
-) -> tuple[SegmentStep | None, float]:
-    """Plan segment ``index`` in the worker; ``goal_m`` (stall recovery, :mod:`gcs.search.stall`) is passed on."""
+    goal_m: tuple[float, float] | None = None, handover: None = None,
+) -> tuple[SegmentStep | None, float]: ...
+
+
+@overload
+def _worker_plan(
+    state: FleetState, belief_values: FloatArray, optimizer: str, seed: int, index: int, time_cap_s: float,
+    goal_m: tuple[float, float] | None, handover: HandoverMemory | None,
+) -> tuple[SegmentStep | Planned | None, float]: ...
+
+
+def _worker_plan(
+    state: FleetState, belief_values: FloatArray, optimizer: str, seed: int, index: int, time_cap_s: float,
+    goal_m: tuple[float, float] | None = None, handover: HandoverMemory | None = None,
+) -> tuple[SegmentStep | Planned | None, float]:
+    """Plan segment ``index`` in the worker; ``goal_m`` (stall recovery, :mod:`gcs.search.stall`) is passed on.
+
+    With ``handover`` (the loop's hand-over memory) the MTS segment planned is judged by the
+    hand-over rule (:meth:`planner.handover_rule.HandoverRule.decide`) and the answer is a
+    :class:`~planner.handover_rule.Planned`: that segment, or the sweep to fly instead.
+    """
     ctx: MissionContext = _WORKER["ctx"]
     b0: BeliefGrid = _WORKER["belief0"]
     belief = replace(b0, values=belief_values)
@@ -72,7 +96,13 @@ def _worker_plan(
                             None, time_cap_s, require_continuation=True, goal_m=goal_m)
         if step is not None:
             break
-    return step, time.perf_counter() - t0
+    rule: HandoverRule | None = _WORKER.get("handover")
+    if handover is None or rule is None:
+        return step, time.perf_counter() - t0
+    stop = ctx.scenario.stop
+    max_segments = stop.segments if stop.mode == "segments" else 10**6
+    planned = rule.decide(handover, state, belief, step, index, max_segments)
+    return planned, time.perf_counter() - t0
 
 
 def _worker_warmup() -> bool:
