@@ -3,7 +3,7 @@
 Shared by ``tests/test_formation_wind_simtime.py`` and ``benchmarks/formation_keeping.py`` so the
 test's bounds and the benchmark's table are the same measurement.  The run is
 :func:`gcs.search.demo.run_demo` with ``sim_time=True`` (deterministic for a seed, ~25 s wall for 20
-segments): scenario II, no target, a segment count as the stop, the stub's ArduPlane profile with
+segments): scenario II, no target, no sweep hand-over, a segment count as the stop, the stub's ArduPlane profile with
 :func:`sitl_stub.arduplane.arduplane_dynamics` (6 s speed lag, roll lag) in a constant wind.
 
 Figures, all after ``settle_s`` of leader time (the followers start in their slots, but the first
@@ -43,8 +43,12 @@ def fly_simtime(run_dir: Path, wind_m_s: float, law: str, *, seed: int = 1, segm
                 wind_from_deg: float = 250.0, settle_s: float = SETTLE_S) -> dict[str, Any]:
     """Fly one search (see the module docstring) into ``run_dir``; returns its figures."""
     sc = load_scenario(SCENARIO)
+    # MTS segments only: since the closed loop flies the sweep hand-over (issue 10), this no-target run
+    # hands over to lanes after segment 7, flown line abreast at 90 deg (the edge of [28, 92]: azimuth
+    # share 0.78 calm); the figures measure the keeper on the paper's formation, as they were calibrated
     sc = sc.model_copy(update={"target": None,
-                               "stop": sc.stop.model_copy(update={"mode": "segments", "segments": segments})})
+                               "stop": sc.stop.model_copy(update={"mode": "segments", "segments": segments}),
+                               "planning": sc.planning.model_copy(update={"sweep_handover": False})})
     demo = DemoOptions(speedup=20.0, seed=seed, wind=WindField(speed_m_s=wind_m_s, from_deg=wind_from_deg),
                        arduplane_dynamics=True)
     opts = sim_run_options(RunOptions(seed=seed, formation_law=law), demo.speedup)
