@@ -141,7 +141,14 @@ def check(sc: Scenario) -> None:
                          (("pso", "iterations"), ps.swarm_size * ps.iterations, "swarm_size x iterations")):
         if v > MAX_OPTIMISER_WORK:
             raise _refuse(loc, v, MAX_OPTIMISER_WORK, "MAX_OPTIMISER_WORK", what)
-    per_segment = max(ac.archive_size + ac.new_solutions * ac.iterations, ps.swarm_size * ps.iterations)
+    for loc, budget in ((("acor", "max_evaluations"), ac.max_evaluations),
+                        (("pso", "max_evaluations"), ps.max_evaluations)):
+        if budget is not None and budget > MAX_OPTIMISER_WORK:
+            raise _refuse(loc, budget, MAX_OPTIMISER_WORK, "MAX_OPTIMISER_WORK", "evaluations per segment")
+    # paper counting may draw up to planner.optim.acor's max_rounds batches per iteration; the plan job's CPU
+    # limit (Settings.plan_cpu_limit_s) bounds that, this budget the stated work
+    per_segment = max(ac.max_evaluations or ac.archive_size + ac.new_solutions * ac.iterations,
+                      ps.max_evaluations or ps.swarm_size * ps.iterations)
     if sc.stop.segments * per_segment > MAX_PLAN_EVALUATIONS:
         raise _refuse(("stop", "segments"), sc.stop.segments * per_segment, MAX_PLAN_EVALUATIONS,
                       "MAX_PLAN_EVALUATIONS", "segments x evaluations per segment")

@@ -71,6 +71,8 @@ BOUNDS: list[tuple[str, Callable[[dict[str, Any]], None], str, str]] = [
     ("acor.new_solutions 1e6", _set("acor.new_solutions", 10**6), "acor.new_solutions", "MAX_ACOR_NEW"),
     ("archive x iterations", _all(_set("acor.archive_size", 1000), _set("acor.iterations", 1000)),
      "acor.iterations", "MAX_OPTIMISER_WORK"),
+    ("acor.max_evaluations 1e9", _set("acor.max_evaluations", 10**9), "acor.max_evaluations", "MAX_OPTIMISER_WORK"),
+    ("pso.max_evaluations 1e9", _set("pso.max_evaluations", 10**9), "pso.max_evaluations", "MAX_OPTIMISER_WORK"),
     ("pso.swarm_size 1e7", _set("pso.swarm_size", 10**7), "pso.swarm_size", "MAX_PSO_SWARM"),
     ("pso.iterations 1e9", _set("pso.iterations", 10**9), "pso.iterations", "MAX_ITERATIONS"),
     ("swarm x iterations", _all(_set("pso.swarm_size", 2000), _set("pso.iterations", 2000)),
