@@ -38,7 +38,6 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -72,7 +71,6 @@ __all__ = ["ARM_FRACTION", "EXHAUSTED_FRACTION", "MAX_ALTERNATIVES", "MAX_REPLAN
            "mission_expected_time_s", "mission_positions", "plan_mission", "plan_segment", "segment_tolerances"]
 
 FloatArray = NDArray[np.float64]
-OptimizerName = Literal["acor", "pso"]
 MAX_ALTERNATIVES = 8  # other feasible candidates of a segment considered by a backtrack
 MAX_REPLANS = 3  # next-segment optimisations a backtrack may spend
 EXHAUSTED_FRACTION = 1e-6  # the plan ends when at most this share of the prior is left (no practical chance)

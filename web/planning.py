@@ -28,9 +28,10 @@ from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 from typing import Any
 
+from planner.optim import NAMES
 from planner.scenario import Scenario
 
-OPTIMIZERS = ("acor", "pso", "lawnmower")
+OPTIMIZERS = (*NAMES, "lawnmower")  # planner.optim's one list, and the lawnmower
 
 
 def finite_or_none(x: float) -> float | None:

@@ -20,11 +20,12 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from gcs.geo.local_frame import LocalFrame
 from gcs.link.connection import MavLink
 from gcs.protocol.items import MissionItemInt
+from planner.optim import NAMES
 from planner.scenario import Scenario
 from web.errors import Invalid
 from web.planning import finite_or_none
 
-RUN_OPTIMIZERS = ("acor", "pso")
+RUN_OPTIMIZERS = NAMES  # planner.optim's one list: every optimiser runs closed-loop from the panel
 ACTIVE_PHASES = ("starting", "connecting", "planning", "uploading", "flying", "paused", "writing")
 TRACK_SPACING_M = 15.0
 TRACK_MAX_POINTS = 50_000

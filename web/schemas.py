@@ -6,6 +6,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from planner.optim import OptimizerName
+
 Seed = Annotated[int, Field(ge=0, le=2**32 - 1, description="random seed (same seed, same plan)")]
 Id = Annotated[str, Field(min_length=1, max_length=128)]
 
@@ -82,7 +84,7 @@ class ScenarioMap(BaseModel):
 # ---------------------------------------------------------------- plans
 class PlanCreate(_In):
     scenario_id: Id
-    optimizer: Literal["acor", "pso", "lawnmower"] = "acor"
+    optimizer: Literal[OptimizerName, "lawnmower"] = "acor"
     seed: Seed = 1
 
 
@@ -208,7 +210,7 @@ class VehiclePublic(BaseModel):
 # ---------------------------------------------------------------- run
 class RunCreate(_In):
     scenario_id: Id
-    optimizer: Literal["acor", "pso"] = "acor"
+    optimizer: OptimizerName = "acor"
     seed: Seed = 1
 
 

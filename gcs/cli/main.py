@@ -26,6 +26,8 @@ from gcs.files.atomic import atomic_write_text
 from gcs.files.plan import plan_json_schema, write_plan
 from gcs.files.scenario import ScenarioError, load_scenario, scenario_json_schema
 from gcs.geo.origin import OriginError, origin_of, resolve_origin, with_origin
+from gcs.search.stall import PATTERNS
+from planner.optim import NAMES as OPTIMIZER_NAMES
 from sitl_stub.cli import add_wind_arguments, wind_from_args
 
 EXIT_USAGE = 2
@@ -122,11 +124,12 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario)
     opts = [o.strip() for o in args.optimizers.split(",") if o.strip()]
-    bad = [o for o in opts if o not in ("acor", "pso")]
+    bad = [o for o in opts if o not in OPTIMIZER_NAMES]
     if bad or not opts:
         # the Monte Carlo study compares optimisers' convergence per iteration (Figs. 9-10); a fixed pattern
         # (lawnmower, expanding-square, sector) has no iterations: plan one with `mts-gcs plan --optimizer`
-        raise CliError(f"--optimizers: expected a comma list of acor,pso (patterns have no iterations to compare; "
+        raise CliError(f"--optimizers: expected a comma list of {','.join(OPTIMIZER_NAMES)} (patterns have no "
+                       f"iterations to compare; "
                        f"plan them with `mts-gcs plan --optimizer`); got {args.optimizers!r}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -199,7 +202,7 @@ def _run_search(coro_factory: Any, run_dir: Path, sim_time: bool = False) -> int
     return exit_code(record.verdict)  # 0 found/completed, 1 not found/aborted/failed, 3 degraded
 
 
-RUN_OPTIMIZERS = ("acor", "pso", "lawnmower", "expanding-square", "sector")
+RUN_OPTIMIZERS = (*OPTIMIZER_NAMES, *PATTERNS)  # every optimiser, then the fixed patterns
 
 
 def _refuse_unflyable_pattern(scenario: Any, optimizer: str) -> None:
@@ -348,7 +351,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plan", help="plan a minimum-time search mission")
     pl.add_argument("scenario", help="scenario JSON file")
     pl.add_argument("--seed", type=argtypes.seed, default=1)
-    pl.add_argument("--optimizer", choices=["acor", "acor+", "pso", "lawnmower", "expanding-square", "sector"],
+    pl.add_argument("--optimizer", choices=RUN_OPTIMIZERS,
                     default="acor")
     pl.add_argument("--out", default=None,
                     help="plan file to write (default runs/plans/SCENARIO-OPTIMIZER-seedS.json)")
@@ -376,7 +379,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "(deterministic for a seed at any machine speed; planning takes no simulated time)")
     dm.add_argument("--seed", type=argtypes.seed, default=1)
     dm.add_argument("--optimizer", choices=RUN_OPTIMIZERS, default="acor",
-                    help="acor or pso (receding horizon, with the stall detector) or a fixed pattern flown "
+                    help="acor, pso or acor+ (receding horizon, with the stall detector) or a fixed pattern flown "
                          "segment by segment: lawnmower, expanding-square, sector")
     dm.add_argument("--run-dir", help="output folder (default runs/SCENARIO-TIME)")
     dm.add_argument("--loss", type=argtypes.probability, default=0.0, help="simulated packet loss per direction")
@@ -406,7 +409,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "when it has one)")
     fl.add_argument("--seed", type=argtypes.seed, default=1)
     fl.add_argument("--optimizer", choices=RUN_OPTIMIZERS, default="acor",
-                    help="acor or pso (receding horizon, with the stall detector) or a fixed pattern flown "
+                    help="acor, pso or acor+ (receding horizon, with the stall detector) or a fixed pattern flown "
                          "segment by segment: lawnmower, expanding-square, sector")
     fl.add_argument("--fence", action="store_true", help="also upload the geofence")
     fl.add_argument("--run-dir")

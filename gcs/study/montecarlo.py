@@ -56,6 +56,7 @@ from gcs.study.figures import save_figure  # also selects the Agg backend
 from gcs.study.runner import StudyOutcome, StudySettings, StudyTask, run_study
 from gcs.study.tidy import write_tidy
 from gcs.study.warm import warm_planner_kernels
+from planner.optim import NAMES
 from planner.scenario import Scenario
 from planner.search import MissionPlan, plan_mission
 
@@ -76,14 +77,14 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-OPTIMIZERS = ("acor", "pso")
+OPTIMIZERS = NAMES  # planner.optim's one list of optimiser names
 CSV_COLUMNS = (
     "scenario", "optimizer", "seed", "mean_J", "mission_et_s", "detection_t_s", "segments", "n_evaluations",
     "wall_s", "stop_reason", "error",
 )
 _REACH_REL_TOL = 1e-9
 _MAX_CONVERGENCE_PANELS = 6
-_COLOURS = {"acor": "tab:red", "pso": "tab:blue"}
+_COLOURS = {"acor": "tab:red", "pso": "tab:blue", "acor+": "tab:green"}
 
 
 @dataclass(frozen=True)
@@ -318,7 +319,7 @@ def run_montecarlo(
     runs : int
         Runs per optimiser, ``>= 1``.
     optimizers : list of str
-        Distinct names out of ``"acor"``, ``"pso"``.
+        Distinct names out of :data:`planner.optim.NAMES` (``"acor"``, ``"pso"``, ``"acor+"``).
     base_seed : int
         Seed of run 0, ``>= 0``.
     progress : bool

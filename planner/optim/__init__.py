@@ -3,7 +3,7 @@
 from planner.optim.acor import ACOR
 from planner.optim.acor_plus import ACORPlus
 from planner.optim.base import Algorithm, OptimizeResult, Problem, minimize
-from planner.optim.factory import NAMES, acor_budget, build_algorithm
+from planner.optim.factory import NAMES, OptimizerName, acor_budget, build_algorithm
 from planner.optim.pso import PSO
 from planner.optim.termination import MaxEvaluations, MaxIterations, TerminateIfAny, Termination
 
@@ -16,6 +16,7 @@ __all__ = [
     "MaxEvaluations",
     "MaxIterations",
     "OptimizeResult",
+    "OptimizerName",
     "Problem",
     "Termination",
     "TerminateIfAny",

@@ -22,7 +22,7 @@ exceeded (the last batch is truncated).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal, get_args
 
 import numpy as np
 
@@ -34,7 +34,9 @@ from planner.optim.pso import PSO
 if TYPE_CHECKING:
     from planner.scenario import AcorSettings, PsoSettings
 
-NAMES = ("acor", "pso", "acor+")
+OptimizerName = Literal["acor", "pso", "acor+"]
+"""The optimisers' names: the one list the CLI, Monte Carlo, the closed loop and the web panel accept."""
+NAMES: tuple[str, ...] = get_args(OptimizerName)
 UNBOUNDED_ITERATIONS = 1_000_000  # budgeted runs end on their budget, not on this
 
 
