@@ -27,6 +27,12 @@ double, otherwise they halve.  The first steps are the best kernel's Eq. 12 sigm
 violated step) and simply count.  Every feasible candidate (ACO_R or local) competes for the archive.
 
 One iteration is one ``tell`` (a batch of ants or one local-search batch); iteration 0 is the archive.
+
+Options measured on held-out seeds (``benchmarks/optimizer_variants.py``) and off by default because
+they did not win there: ``local="cma"`` (bursts and refinement by :class:`~planner.optim.cma_local.LocalCMA`)
+or ``"compass+cma"`` (CMA-ES refinement only), ``archive_fraction`` (stop redrawing the initial
+archive once that share of the budget is spent), ``adaptive_heuristic`` (the heuristic ants' share
+halves when they enter the archive less often than the kernels' ants, grows by 1.5 when more often).
 """
 
 from __future__ import annotations
@@ -36,6 +42,7 @@ from numpy.typing import NDArray
 
 from planner.optim.acor import kernel_sigma, rank_weights
 from planner.optim.base import AlgorithmState, NoFeasibleSolution, Problem
+from planner.optim.cma_local import LocalCMA
 
 FloatArray = NDArray[np.float64]
 
@@ -59,6 +66,12 @@ class ACORPlus:
         diversity_floor: float = 0.05,
         explore_fraction: float = 0.2,
         explore_floor: float = 0.3,
+        local: str = "compass",
+        cma_popsize: int = 12,
+        cma_stale: int = 8,
+        cma_floor: float = 0.01,
+        archive_fraction: float = 1.0,
+        adaptive_heuristic: bool = False,
     ) -> None:
         if archive_size < 2 or new_solutions < 1 or max_evaluations < 1:
             raise ValueError(f"ACORPlus: need archive_size >= 2, new_solutions >= 1, max_evaluations >= 1; got "
@@ -76,6 +89,14 @@ class ACORPlus:
         self.diversity_floor = diversity_floor
         self.explore_fraction = explore_fraction
         self.explore_floor = explore_floor
+        if local not in ("cma", "compass", "compass+cma"):
+            raise ValueError(f"local: expected 'cma', 'compass' or 'compass+cma', got {local!r}")
+        self.local = local
+        self.cma_popsize = cma_popsize
+        self.cma_stale = cma_stale
+        self.cma_floor = cma_floor
+        self.archive_fraction = archive_fraction
+        self.adaptive_heuristic = adaptive_heuristic
         self.state = AlgorithmState()
 
     def setup(self, problem: Problem) -> None:
@@ -92,6 +113,11 @@ class ACORPlus:
         self._step: FloatArray | None = None
         self._span = np.asarray(problem.upper - problem.lower, dtype=np.float64)
         self._last_local = False
+        self._p_iter = self.p  # heuristic share of an iteration's ants (adapted when adaptive_heuristic)
+        self._n_h = 0  # heuristic rows at the head of the last ACO_R batch
+        self._cma: LocalCMA | None = None
+        self._cma_best = np.inf  # best J of the current CMA-ES run
+        self._cma_stale = 0  # its generations without improvement
 
     # ---- proposals -------------------------------------------------------------------------
     def _heuristic(self, n: int) -> FloatArray:
@@ -114,7 +140,8 @@ class ACORPlus:
             x = self._local_batch()
             self._last_local = True
         else:
-            n_h = int(round(self.p * self.H))
+            n_h = int(round(self._p_iter * self.H))
+            self._n_h = n_h
             floor = self.diversity_floor if self._diverse > 0 else 0.0
             n_e = int(round(self.explore_fraction * self.H))
             x = np.concatenate([self._heuristic(n_h), self._sample(self.H - n_h - n_e, floor),
@@ -131,12 +158,23 @@ class ACORPlus:
         mu = self.archive_x[idx]
         return np.asarray(mu + sigma[idx] * self.rng.standard_normal(mu.shape), dtype=np.float64)
 
+    def _start_step(self) -> FloatArray:
+        sig = kernel_sigma(self.archive_x, self.xi, self.problem.periodic)[0]
+        return np.asarray(np.maximum(sig, 1e-2 * self._span), dtype=np.float64)
+
     def _local_batch(self) -> FloatArray:
+        use_cma = self.local == "cma" or (self.local == "compass+cma" and self._burst == 0)
+        if use_cma:
+            if self._cma is None:
+                step = np.maximum(self._start_step(), self.cma_floor * self._span)
+                self._cma = LocalCMA(self.archive_x[0], step, self.cma_popsize, self.rng,
+                                     self.problem.periodic)
+                self._cma_best, self._cma_stale = np.inf, 0
+            return self._cma.ask()
         best = self.archive_x[0]
         d = best.size
         if self._step is None:
-            sig = kernel_sigma(self.archive_x, self.xi, self.problem.periodic)[0]
-            self._step = np.maximum(sig, 1e-2 * self._span)
+            self._step = self._start_step()
         step = self._step
         pts = [best + s * step[j] * np.eye(d)[j] for j in range(d) for s in (1.0, -1.0)]
         u = self.rng.standard_normal((d, d))
@@ -152,6 +190,9 @@ class ACORPlus:
         st.budget_exhausted = spent
         ok = np.isfinite(f)
         before = float(self.archive_f[0]) if self.archive_f.size else np.inf
+        worst = float(self.archive_f[-1]) if self.archive_f.size >= self.K else np.inf
+        if self.adaptive_heuristic and st.iteration > 0 and not self._last_local and self.p > 0:
+            self._adapt_heuristic(f, worst)
         ax = np.concatenate([self.archive_x, x[ok]])
         af = np.concatenate([self.archive_f, f[ok]])
         order = np.argsort(af, kind="stable")[: self.K]
@@ -159,7 +200,8 @@ class ACORPlus:
         if st.iteration == 0:
             self._round += 1
             self._found += int(ok.sum())
-            if self._found < self.K and self._round < self.max_rounds and not spent:
+            cheap = st.n_evaluations < self.archive_fraction * self.max_evaluations
+            if self._found < self.K and self._round < self.max_rounds and not spent and cheap:
                 return
             if self.archive_f.size == 0:
                 if self._round < 2 * self.max_rounds and not spent:
@@ -168,7 +210,9 @@ class ACORPlus:
             if self.archive_f.size < 2 and not spent:
                 return
         else:
-            if self._last_local:
+            if self._last_local and self._cma is not None:
+                self._cma_tell(x, f)
+            elif self._last_local:
                 self._adapt_step(bool(self.archive_f[0] < before))
             else:
                 self._diverse = max(self._diverse - 1, 0)
@@ -179,6 +223,7 @@ class ACORPlus:
                     self._aco_best.clear()  # less than 0.1 % better over the last n iterations: stalled
                     self._burst = self.burst_batches
                     self._step = None
+                    self._cma = None
         st.best_f = float(self.archive_f[0])
         st.best_x = self.archive_x[0].copy()
         st.best_f_history.append(st.best_f)
@@ -194,3 +239,34 @@ class ACORPlus:
                 self._burst = 0
                 self._step = None
                 self._diverse = self.stall_iterations
+
+    def _cma_tell(self, x: FloatArray, f: FloatArray) -> None:
+        assert self._cma is not None
+        self._cma.tell(x, f)
+        fb = float(np.min(f)) if f.size else np.inf
+        if fb < self._cma_best - 1e-6 * abs(self._cma_best):
+            self._cma_best, self._cma_stale = fb, 0
+        else:
+            self._cma_stale += 1
+        converged = bool(np.all(self._cma.spread() < 1e-4 * self._span)) or self._cma_stale >= self.cma_stale
+        if self._burst > 0:
+            self._burst -= 1
+            if self._burst == 0 or converged:
+                self._burst = 0
+                self._cma = None
+                self._diverse = self.stall_iterations
+        elif converged:
+            self._cma = None  # the final refinement restarts at the archive's best
+
+    def _adapt_heuristic(self, f: FloatArray, worst: float) -> None:
+        """Give the heuristic ants the share they earn: their archive entry rate vs the kernels' ants'."""
+        n_h = min(self._n_h, f.size)
+        if n_h == 0:
+            self._p_iter = min(self.p, self._p_iter * 2 + 1.0 / self.H)  # probe again
+            return
+        rate_h = float(np.mean(f[:n_h] < worst))
+        rate_k = float(np.mean(f[n_h:] < worst)) if f.size > n_h else 0.0
+        if rate_h < rate_k:
+            self._p_iter *= 0.5
+        elif rate_h > rate_k:
+            self._p_iter = min(2 * self.p, self._p_iter * 1.5)
