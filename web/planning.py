@@ -30,7 +30,7 @@ from typing import Any
 
 from planner.scenario import Scenario
 
-OPTIMIZERS = ("acor", "pso", "lawnmower")
+OPTIMIZERS = ("acor", "pso", "lawnmower", "expanding-square", "sector")
 
 
 def finite_or_none(x: float) -> float | None:
@@ -91,8 +91,11 @@ def _plan_child(scenario_json: str, optimizer: str, seed: int, conn: Connection,
         scenario = Scenario.model_validate_json(scenario_json)
         rng = np.random.default_rng(seed)
         conn.send(("started", None))
-        if optimizer == "lawnmower":
-            plan = plan_lawnmower(scenario, rng, seed=seed)
+        if optimizer in ("lawnmower", "expanding-square", "sector"):
+            from planner.baselines import plan_baseline
+
+            plan = plan_lawnmower(scenario, rng, seed=seed) if optimizer == "lawnmower" \
+                else plan_baseline(scenario, optimizer, seed=seed)
             for seg in plan.segments:
                 conn.send(("segment", segment_summary(seg)))
         else:

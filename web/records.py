@@ -24,7 +24,8 @@ from planner.scenario import Scenario
 from web.errors import Invalid
 from web.planning import finite_or_none
 
-RUN_OPTIMIZERS = ("acor", "pso")
+RUN_OPTIMIZERS = ("acor", "pso", "lawnmower", "expanding-square", "sector")
+"""What ``POST /run`` flies: the two optimisers and the three baselines (planned once, flown closed-loop)."""
 ACTIVE_PHASES = ("starting", "connecting", "planning", "uploading", "flying", "paused", "writing")
 TRACK_SPACING_M = 15.0
 TRACK_MAX_POINTS = 50_000
@@ -166,6 +167,7 @@ class RunInfo:
     error: str | None = None
     summary: dict[str, Any] | None = None
     cancel_requested: bool = False
+    auto_unix_s: float | None = None  # wall clock when every vehicle was in AUTO (mission time 0)
 
 
 @dataclass

@@ -9,6 +9,7 @@ import asyncio
 import concurrent.futures
 import contextlib
 import copy
+import datetime
 import multiprocessing
 import time
 import uuid
@@ -48,7 +49,8 @@ class RunJobs:
         if info is None:
             return {"id": None, "phase": "idle", "scenario_id": None, "optimizer": None, "seed": None,
                     "paused": False, "segment": None, "current_segment": None, "plan_time_s": None,
-                    "found": False, "detection": None, "end_reason": "", "run_dir": None, "error": None,
+                    "mission_time_s": None, "auto_utc": None, "found": False, "detection": None, "end_reason": "",
+                    "run_dir": None, "error": None,
                     "started_s": None, "finished_s": None, "summary": None, "speedup": self._speedup()}
         run = self._run
         seg = cur = None
@@ -70,12 +72,27 @@ class RunJobs:
         out = {
             "id": info.id, "phase": phase, "scenario_id": info.scenario_id, "optimizer": info.optimizer,
             "seed": info.seed, "paused": phase == "paused", "segment": seg, "current_segment": cur,
-            "plan_time_s": plan_t, "found": found, "detection": det, "end_reason": reason,
+            "plan_time_s": plan_t, "mission_time_s": self.mission_time_s(active_only=False),
+            "auto_utc": _utc(info.auto_unix_s), "found": found, "detection": det, "end_reason": reason,
             "run_dir": str(info.run_dir), "error": info.error, "started_s": info.started_s,
             "finished_s": info.finished_s, "summary": info.summary, "speedup": self._speedup(),
         }
         safe: dict[str, Any] = json_safe(out)
         return safe
+
+    def mission_time_s(self, active_only: bool = True) -> float | None:
+        """The one time base the panel shows: the leader's seconds since every vehicle was in AUTO.
+
+        ``None`` before AUTO (and, with ``active_only``, when no run is going: an offline plan's event
+        has no mission time).  Vehicle time, so it reads the same as the run directory's figures at
+        any speed-up.
+        """
+        info, run = self._info, self._run
+        if info is None or run is None or run.record.search_start_rx_s is None:
+            return None
+        if active_only and info.phase not in ("running", "writing"):
+            return None
+        return max(0.0, run.sim_time_s() - run.record.search_start_s)
 
     def _speedup(self) -> float | None:
         return getattr(self.fleet, "speedup", None)
@@ -167,16 +184,28 @@ class RunJobs:
                 rec.vehicles = {n: replace(v, link=None) for n, v in run.record.vehicles.items()}  # type: ignore[arg-type]
                 with concurrent.futures.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
                     summary = await loop.run_in_executor(pool, _write_outputs, rec, info.run_dir,
-                                                         self.settings.run_figures)
+                                                         self.settings.run_figures, self._provenance_args(info))
                 info.summary = json_safe({k: summary.get(k) for k in (
                     "found", "end_reason", "segments", "flight_time_s", "wall_time_s", "detection")})
             except Exception as exc:  # noqa: BLE001
                 self.emit("error", f"run {info.id}: writing the run directory failed: {exc}")
         info.finished_s = time.time()
+        mission_s = self.mission_time_s()
         info.phase = "failed" if info.error else "done"
         reason = run.record.end_reason if run is not None else info.error
         self.emit("run_end", f"run {info.id}: {info.phase} ({reason})", data={"run_id": info.id,
-                  "found": bool(run is not None and run.record.found), "run_dir": str(info.run_dir)})
+                  "found": bool(run is not None and run.record.found), "run_dir": str(info.run_dir)},
+                  mission_s=mission_s)
+
+    def _provenance_args(self, info: RunInfo) -> dict[str, Any]:
+        """What ``summary.json``'s ``provenance`` records about a panel run (as ``demo`` does)."""
+        origin = self._origin
+        return {"optimizer": info.optimizer, "seed": info.seed, "speedup": self._speedup(),
+                "origin": None if origin is None else {"lat_deg": origin.lat_deg, "lon_deg": origin.lon_deg,
+                                                       "alt_m": origin.alt_m},
+                "vehicles": [str(u) for u in (self._urls or [])], "started_utc": _utc(info.started_s),
+                "ended_utc": _utc(time.time()), "started_by": "panel (POST /run)", "run_id": info.id,
+                "scenario_id": info.scenario_id}
 
     async def _command(self, what: str) -> dict[str, Any]:
         run = self._run
@@ -222,11 +251,23 @@ class RunJobs:
 
 
 
-def _write_outputs(record: Any, run_dir: Path, figures: bool) -> dict[str, Any]:
-    """Worker-process body: write the run directory (:func:`gcs.study.run_outputs.write_run_outputs`)."""
+def _utc(unix_s: float | None) -> str | None:
+    """``2026-12-16T21:03:04Z`` for a UNIX time (``None`` stays ``None``)."""
+    if unix_s is None:
+        return None
+    return datetime.datetime.fromtimestamp(unix_s, datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def _write_outputs(record: Any, run_dir: Path, figures: bool, prov: dict[str, Any]) -> dict[str, Any]:
+    """Worker-process body: write the run directory (:func:`gcs.study.run_outputs.write_run_outputs`).
+
+    ``summary.json`` gets ``provenance`` (version, git commit, the server's command line, seed,
+    optimiser, origin, speed-up, start/end UTC) like a ``demo`` run's: a panel run is a record too.
+    """
+    from gcs.study.provenance import provenance
     from gcs.study.run_outputs import write_run_outputs
 
-    out: dict[str, Any] = write_run_outputs(record, run_dir, figures)
+    out: dict[str, Any] = write_run_outputs(record, run_dir, figures, extra={"provenance": provenance(**prov)})
     return out
 
 

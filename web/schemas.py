@@ -82,7 +82,7 @@ class ScenarioMap(BaseModel):
 # ---------------------------------------------------------------- plans
 class PlanCreate(_In):
     scenario_id: Id
-    optimizer: Literal["acor", "pso", "lawnmower"] = "acor"
+    optimizer: Literal["acor", "pso", "lawnmower", "expanding-square", "sector"] = "acor"
     seed: Seed = 1
 
 
@@ -202,13 +202,16 @@ class VehiclePublic(BaseModel):
     mission_total: int | None
     heartbeat_age_s: float | None
     upload_progress: float | None
+    mission_pct: float | None = Field(None, description="progress along the planned mission in plan time, "
+                                      "percent of what is planned so far (comparable between vehicles)")
     positions: int
 
 
 # ---------------------------------------------------------------- run
 class RunCreate(_In):
     scenario_id: Id
-    optimizer: Literal["acor", "pso"] = "acor"
+    optimizer: Literal["acor", "pso", "lawnmower", "expanding-square", "sector"] = Field(
+        "acor", description="an optimiser (acor, pso) or a baseline pattern (lawnmower, expanding-square, sector)")
     seed: Seed = 1
 
 
@@ -223,6 +226,9 @@ class RunPublic(BaseModel):
     segment: int | None = Field(description="last planned segment")
     current_segment: int | None = Field(description="segment the leader is flying")
     plan_time_s: float | None
+    mission_time_s: float | None = Field(None, description="mission time: the leader's seconds since every "
+                                         "vehicle was in AUTO (null before)")
+    auto_utc: str | None = Field(None, description="UTC when every vehicle was in AUTO (ISO 8601)")
     found: bool
     detection: dict[str, Any] | None
     end_reason: str
@@ -248,6 +254,9 @@ class EventPublic(BaseModel):
     message: str
     vehicle: str | None
     run_wall_s: float | None
+    mission_s: float | None = Field(None, description="mission time: seconds since every vehicle was in AUTO "
+                                    "(vehicle time; null outside a run or before AUTO)")
+    utc: str | None = Field(None, description="UTC when the event happened (ISO 8601)")
     data: dict[str, Any]
 
 

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import datetime
 import json
 import threading
 import time
@@ -168,13 +169,23 @@ class RunService(ScenarioStore, PlanJobs, VehicleState, RunJobs, MissionUploads)
 
     # ------------------------------------------------------------------ events
     def emit(self, kind: str, message: str, vehicle: str | None = None, data: Mapping[str, Any] | None = None,
-             run_wall_s: float | None = None) -> None:
-        """Append an event to the ring buffer (thread-safe)."""
+             run_wall_s: float | None = None, mission_s: float | None = None) -> None:
+        """Append an event to the ring buffer (thread-safe).
+
+        Each event carries the times a person reads: ``mission_s`` (seconds since every vehicle was in
+        AUTO, the panel's one time base; ``None`` outside a run or before AUTO) and ``utc``.  ``t_s``
+        (server seconds) stays for ordering and the API.
+        """
+        if mission_s is None:
+            with contextlib.suppress(Exception):  # a run half set up has no clock yet
+                mission_s = self.mission_time_s()
+        utc = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-4] + "Z"
         with self._events_lock:
             self._event_id += 1
             self._events.append({
                 "id": self._event_id, "t_s": round(self.wall_s(), 3), "kind": kind, "message": message,
                 "vehicle": vehicle, "run_wall_s": finite_or_none(run_wall_s) if run_wall_s is not None else None,
+                "mission_s": None if mission_s is None else round(mission_s, 1), "utc": utc,
                 "data": json_safe(dict(data or {})),
             })
 
@@ -189,6 +200,10 @@ class RunService(ScenarioStore, PlanJobs, VehicleState, RunJobs, MissionUploads)
         self.emit(kind, message, vehicle)
 
     def _on_run_event(self, ev: RunEvent) -> None:
+        info, run = self._info, self._run
+        if info is not None and info.auto_unix_s is None and run is not None \
+                and run.record.search_start_rx_s is not None:
+            info.auto_unix_s = time.time()  # the "all vehicles armed and in AUTO" event: mission time 0
         self.emit(ev.kind, ev.message, ev.vehicle, ev.data, run_wall_s=ev.wall_s)
 
     def _plan_changed(self, job: PlanJob, status: str) -> None:

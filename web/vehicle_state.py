@@ -124,11 +124,13 @@ class VehicleState:
             hb = m.link.heartbeat
             seq, total = m.mission_seq, m.mission_total
             progress: float | None = None
+            pct = 100.0 * seq / max(total - 1, 1) if seq is not None and total else None
             if run is not None and active:
                 rv = run.record.vehicles.get(name)
                 if rv is not None:
                     seq, total = rv.current_seq, len(rv.mission) or total
                 progress = run.upload_progress.get(name)
+                pct = _plan_progress_pct(run, i)
             if up is not None and up.status == "running":
                 progress = up.vehicles[name].progress
             try:
@@ -142,7 +144,8 @@ class VehicleState:
                 "x_m": m.x_m, "y_m": m.y_m, "alt_m": m.alt_m, "heading_rad": m.heading_rad,
                 "heading_deg": math.degrees(m.heading_rad) if m.heading_rad is not None else None,
                 "speed_m_s": m.speed_m_s, "mission_seq": seq, "mission_total": total,
-                "heartbeat_age_s": age, "upload_progress": progress, "positions": m.positions,
+                "heartbeat_age_s": age, "upload_progress": progress, "mission_pct": pct,
+                "positions": m.positions,
             })
         safe: list[dict[str, Any]] = json_safe(out)
         return safe
@@ -185,6 +188,7 @@ class VehicleState:
                 self._planned_count = n
                 segs = list(run.record.segments)
                 self.planned_public = {
+                    "run_id": self._info.id if self._info is not None else None,
                     "segments": [{"index": s.index, "t_start_s": s.t_start_s, "t_end_s": s.t_end_s,
                                   "paths": {v: np.round(s.trajectories[v][::2, 1:3], 1).tolist() for v in VEHICLES}}
                                  for s in segs],
@@ -220,7 +224,9 @@ class VehicleState:
         assert info is not None
         self.belief_public = self._belief_dict(b.cells(), info.scenario, "run", info.scenario_id, info.id,
                                                self._belief_scale)
-        self.mass_history.append([round(run.plan_time_s(), 2), round(b.mass, 6)])
+        t = self.mission_time_s()  # the panel's one time base; before AUTO the curve keeps its t = 0 point
+        if t is not None:
+            self.mass_history.append([round(t, 2), round(b.mass, 6)])
         self.belief_version += 1
 
     # ------------------------------------------------------------------ live
@@ -262,3 +268,21 @@ class VehicleState:
         frame["upload"] = self.upload_public(up) if up is not None else None
         return frame
 
+
+def _plan_progress_pct(run: SearchRun, i: int) -> float | None:
+    """Vehicle ``i``'s progress along what is planned so far, in plan time, as a percentage.
+
+    Item indices are not comparable (a follower's mission has 3-4 x the leader's items); plan time is
+    shared by the three, so equal percentages mean level with the plan.  The base grows as segments
+    are appended: it is "of what is planned", not of the whole search (whose end nobody knows).
+    """
+    if i >= len(run.vehicles):
+        return None
+    prog = run.vehicles[i].progress
+    rows = prog.rows
+    if rows.shape[0] < 2:
+        return None
+    t0, t1 = float(rows[0, 0]), float(rows[-1, 0])
+    if not t1 > t0:
+        return None
+    return float(np.clip(100.0 * (prog.tau_s - t0) / (t1 - t0), 0.0, 100.0))

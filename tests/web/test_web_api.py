@@ -227,8 +227,9 @@ def test_run_start_409_on_second_start_pause_resume_abort_and_commands_refused_a
         r = client.post(f"/run/{cmd}")
         assert r.status_code == 409, cmd
     assert client.post("/run", json={"scenario_id": "nope"}).status_code == 404
-    r = client.post("/run", json={"scenario_id": "scenario-2", "optimizer": "lawnmower"})
+    r = client.post("/run", json={"scenario_id": "scenario-2", "optimizer": "simplex"})
     assert r.status_code == 422 and ["body", "optimizer"] in _detail_locs(r)
+    assert "expanding-square" in r.text and "sector" in r.text  # the refusal lists the baselines too
 
     r = client.post("/run", json={"scenario_id": "scenario-2", "seed": 3})
     assert r.status_code == 202, r.text
@@ -241,6 +242,9 @@ def test_run_start_409_on_second_start_pause_resume_abort_and_commands_refused_a
     assert st["phase"] == "flying", (st, client.get("/events?limit=5000").json()["events"][-10:])
     vs = client.get("/vehicles").json()
     assert all(v["link"] == "up" and v["x_m"] is not None and v["mission_total"] for v in vs)
+    # one time base: mission seconds since AUTO (and the UTC of AUTO); progress as a plan-time percentage
+    assert st["mission_time_s"] is not None and st["mission_time_s"] >= 0.0 and st["auto_utc"].endswith("Z"), st
+    assert all(v["mission_pct"] is not None and 0.0 <= v["mission_pct"] <= 100.0 for v in vs), vs
     job = client.post("/scenarios", json=small_scenario())
     assert job.status_code == 201
     # missions cannot be uploaded while the run flies
@@ -266,12 +270,40 @@ def test_run_start_409_on_second_start_pause_resume_abort_and_commands_refused_a
     assert r.status_code == 200 and "RTL" in r.json()["message"]
     done = wait_for(lambda: (s := client.get("/run").json())["phase"] in ("done", "failed") and s, 60, "done")
     assert done["phase"] == "done" and done["end_reason"] == "aborted by the operator"
-    assert Path(done["run_dir"], "summary.json").is_file()
+    summary = json.loads(Path(done["run_dir"], "summary.json").read_text())
+    prov = summary["provenance"]  # a panel run's directory is a record like demo's
+    assert prov["optimizer"] == "acor" and prov["seed"] == 3 and prov["started_by"] == "panel (POST /run)"
+    assert prov["version"] and prov["started_utc"] <= prov["ended_utc"] and prov["origin"]["lat_deg"] < 0
     wait_for(lambda: all(v["mode"] == "RTL" for v in client.get("/vehicles").json()), 10, "RTL")
     for cmd in ("pause", "resume", "abort"):
         assert client.post(f"/run/{cmd}").status_code == 409, cmd
-    kinds = {e["kind"] for e in client.get("/events?limit=5000").json()["events"]}
+    evs = client.get("/events?limit=5000").json()["events"]
+    kinds = {e["kind"] for e in evs}
     assert {"run", "planned", "uploaded", "state", "run_end"} <= kinds
+    auto = next(i for i, e in enumerate(evs) if e["message"] == "all vehicles armed and in AUTO")
+    assert all(e["mission_s"] is None for e in evs[:auto] if e["kind"] == "run")  # before AUTO: no mission time
+    after = [e["mission_s"] for e in evs[auto + 1:] if e["kind"] != "run_end"]
+    assert after and all(t is not None for t in after) and after == sorted(after), after
+    assert evs[-1]["kind"] == "run_end" and evs[-1]["mission_s"] >= after[-1]
+    assert all(re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d\dZ", e["utc"]) for e in evs)
+
+
+@pytest.mark.parametrize("baseline", ["expanding-square", "sector"])
+def test_run_flies_a_baseline_pattern_closed_loop_and_plans_offer_it(client: TestClient, baseline: str) -> None:
+    r = client.post("/run", json={"scenario_id": "scenario-2", "optimizer": baseline, "seed": 2})
+    assert r.status_code == 202, r.text
+    assert r.json()["optimizer"] == baseline
+    st = wait_for(lambda: (s := client.get("/run").json())["phase"] in ("flying", "done", "failed") and s, 60, "flying")
+    assert st["phase"] in ("flying", "done") and st["segment"] is not None, st
+    r = client.post("/run/abort")
+    done = wait_for(lambda: (s := client.get("/run").json())["phase"] in ("done", "failed") and s, 60, "done")
+    assert done["phase"] == "done", done
+    assert json.loads(Path(done["run_dir"], "summary.json").read_text())["provenance"]["optimizer"] == baseline
+    job = client.post("/plans", json={"scenario_id": "scenario-2", "optimizer": baseline, "seed": 2})
+    assert job.status_code == 202, job.text
+    res = wait_for(lambda: (j := client.get(f"/plans/{job.json()['id']}").json())["status"] != "running"
+                   and j["status"] != "queued" and j, 60, "plan")
+    assert res["status"] == "done" and res["progress"]["segments_done"] >= 1, res
 
 
 # ---------------------------------------------------------------- missions

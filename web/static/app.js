@@ -10,7 +10,7 @@
   const state = {
     config: null, scenarios: [], mapFor: null, map: null, run: null, planned: null, planId: null,
     planStatus: null, plans: [], massHist: [], beliefScale: 1, frames: 0, lastSeq: 0, dropped: 0,
-    trackPts: {}, detectionShown: false, uploadJob: null, previewFor: null,
+    trackPts: {}, detectionShown: false, uploadJob: null, previewFor: null, logRunId: null,
   };
   window.mtsPanel = state; // inspected by the browser test and handy in the console
 
@@ -25,6 +25,9 @@
   function ptsAttr(arr) { return arr.map((p) => p[0].toFixed(1) + "," + p[1].toFixed(1)).join(" "); }
   function fmt(x, d = 1) { return x === null || x === undefined || Number.isNaN(x) ? "–" : Number(x).toFixed(d); }
   function isActive(phase) { return ACTIVE.includes(phase); }
+  // the one time base a person reads: mission time, the leader's seconds since every vehicle was in AUTO
+  function missionText(t) { return t === null || t === undefined ? "T –" : `T+${fmt(t, 1)} s`; }
+  function utcClock(iso) { return iso ? iso.slice(11, 19) + "Z" : ""; }
 
   class ApiError extends Error {
     constructor(status, message) { super(message); this.status = status; }
@@ -151,8 +154,10 @@
       c("link").textContent = v.link; c("link").className = "link " + v.link;
       c("mode").textContent = v.mode || "–"; c("mode").className = "mode " + (v.mode || "");
       c("armed").textContent = v.armed === null ? "–" : v.armed ? "armed" : "disarmed";
-      const seq = v.mission_seq, total = v.mission_total;
-      c("mission").innerHTML = total ? `${bar(seq / Math.max(total - 1, 1))}<span class="mtext">${seq}/${total}</span>` : `<span class="mtext">${seq === null ? "–" : seq}</span>`;
+      const seq = v.mission_seq, total = v.mission_total, pct = v.mission_pct;
+      c("mission").innerHTML = pct === null || pct === undefined ? `<span class="mtext">–</span>`
+        : `${bar(pct / 100)}<span class="mtext">${Math.round(pct)}%</span>`;
+      c("mission").title = seq === null || seq === undefined ? "" : `mission item ${seq} of ${total}`;
       applyWidths(c("mission"));
       tr.classList.toggle("lost", v.link === "lost");
       c("alt").textContent = v.alt_m === null || v.alt_m === undefined ? "–" : `${fmt(v.alt_m, 0)} m`;
@@ -192,7 +197,7 @@
     const w = 300, H = 80, tmax = Math.max(...h.map((p) => p[0]), 1), m0 = Math.max(...h.map((p) => p[1]), 1e-9);
     const xy = h.map((p) => [2 + (p[0] / tmax) * (w - 4), H - 4 - (p[1] / m0) * (H - 16)]);
     svgEl("polyline", { points: ptsAttr(xy), fill: "none", stroke: "#3fa7ff", "stroke-width": 1.5, "vector-effect": "non-scaling-stroke" }, svg);
-    $("mass-label").textContent = `${fmt(h[h.length - 1][1], 3)} at plan time ${fmt(h[h.length - 1][0], 0)} s`;
+    $("mass-label").textContent = `${fmt(h[h.length - 1][1], 3)} at ${missionText(h[h.length - 1][0])}`;
   }
 
   // ------------------------------------------------------------------ events
@@ -200,10 +205,16 @@
     const ol = $("event-log");
     const atBottom = ol.scrollTop + ol.clientHeight >= ol.scrollHeight - 20;
     for (const e of evs) {
+      // a new run starts a new log: the previous run's events and its highlighted detection go
+      if (e.kind === "run" && e.data && e.data.run_id && e.data.run_id !== state.logRunId) {
+        state.logRunId = e.data.run_id;
+        clear(ol);
+      }
       const li = document.createElement("li");
       li.className = e.kind;
-      li.innerHTML = `<span class="t"></span><span class="k"></span><span class="m"></span>`;
-      li.querySelector(".t").textContent = e.t_s.toFixed(1).padStart(7, " ");
+      li.innerHTML = `<span class="t"></span><span class="u"></span><span class="k"></span><span class="m"></span>`;
+      li.querySelector(".t").textContent = missionText(e.mission_s).padStart(10, " ");
+      li.querySelector(".u").textContent = utcClock(e.utc);
       li.querySelector(".k").textContent = e.kind;
       li.querySelector(".m").textContent = e.message;
       ol.appendChild(li);
@@ -229,6 +240,7 @@
     if (!job) return;
     state.planStatus = job.id === state.planId ? job.status : state.planStatus;
     const p = job.progress;
+    if (runPlanShown()) { updateButtons(); return; } // a run's own plan is what the line tells
     $("plan-status").textContent = `plan ${job.id} (${job.scenario_id}, ${job.optimizer}, seed ${job.seed}): ${job.status}` +
       (p.segments_done ? `, ${p.segments_done} segments, mass ${fmt(p.remaining_mass, 3)}` : "") +
       (job.stop_reason ? ` — ${job.stop_reason}` : "") + (job.error ? ` — ${job.error}` : "");
@@ -237,12 +249,25 @@
     updateButtons();
   }
 
+  // the planner line during (and after) a run tells that run's segments, not an offline plan
+  function runPlanShown() {
+    const segs = state.planned && state.planned.segments ? state.planned.segments.length : 0;
+    if (!state.run || !state.run.id || !segs) return false;
+    const cur = state.run.current_segment;
+    $("plan-status").textContent = `run ${state.run.id} (${state.run.optimizer}, seed ${state.run.seed}): ` +
+      `${segs} segment${segs === 1 ? "" : "s"} planned` + (cur === null || cur === undefined ? "" : `, flying segment ${cur}`) +
+      (isActive(state.run.phase) ? "" : ` — ${state.run.phase}`);
+    return true;
+  }
+
   // ------------------------------------------------------------------ buttons
   function updateButtons() {
     const phase = state.run ? state.run.phase : "idle";
     const active = isActive(phase);
     const uploading = state.uploadJob && state.uploadJob.status === "running";
     $("btn-start").disabled = active || uploading;
+    $("btn-start").title = active ? `a run is ${phase}: abort it or wait for its end` : uploading ? "a mission upload is running"
+      : "start the closed-loop search (POST /run)";
     $("btn-pause").disabled = phase !== "flying";
     $("btn-resume").disabled = phase !== "paused";
     $("btn-abort").disabled = !active || phase === "writing";
@@ -250,6 +275,9 @@
     const pill = $("phase");
     pill.textContent = phase + (state.run && state.run.found ? " · found" : "");
     pill.className = "pill " + phase;
+    const run = state.run;
+    const auto = run && run.auto_utc ? ` · AUTO ${utcClock(run.auto_utc)} UTC` : "";
+    $("mission-clock").textContent = (run && run.id ? missionText(run.mission_time_s) : "T –") + auto;
   }
 
   // ------------------------------------------------------------------ live frames
@@ -259,6 +287,7 @@
     state.lastSeq = f.seq;
     const prevRun = state.run;
     state.run = f.run;
+    if (f.run && f.run.id && (!prevRun || prevRun.id !== f.run.id)) newRunShown(prevRun);
     if (f.run && f.run.id && isActive(f.run.phase) && f.run.scenario_id !== state.mapFor) {
       loadMap(f.run.scenario_id).catch((e) => showError(e.message));
     }
@@ -267,6 +296,7 @@
       drawPlanned();
       const s = f.planned.summaries;
       if (s && s.length) showPlanner(s[s.length - 1], `run ${f.run.id}`);
+      runPlanShown();
     } else if (prevRun && f.run && prevRun.current_segment !== f.run.current_segment) {
       drawPlanned();
     }
@@ -281,10 +311,20 @@
     }
     if (f.events && f.events.length) addEvents(f.events);
     if (f.plans) showPlans(f.plans);
+    runPlanShown();
     state.uploadJob = f.upload;
     const detected = !!(f.run && f.run.detection);
     if (detected !== state.detectionShown) { state.detectionShown = detected; drawTarget(); }
     updateButtons();
+  }
+
+  // another run than the one shown (started here or by another client): nothing of the last one stays
+  function newRunShown(prevRun) {
+    if (prevRun && prevRun.id) {
+      if (!(state.planned && state.planned.run_id === state.run.id)) { state.planned = null; drawPlanned(); }
+      state.detectionShown = false;
+    }
+    drawTarget();
   }
 
   // the token goes in a subprotocol: a browser cannot set headers on a WebSocket (see web/routes/live.py)
@@ -349,9 +389,10 @@
       updateButtons();
     });
     $("btn-start").onclick = () => guarded(async () => {
-      const opt = $("optimizer").value === "lawnmower" ? "acor" : $("optimizer").value;
+      const opt = $("optimizer").value;
       state.planned = null; state.preview = null; state.massHist = []; state.detectionShown = false;
       state.run = await api("POST", "/run", { scenario_id: selected(), optimizer: opt, seed: Number($("seed").value) });
+      drawTarget(); drawPlanned(); drawMass();
       state.mapFor = null;
       await loadMap(selected());
       updateButtons();
