@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
 import socket
 import subprocess
@@ -83,6 +84,26 @@ def _markers(page) -> dict[str, tuple[float, float, float, float]]:
                                     Number(g.dataset.x), Number(g.dataset.y)]]))""")
 
 
+def _looks_enabled(page, sel: str) -> bool:
+    """Whether a button is enabled and drawn so (full opacity): a disabled one is greyed out."""
+    return bool(page.evaluate("""(sel) => { const b = document.querySelector(sel), cs = getComputedStyle(b);
+        return !b.disabled && Number(cs.opacity) === 1 && cs.cursor !== 'not-allowed'; }""", sel))
+
+
+def _assert_run_shown(page) -> None:
+    """During a run: its plan in the planner line, mission time as the one time base, Start greyed out."""
+    status = page.inner_text("#plan-status")
+    m = re.search(r"(\d+) segments? planned", status)
+    assert m and int(m.group(1)) >= 1 and "no plan yet" not in status, status
+    assert re.match(r"T\+\d+\.\d s · AUTO \d\d:\d\d:\d\dZ UTC", page.inner_text("#mission-clock"))
+    times = page.eval_on_selector_all("#event-log li .t", "els => els.map(e => e.textContent.trim())")
+    assert times and all(re.fullmatch(r"T(\+\d+\.\d s| –)", t) for t in times), times
+    assert any(t.startswith("T+") for t in times), times  # the events since AUTO carry mission time
+    assert "mission time" in page.inner_text("#mass-label") or "T+" in page.inner_text("#mass-label")
+    assert page.is_disabled("#btn-start") and not _looks_enabled(page, "#btn-start")
+    assert "a run is" in (page.get_attribute("#btn-start", "title") or "")
+
+
 def _geodesic_m(a: tuple[float, ...], b: tuple[float, ...]) -> float:
     from pyproj import Geod
 
@@ -138,9 +159,11 @@ def test_panel_in_headless_chromium_shows_three_moving_vehicles_auto_progress_an
                     assert _geodesic_m((lat, lon), FRAME.to_wgs84(x, y)) < 0.05, (n, lat, lon, x, y)
                 missions = page.eval_on_selector_all("#vehicle-table td.mission .mtext", "els => els.map(e => e.textContent)")
                 assert len(missions) == 3
-                for text in missions:
-                    seq, total = (int(v) for v in text.split("/"))
-                    assert total > 2 and 1 <= seq < total, missions
+                for text in missions:  # progress in plan time, comparable between vehicles (not item indices)
+                    assert re.fullmatch(r"\d{1,3}%", text) and 0 <= int(text[:-1]) <= 100, missions
+                pcts = [int(t[:-1]) for t in missions]
+                assert max(pcts) - min(pcts) <= 25, missions  # the three fly level with one plan
+                _assert_run_shown(page)
                 assert page.eval_on_selector_all("#map path.planned", "els => els.length") >= 3
                 if seed == SEEDS[0]:  # abort asks first; cancelling keeps the run going
                     page.click("#btn-abort")
@@ -164,6 +187,27 @@ def test_panel_in_headless_chromium_shows_three_moving_vehicles_auto_progress_an
                 assert path.stat().st_size > 20_000
             state = page.evaluate("() => ({frames: window.mtsPanel.frames, dropped: window.mtsPanel.dropped})")
             assert state["frames"] > 50 and state["dropped"] == 0, state
+            # after the run: Start is enabled (and looks it); a new run clears the last one's log and target
+            page.wait_for_function("() => !document.querySelector('#btn-start').disabled", timeout=60_000)
+            assert _looks_enabled(page, "#btn-start")
+            page.click("#btn-start")
+            page.wait_for_function("() => document.querySelector('#btn-start').disabled", timeout=10_000)
+            assert not _looks_enabled(page, "#btn-start")
+            page.wait_for_function("() => [...document.querySelectorAll('#event-log li')]"
+                                   ".some(li => li.textContent.includes('starting'))", timeout=10_000)
+            assert page.query_selector("#event-log li.detection") is None
+            assert page.query_selector("#target-marker") is None
+            assert page.eval_on_selector_all("#event-log li.run_end", "els => els.length") == 0
+            page.click("#btn-abort")
+            page.click("#abort-confirm")
+            page.wait_for_function("() => !document.querySelector('#btn-start').disabled", timeout=90_000)
+            # 1400 px wide: nothing of the vehicle table is cut off (the side panel goes below the map)
+            page.set_viewport_size({"width": 1400, "height": 900})
+            page.wait_for_timeout(300)
+            right = page.evaluate("""() => { const th = [...document.querySelectorAll('#vehicle-table th')].pop();
+                const r = th.getBoundingClientRect(), a = document.querySelector('aside');
+                return [th.textContent, r.right, a.getBoundingClientRect().right, a.scrollWidth - a.clientWidth]; }""")
+            assert right[0] == "upload" and right[1] <= min(right[2], 1400) + 0.5 and right[3] <= 0, right
             assert errors == [], errors
             browser.close()
     finally:
