@@ -67,16 +67,33 @@ def test_same_seed_gives_identical_results_and_another_seed_differs(result: Mont
     assert [r.segment_J for r in other] != [r.segment_J for r in first]
 
 
-def test_reach_table_compares_both_directions_per_seed_and_segment(result: MonteCarloResult) -> None:
+def test_every_optimiser_solves_the_reference_plans_segment_problems_from_its_start_states(
+        result: MonteCarloResult) -> None:
+    assert [(p.seed, p.segment) for p in result.same_start] == [(2, 0), (2, 1), (3, 0), (3, 1)]
+    for p in result.same_start:
+        plan = mc.plan_mission(small_scenario(), "acor", np.random.default_rng(p.seed), seed=p.seed)
+        seg = plan.segments[p.segment]  # the reference (first optimiser) plan's segment, as planned
+        assert p.reference == "acor" and p.t_start_s == seg.t_start_s
+        assert p.start_leader_m == pytest.approx(tuple(seg.trajectories["leader"][0, 1:3]), abs=1e-6)
+        assert p.origin == ("optimizer", "optimizer")
+        for opt in OPTIMIZERS:
+            curve = p.curve(opt)
+            assert curve and len(curve) == 4 and list(curve) == sorted(curve, reverse=True)
+    # from segment 1 on the missions part: the PSO mission's own segment 1 starts elsewhere
+    pso_plan = mc.plan_mission(small_scenario(), "pso", np.random.default_rng(2), seed=2)
+    p1 = next(p for p in result.same_start if (p.seed, p.segment) == (2, 1))
+    assert tuple(pso_plan.segments[1].trajectories["leader"][0, 1:3]) != pytest.approx(p1.start_leader_m)
+
+
+def test_reach_table_compares_both_directions_on_the_shared_problems(result: MonteCarloResult) -> None:
     assert len(result.reach) == 2 * 2 * 2  # seeds x directions x segments
     by = {(x.seed, x.segment, x.optimizer): x for x in result.reach}
-    runs = {(r.optimizer, r.seed): r for r in result.runs}
+    same = {(p.seed, p.segment): p for p in result.same_start}
     for (seed, k, opt), x in by.items():
         ref = "pso" if opt == "acor" else "acor"
-        assert x.reference == ref
-        assert x.same_start_state == (k == 0)
-        assert x.reference_final_J == runs[(ref, seed)].best_J_per_iteration[k][-1]
-        assert x.iteration == reach_iteration(runs[(opt, seed)].best_J_per_iteration[k], x.reference_final_J)
+        assert x.reference == ref and x.same_start_state
+        assert x.reference_final_J == same[(seed, k)].curve(ref)[-1]
+        assert x.iteration == reach_iteration(same[(seed, k)].curve(opt), x.reference_final_J)
     # on the identical start state, at least one of the two reaches the other's final best
     for seed in (2, 3):
         a, p = by[(seed, 0, "acor")], by[(seed, 0, "pso")]
@@ -149,13 +166,37 @@ def test_failed_plan_is_recorded_and_study_continues(monkeypatch: pytest.MonkeyP
     assert acor.ok and not pso.ok
     assert pso.error == "the optimiser found no feasible solution"
     assert math.isnan(pso.mean_J) and pso.segments == 0
-    assert res.reach == ()
+    assert res.same_start and all(p.curve("pso") for p in res.same_start)  # the shared problems still compare
     write_montecarlo_outputs(res, tmp_path)
     rows = list(csv.DictReader((tmp_path / "montecarlo.csv").open(newline="")))
     assert rows[1]["mean_J"] == "" and rows[1]["error"] == "the optimiser found no feasible solution"
     doc = json.loads((tmp_path / "montecarlo.json").read_text())  # strict JSON: NaN written as null
     assert doc["runs"][1]["mean_J"] is None
     assert doc["summary"]["optimizers"]["pso"]["failed"] == 1
+
+
+def test_failed_reference_plan_is_named_in_fig10_and_failed_runs_counted_in_fig9(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    def no_plan(*_a: object, **_k: object) -> None:  # the reference's planning raises, as plan_mission can
+        raise RuntimeError("no feasible first segment")
+
+    monkeypatch.setattr(mc, "solve_same_start", no_plan)
+    res = run_montecarlo(small_scenario(), 1, OPTIMIZERS, base_seed=4, progress=False)
+    assert not res.runs[0].ok and res.runs[1].ok and res.same_start == () and res.reach == ()
+    fig10 = mc.convergence_figure(res)
+    assert "reference plan failed for seed 4" in fig10.texts[0].get_text()
+    fig9 = mc.meanj_figure(res)
+    labels = [t.get_text() for t in fig9.axes[0].get_xticklabels()]
+    assert labels == ["ACOR\nn=0, 1 failed", "PSO\nn=1"], labels
+    assert "failed run (no plan)" in [t.get_text() for t in fig9.axes[0].get_legend().get_texts()]
+
+
+def test_fig10_panels_say_same_start_and_n(result: MonteCarloResult) -> None:
+    fig = mc.convergence_figure(result)
+    titles = [ax.get_title() for ax in fig.axes if ax.get_visible()]
+    assert titles == ["segment 0: same start state, n=2 seeds", "segment 1: same start state, n=2 seeds"]
+    for ax in fig.axes:
+        assert [t.get_text() for t in ax.get_legend().get_texts()] == ["ACOR (n=2)", "PSO (n=2)"]
 
 
 @pytest.mark.parametrize(

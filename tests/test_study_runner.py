@@ -53,6 +53,7 @@ def test_monte_carlo_on_local_workers_equals_the_sequential_run(workers: int, in
     assert table(res) == table(in_process)
     assert runs_without_wall(res) == runs_without_wall(in_process)  # convergence histories too, bit for bit
     assert res.reach == in_process.reach
+    assert res.same_start == in_process.same_start  # the shared-problem curves of Fig. 10 too
     assert all(r.ok for r in res.runs) and len(res.runs) == 6
 
 

@@ -6,19 +6,20 @@ so ACO_R and PSO see the same seeds.  Per run it records the mean segment
 cost ``J`` (Fig. 9), the best ``J`` per iteration of every segment (Fig. 10),
 the mission's expected detection time, the detection time and the wall time.
 
-Reach iterations
-----------------
-For every pair of optimisers ``(a, b)``, every seed and every segment index
-that both plans have, :class:`ReachIteration` gives the first iteration at
-which ``a``'s best ``J`` is ``<=`` ``b``'s *final* best ``J`` on that segment
-(``None`` if it never gets there).  Only segment 0 starts from the identical
-fleet state and belief for both optimisers (``same_start_state``); later
-segments start wherever each optimiser's previous segment ended, so their
-costs are comparable only loosely.
+Same start states (Fig. 10, reach iterations)
+---------------------------------------------
+Missions planned with different optimisers part after segment 0, so Fig. 10 and the reach
+table are computed on shared problems (:mod:`gcs.study.montecarlo_same_start`): per seed the
+first optimiser's plan is the reference, and every optimiser solves each of its segment
+problems (its start state, belief and goal) once more.  For every pair ``(a, b)``, seed and
+segment, :class:`ReachIteration` gives the first iteration at which ``a``'s best ``J`` is
+``<=`` ``b``'s *final* best ``J`` on that same problem (``None`` if it never gets there).
+The reference's mission task does this too: still one Dask task per optimiser x seed, so the
+result is the same on any number of workers.  Segments are numbered from 0 everywhere.
 
 A run for which the planner finds no feasible first segment (an empty plan)
-or raises ``RuntimeError`` is kept with ``error`` set and NaN numbers, and
-does not stop the study.
+or raises ``RuntimeError`` is kept with ``error`` set and NaN numbers, does
+not stop the study, and is marked in both figures.
 
 :func:`write_montecarlo_outputs` writes ``montecarlo.json``, the tidy table ``montecarlo.csv`` and
 ``montecarlo.parquet`` (one row per optimiser x seed),
@@ -53,6 +54,7 @@ from numpy.typing import NDArray
 
 from gcs.files.atomic import atomic_write_text
 from gcs.study.figures import save_figure  # also selects the Agg backend
+from gcs.study.montecarlo_same_start import SameStartSegment, same_start_convergence_figure, solve_same_start
 from gcs.study.runner import StudyOutcome, StudySettings, StudyTask, run_study
 from gcs.study.tidy import write_tidy
 from gcs.study.warm import warm_planner_kernels
@@ -146,6 +148,7 @@ class MonteCarloResult:
     n_runs: int
     runs: tuple[MonteCarloRun, ...]
     reach: tuple[ReachIteration, ...]
+    same_start: tuple[SameStartSegment, ...] = ()
 
     def runs_for(self, optimizer: str) -> tuple[MonteCarloRun, ...]:
         """The runs of one optimiser, in seed order."""
@@ -207,7 +210,7 @@ class MonteCarloResult:
                     continue
                 for scope, rows in (
                     ("segment_0", [x for x in self.reach if x.optimizer == a and x.reference == b
-                                   and x.same_start_state]),
+                                   and x.segment == 0]),
                     ("all_segments", [x for x in self.reach if x.optimizer == a and x.reference == b]),
                 ):
                     its = np.array([x.iteration for x in rows if x.iteration is not None], dtype=np.float64)
@@ -262,6 +265,17 @@ def _run_from_plan(plan: MissionPlan, optimizer: str, seed: int, wall_s: float) 
     )
 
 
+def _plan_reference(scenario: Scenario, optimizers: tuple[str, ...], seed: int
+                    ) -> tuple[MonteCarloRun, tuple[SameStartSegment, ...]]:
+    """The reference optimiser's study task: its mission, then every optimiser on its segment problems."""
+    t0 = time.perf_counter()
+    try:
+        plan, same = solve_same_start(scenario, optimizers, seed)
+    except RuntimeError as exc:
+        return _failed_run(optimizers[0], seed, time.perf_counter() - t0, str(exc)), ()
+    return _run_from_plan(plan, optimizers[0], seed, time.perf_counter() - t0), same
+
+
 def _plan_run(scenario: Scenario, optimizer: str, seed: int) -> MonteCarloRun:
     """One study task: plan ``scenario`` with ``optimizer`` and ``seed`` (a worker runs this)."""
     t0 = time.perf_counter()
@@ -280,24 +294,18 @@ def _failed_run(optimizer: str, seed: int, wall_s: float, error: str) -> MonteCa
     )
 
 
-def _reach_table(runs: Sequence[MonteCarloRun], optimizers: Sequence[str]) -> tuple[ReachIteration, ...]:
-    by_key = {(r.optimizer, r.seed): r for r in runs if r.ok}
-    seeds = sorted({r.seed for r in runs})
+def _reach_table(same: Sequence[SameStartSegment], optimizers: Sequence[str]) -> tuple[ReachIteration, ...]:
+    """Reach iterations on the shared problems (seed, segment order): every pair of optimisers."""
     out: list[ReachIteration] = []
-    for seed in seeds:
+    for p in same:
         for a in optimizers:
             for b in optimizers:
-                ra, rb = by_key.get((a, seed)), by_key.get((b, seed))
-                if a == b or ra is None or rb is None:
+                ha, hb = p.curve(a), p.curve(b)
+                if a == b or not ha or not hb:
                     continue
-                for k in range(min(len(ra.best_J_per_iteration), len(rb.best_J_per_iteration))):
-                    ha, hb = ra.best_J_per_iteration[k], rb.best_J_per_iteration[k]
-                    if not ha or not hb:
-                        continue
-                    out.append(ReachIteration(
-                        seed=seed, segment=k, optimizer=a, reference=b, reference_final_J=hb[-1],
-                        final_J=ha[-1], iteration=reach_iteration(ha, hb[-1]), same_start_state=k == 0,
-                    ))
+                out.append(ReachIteration(seed=p.seed, segment=p.segment, optimizer=a, reference=b,
+                                          reference_final_J=hb[-1], final_J=ha[-1],
+                                          iteration=reach_iteration(ha, hb[-1]), same_start_state=True))
     return tuple(out)
 
 
@@ -354,10 +362,15 @@ def run_montecarlo(
 
 
 def montecarlo_tasks(scenario: Scenario, runs: int, optimizers: Sequence[str], base_seed: int) -> list[StudyTask]:
-    """The study's tasks: one plan per optimiser x seed (key ``"{optimizer}-{seed}"``)."""
-    return [StudyTask(f"{opt}-{base_seed + r}", _plan_run, (scenario, opt, base_seed + r),
+    """The study's tasks: one plan per optimiser x seed (key ``"{optimizer}-{seed}"``).
+
+    The first optimiser's task also solves its segment problems with every optimiser (same starts).
+    """
+    opts = tuple(optimizers)
+    return [StudyTask(f"{opt}-{base_seed + r}", _plan_reference if i == 0 else _plan_run,
+                      (scenario, opts, base_seed + r) if i == 0 else (scenario, opt, base_seed + r),
                       case={"scenario": scenario.name, "optimizer": opt}, seed=base_seed + r)
-            for opt in optimizers for r in range(runs)]
+            for i, opt in enumerate(opts) for r in range(runs)]
 
 
 def montecarlo_result(scenario: Scenario, runs: int, optimizers: Sequence[str], base_seed: int,
@@ -365,10 +378,21 @@ def montecarlo_result(scenario: Scenario, runs: int, optimizers: Sequence[str], 
     """Assemble the result of :func:`montecarlo_tasks` run by :func:`~gcs.study.runner.run_study`."""
     opts = list(optimizers)
     failed = {f.key: f for f in outcome.failures}
-    results = [_failed_run(str(t.case["optimizer"]), int(t.seed or 0), math.nan, failed[t.key].line())
-               if t.key in failed else outcome.results[t.key] for t in tasks]
+    results: list[MonteCarloRun] = []
+    same: list[SameStartSegment] = []
+    for t in tasks:
+        if t.key in failed:
+            results.append(_failed_run(str(t.case["optimizer"]), int(t.seed or 0), math.nan, failed[t.key].line()))
+            continue
+        got = outcome.results[t.key]
+        if isinstance(got, tuple):  # the reference's task: (its run, the shared problems)
+            results.append(got[0])
+            same.extend(got[1])
+        else:
+            results.append(got)
+    same.sort(key=lambda p: (p.seed, p.segment))
     return MonteCarloResult(scenario_name=scenario.name, optimizers=tuple(opts), base_seed=base_seed, n_runs=runs,
-                            runs=tuple(results), reach=_reach_table(results, opts))
+                            runs=tuple(results), reach=_reach_table(same, opts), same_start=tuple(same))
 
 
 # -- outputs -------------------------------------------------------------------------
@@ -400,6 +424,7 @@ def montecarlo_json(result: MonteCarloResult) -> str:
         "summary": result.summary(),
         "runs": runs,
         "reach": [asdict(x) for x in result.reach],
+        "same_start": [asdict(x) for x in result.same_start],
     }
     return json.dumps(_jsonable(doc), indent=1, allow_nan=False) + "\n"
 
@@ -419,12 +444,21 @@ def meanj_figure(result: MonteCarloResult) -> Figure:
     """Box plot of the mean segment ``J`` per run, one box per optimiser (Fig. 9)."""
     fig, ax = plt.subplots(figsize=(6.5, 5), layout="constrained")
     data = [np.array([r.mean_J for r in result.runs_for(o) if r.ok]) for o in result.optimizers]
-    ax.boxplot(data)
-    ax.set_xticks(range(1, len(data) + 1), [o.upper() for o in result.optimizers])
+    bad = [sum(not r.ok for r in result.runs_for(o)) for o in result.optimizers]
+    ax.boxplot([d if d.size else [np.nan] for d in data])
+    ax.set_xticks(range(1, len(data) + 1), [f"{o.upper()}\nn={d.size}" + (f", {f} failed" if f else "")
+                                            for o, d, f in zip(result.optimizers, data, bad, strict=True)])
     rng = np.random.default_rng(0)  # fixed jitter: the figure is reproducible
     for i, d in enumerate(data, start=1):
         ax.plot(i + rng.uniform(-0.08, 0.08, d.size), d, marker="o", linestyle="none", alpha=0.5,
-                markersize=4, color=_COLOURS.get(result.optimizers[i - 1], "black"))
+                markersize=4, color=_COLOURS.get(result.optimizers[i - 1], "black"),
+                label="one run" if i == 1 else None)
+    for i, f in enumerate(bad, start=1):  # failed runs: no J, drawn as crosses on the bottom edge
+        if f:
+            ax.plot([i] * f, [0.0] * f, marker="x", linestyle="none", color="black", markersize=8,
+                    transform=ax.get_xaxis_transform(), clip_on=False,
+                    label="failed run (no plan)" if i == next(j for j, g in enumerate(bad, 1) if g) else None)
+    ax.legend(fontsize=8, loc="upper right")
     ax.set_ylabel("mean J over segments [s]")
     fails = sum(not r.ok for r in result.runs)
     ax.set_title(f"{result.scenario_name}: mean J per run ({result.n_runs} runs per optimiser"
@@ -434,40 +468,10 @@ def meanj_figure(result: MonteCarloResult) -> Figure:
 
 
 def convergence_figure(result: MonteCarloResult) -> Figure:
-    """Mean best-``J``-per-iteration curves per segment index, one line per optimiser (Fig. 10).
-
-    Shaded: +- one standard deviation over the runs.  At most the first six
-    segment indices are drawn.
-    """
-    curves = {o: result.mean_convergence(o) for o in result.optimizers}
-    n_seg = min(max((len(c) for c in curves.values()), default=0), _MAX_CONVERGENCE_PANELS)
-    n_seg = max(n_seg, 1)
-    ncols = min(n_seg, 3)
-    nrows = math.ceil(n_seg / ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(5.0 * ncols, 4.0 * nrows), squeeze=False,
-                             layout="constrained")
-    for k in range(nrows * ncols):
-        ax = axes[k // ncols][k % ncols]
-        if k >= n_seg:
-            ax.set_visible(False)
-            continue
-        for o in result.optimizers:
-            if k >= len(curves[o]):
-                continue
-            mean, std, n = curves[o][k]
-            if n == 0:
-                continue
-            it = np.arange(mean.size)
-            colour = _COLOURS.get(o, None)
-            ax.plot(it, mean, color=colour, label=f"{o.upper()} (n={n})")
-            ax.fill_between(it, mean - std, mean + std, color=colour, alpha=0.15)
-        ax.set_title(f"segment {k + 1}" + (" (identical start state)" if k == 0 else ""))
-        ax.set_xlabel("iteration")
-        ax.set_ylabel("mean best J [s]")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle(f"{result.scenario_name}: mean convergence over {result.n_runs} runs")
-    return fig
+    """Fig. 10 on shared problems (:func:`~gcs.study.montecarlo_same_start.same_start_convergence_figure`)."""
+    ref = result.runs_for(result.optimizers[0])
+    return same_start_convergence_figure(result.scenario_name, result.same_start, result.optimizers, result.n_runs,
+                                         [r.seed for r in ref if not r.ok])
 
 
 def write_montecarlo_outputs(result: MonteCarloResult, out_dir: Path) -> list[Path]:
