@@ -192,7 +192,7 @@ def _draw_tracks(ax: Axes, plan: MissionPlan, annotate: bool) -> None:
                 linestyle="none", label="segment waypoints")
         if annotate:
             for s in plan.segments:
-                ax.annotate(str(s.index + 1), s.waypoint_m, textcoords="offset points", xytext=(5, 5),
+                ax.annotate(str(s.index), s.waypoint_m, textcoords="offset points", xytext=(5, 5),
                             color="white", fontsize=9, fontweight="bold")
     if plan.scenario.target is not None:
         tg = plan.scenario.target
@@ -228,12 +228,12 @@ def paths_figure(plan: MissionPlan) -> Figure:
 
 
 def _segment_lines(ax: Axes, plan: MissionPlan, legend: bool = False, numbers: bool = False) -> None:
-    """Dotted lines at every segment start, numbered from 1 (as everywhere a person reads)."""
+    """Dotted lines at every segment start, numbered from 0 (as in plan.json, the files and the logs)."""
     for k, s in enumerate(plan.segments):
         ax.axvline(s.t_start_s, color="grey", linestyle=":", linewidth=0.8,
-                   label="segment starts (numbered from 1)" if legend and k == 0 else None)
+                   label="segment starts (numbered from 0)" if legend and k == 0 else None)
         if numbers:
-            ax.text(s.t_start_s, 1.0, f" {s.index + 1}", transform=ax.get_xaxis_transform(), fontsize=7,
+            ax.text(s.t_start_s, 1.0, f" {s.index}", transform=ax.get_xaxis_transform(), fontsize=7,
                     color="0.35", va="bottom", ha="left")
 
 
@@ -328,14 +328,14 @@ def cost_boxplot_figure(plan: MissionPlan) -> Figure:
     excess = [c - j if np.isfinite(j) else c for c, j in zip(costs, chosen, strict=True)]
     ax.boxplot(excess, whis=(5, 95), showfliers=True, flierprops={"markersize": 2, "alpha": 0.4},
                medianprops={"color": "tab:orange"})
-    ax.set_xticks(range(1, len(costs) + 1), [f"{s.index + 1}\nn={c.size}" for s, c in zip(plan.segments, costs,
+    ax.set_xticks(range(1, len(costs) + 1), [f"{s.index}\nn={c.size}" for s, c in zip(plan.segments, costs,
                                                                                            strict=True)])
     ax.plot([], [], color="tab:orange", label="median")
     ax.axhline(0.0, color="tab:red", linestyle="--", linewidth=0.9, label="chosen segment (J_chosen)")
     ax.set_yscale("symlog", linthresh=0.1)
     lowest = min((float(e.min()) for e in excess if e.size), default=0.0)
     ax.set_ylim(bottom=min(-0.02, 1.2 * lowest))  # nothing below the chosen one but a relaxed re-plan's
-    ax.set_xlabel("segment (numbered from 1), n = feasible candidates evaluated")
+    ax.set_xlabel("segment (numbered from 0), n = feasible candidates evaluated")
     ax.set_ylabel("J - J_chosen [s] (symmetric log)")
     ax.set_title(f"{plan.scenario.name}: {plan.optimizer}, J of every feasible candidate ({sum(c.size for c in costs)} "
                  "in all) above the chosen one")
@@ -363,17 +363,17 @@ def convergence_figure(plan: MissionPlan) -> Figure:
         it = np.arange(h.size)
         final = h[-1]
         ax0.plot(it, h - final, marker=".", color=colour,
-                 label=f"segment {s.index + 1}: J {h[0]:.1f} -> {final:.1f} s (conv. it {s.converged_iteration})")
+                 label=f"segment {s.index}: J {h[0]:.1f} -> {final:.1f} s (conv. it {s.converged_iteration})")
         if np.isfinite(final) and final != 0:
             excess = np.maximum(h / final - 1.0, floor)
-            ax1.plot(it, excess, marker=".", color=colour, label=f"segment {s.index + 1}")
+            ax1.plot(it, excess, marker=".", color=colour, label=f"segment {s.index}")
     ax1.axhline(floor, color="grey", linestyle="--", linewidth=0.8, label="converged (excess < 1e-6, drawn at 1e-6)")
     for ax in (ax0, ax1):
         ax.set_xlabel("iteration (0 = initial archive / swarm)")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
     ax0.set_ylabel("best J - final best J [s]")
-    ax0.set_title(f"{plan.scenario.name}: {plan.optimizer}, gain per iteration (segments numbered from 1)")
+    ax0.set_title(f"{plan.scenario.name}: {plan.optimizer}, gain per iteration (segments numbered from 0)")
     ax1.set_yscale("log")
     ax1.set_ylabel("best J / final best J - 1")
     ax1.set_title("relative excess over the final best")

@@ -96,7 +96,7 @@ def report_text(run: dict[str, Any], figures: list[Path]) -> str:
     lines = [
         f"replay of {s.get('scenario')}: verdict {s.get('verdict')}, {s.get('end_reason')}",
         f"detection: {det.get('vehicle')} after {det.get('search_time_s')} s since AUTO" if det else "detection: none",
-        f"segments planned: {len(run['segments'])} (numbered from 1)",
+        f"segments planned: {len(run['segments'])} (numbered from 0)",
         "position reports from the tlogs: " + ", ".join(f"{n} {len(t.x_m)}" for n, t in run["tracks"].items()),
         "distance flown [m]: " + ", ".join(f"{n} {d:.0f}" for n, d in flown.items()),
         "events: " + ", ".join(f"{k} {v}" for k, v in sorted(kinds.items())),

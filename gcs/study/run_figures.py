@@ -8,8 +8,8 @@ from the ``.tlog`` files alone (:mod:`gcs.study.replay`) and draws them again.  
 One time base: **mission time since AUTO** (the leader's own seconds after the search window's
 start, which is when ``AUTO`` was engaged), in both the flown and the planned curves (a plan's
 time 0 is the formation's state at AUTO).  Vehicles are paired on the ``.tlog`` wall stamp of each
-report (``rx_unix_s``), which the run and its replay both have.  Segments are numbered from 1 in
-every figure, as in ``segments/segment_K.json`` (``index`` K from 0 is shown as "segment K+1").
+report (``rx_unix_s``), which the run and its replay both have.  Segments are numbered from 0 in
+every figure, as in ``plan.json``, ``segments/segment_K.json`` and the logs (one convention).
 """
 
 from __future__ import annotations
@@ -197,9 +197,9 @@ def draw_run_figures(scenario: Scenario, data: Mapping[str, FloatArray], out_dir
             if until is not None and s > until:
                 break
             a.axvline(s, color="0.55", lw=0.6, ls=":",
-                      label="segment starts (numbered from 1)" if legend and k == 0 else None)
+                      label="segment starts (numbered from 0)" if legend and k == 0 else None)
             if numbers:
-                a.text(s, 1.0, f" {k + 1}", transform=a.get_xaxis_transform(), fontsize=7, color="0.35",
+                a.text(s, 1.0, f" {k}", transform=a.get_xaxis_transform(), fontsize=7, color="0.35",
                        va="bottom", ha="left")
         if np.isfinite(det_t):
             a.axvline(det_t, color="magenta", lw=1.2, label="detection" if legend else None)

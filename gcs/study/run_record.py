@@ -73,7 +73,7 @@ def readme_text(summary: dict[str, Any]) -> str:
     lines = [
         f"mts-gcs run: {summary.get('scenario')}",
         f"verdict: {summary.get('verdict')} - {found}",
-        f"segments planned: {summary.get('segments')} (numbered from 1 in figures; segment_K.json is K+1)",
+        f"segments planned: {summary.get('segments')} (numbered from 0, as segment_K.json, the logs and the figures)",
         f"flight time: {summary.get('flight_time_s', 0.0):.0f} s since AUTO; {summary.get('clock', 'wall')} clock, "
         f"{summary.get('wall_time_s', 0.0):.1f} s run time",
         f"formation distance error p95: {p95:.1f} % of d_LF" if p95 is not None else "formation: no telemetry",
