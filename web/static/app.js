@@ -253,6 +253,7 @@
   function runPlanShown() {
     const segs = state.planned && state.planned.segments ? state.planned.segments.length : 0;
     if (!state.run || !state.run.id || !segs) return false;
+    if (state.offlinePlanAsked && !isActive(state.run.phase)) return false; // a plan asked for after the run
     const cur = state.run.current_segment;
     $("plan-status").textContent = `run ${state.run.id} (${state.run.optimizer}, seed ${state.run.seed}): ` +
       `${segs} segment${segs === 1 ? "" : "s"} planned` + (cur === null || cur === undefined ? "" : `, flying segment ${cur}`) +
@@ -320,6 +321,7 @@
 
   // another run than the one shown (started here or by another client): nothing of the last one stays
   function newRunShown(prevRun) {
+    state.offlinePlanAsked = false;
     if (prevRun && prevRun.id) {
       if (!(state.planned && state.planned.run_id === state.run.id)) { state.planned = null; drawPlanned(); }
       state.detectionShown = false;
@@ -382,6 +384,7 @@
     $("btn-plan").onclick = () => guarded(async () => {
       const job = await api("POST", "/plans", { scenario_id: selected(), optimizer: $("optimizer").value, seed: Number($("seed").value) });
       state.planId = job.id; state.planStatus = job.status; state.planScenario = job.scenario_id;
+      state.offlinePlanAsked = true;
       showPlans([...state.plans, job]);
     });
     $("btn-upload").onclick = () => guarded(async () => {
