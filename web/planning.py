@@ -31,7 +31,7 @@ from typing import Any
 from planner.optim import NAMES
 from planner.scenario import Scenario
 
-OPTIMIZERS = (*NAMES, "lawnmower")  # planner.optim's one list, and the lawnmower
+OPTIMIZERS = (*NAMES, "lawnmower", "expanding-square", "sector")  # planner.optim's list + the patterns
 
 
 def finite_or_none(x: float) -> float | None:
@@ -92,8 +92,11 @@ def _plan_child(scenario_json: str, optimizer: str, seed: int, conn: Connection,
         scenario = Scenario.model_validate_json(scenario_json)
         rng = np.random.default_rng(seed)
         conn.send(("started", None))
-        if optimizer == "lawnmower":
-            plan = plan_lawnmower(scenario, rng, seed=seed)
+        if optimizer in ("lawnmower", "expanding-square", "sector"):
+            from planner.baselines import plan_baseline
+
+            plan = plan_lawnmower(scenario, rng, seed=seed) if optimizer == "lawnmower" \
+                else plan_baseline(scenario, optimizer, seed=seed)
             for seg in plan.segments:
                 conn.send(("segment", segment_summary(seg)))
         else:

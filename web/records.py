@@ -25,7 +25,9 @@ from planner.scenario import Scenario
 from web.errors import Invalid
 from web.planning import finite_or_none
 
-RUN_OPTIMIZERS = NAMES  # planner.optim's one list: every optimiser runs closed-loop from the panel
+RUN_OPTIMIZERS = (*NAMES, "lawnmower", "expanding-square", "sector")
+"""What ``POST /run`` flies: every optimiser (planner.optim's one list) and the three baselines (planned once,
+flown closed-loop)."""
 ACTIVE_PHASES = ("starting", "connecting", "planning", "uploading", "flying", "paused", "writing")
 TRACK_SPACING_M = 15.0
 TRACK_MAX_POINTS = 50_000
@@ -167,6 +169,7 @@ class RunInfo:
     error: str | None = None
     summary: dict[str, Any] | None = None
     cancel_requested: bool = False
+    auto_unix_s: float | None = None  # wall clock when every vehicle was in AUTO (mission time 0)
 
 
 @dataclass
