@@ -17,6 +17,7 @@ from typing import Any
 
 from gcs.cli import argtypes
 from gcs.cli.argtypes import CliError
+from gcs.cli.signing import add_signing_argument
 
 __all__ = ["add_replay_parser", "cmd_replay", "last_uploads"]
 
@@ -33,6 +34,7 @@ def add_replay_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--retries", type=argtypes.integer(0, 20), default=5, help="with --upload: retries per vehicle")
     p.add_argument("--ignore-home", action="store_true", help="with --upload: never compare item 0 (the home)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_signing_argument(p)
     p.set_defaults(func=cmd_replay)
     return p
 
@@ -77,7 +79,8 @@ def _reupload(args: argparse.Namespace, run_dir: Path) -> int:
     missions = [list(r.mission_items) for r in read]
     fences = [list(r.fence_items) for r in read] if any(r.fence_items for r in read) else None
     ns = argparse.Namespace(vehicles=args.upload, quiet=args.quiet, retries=args.retries,
-                            ignore_home=args.ignore_home, heartbeat_timeout_s=args.heartbeat_timeout_s)
+                            ignore_home=args.ignore_home, heartbeat_timeout_s=args.heartbeat_timeout_s,
+                            signing_key=args.signing_key)
     result = asyncio.run(_upload(ns, names, missions, fences, None))
     for v in result.vehicles:
         print(f"{v.name} ({v.url}, {plans[v.name].name}): {v.summary()}")

@@ -33,6 +33,7 @@ __all__ = ["DISTANCE_BAND", "draw_run_figures", "figure_data", "load_figure_data
 FloatArray = NDArray[np.float64]
 #: The paper's formation-keeping bound: distance error within +-10 % of d_LF (as in the plan figures).
 DISTANCE_BAND = 0.10
+_STAMP_RESOLUTION_S = 1e-6  # .tlog records carry whole microseconds
 _LABELS = {"leader": "leader", "follower_1": "follower 1 (left)", "follower_2": "follower 2 (right)"}
 
 
@@ -47,7 +48,10 @@ def _resample(track: VehicleTrack, grid: FloatArray, rate: float, max_gap_s: flo
     k = np.clip(np.searchsorted(rx, grid), 1, len(rx) - 1)
     gap = np.minimum(np.abs(grid - rx[k - 1]), np.abs(rx[k] - grid)) * rate
     broken = ~np.asarray(track.joined, dtype=bool)[k] & (grid > rx[k - 1]) & (grid < rx[k])
-    res[(gap > max_gap_s) | broken | (grid < rx[0]) | (grid > rx[-1])] = np.nan
+    # outside the track: unknown; within the tlog's 1 us stamp resolution of its ends it is the end itself
+    # (a replay from the tlogs must give what the run drew, whose stamps were not yet rounded)
+    outside = (grid < rx[0] - _STAMP_RESOLUTION_S) | (grid > rx[-1] + _STAMP_RESOLUTION_S)
+    res[(gap > max_gap_s) | broken | outside] = np.nan
     return res
 
 
