@@ -43,8 +43,9 @@ Rules
    comes earlier: as soon as the vehicles fly); a plan or upload under way is dropped; everyone
    to ``LOITER`` (abort: ``RTL``).  Pause: everyone to ``LOITER`` and nothing new is planned;
    resume: ``AUTO``.
-7. Formation keeping every ``formation_period_s`` while flying or paused
-   (:mod:`gcs.search.formation_loop`): ``ChangeSpeed`` commands.
+7. Formation keeping while flying or paused (:mod:`gcs.search.formation_loop`): ``ChangeSpeed``
+   commands; the ``slot`` law on every follower report (at 10 Hz positions a timer step of 0.1 s is
+   2 vehicle seconds at speed-up 20), the ``lag`` law every ``formation_period_s``.
 8. The deadline is the next formation step or ``poll_s`` away, whichever comes first; a timer
    within ``DUE_EARLY_S`` of it counts as on time.
 """
@@ -167,6 +168,10 @@ class SearchController(FlightMixin):
         v = self.by_name[vehicle]
         if self.intake.position(v, msg):
             self._out.append(RequestRates(vehicle, "reboot"))
+        keeping = isinstance(self.formation, FormationLoop) and v is not self.vehicles[0]
+        if keeping and self.phase in ("flying", "paused"):
+            for name, cmd in self.formation.step(self.vehicles[0], [v]):  # per report (rule 7)
+                self._out.append(ChangeSpeed(name, cmd))
         return self.take_commands()
 
     def on_gps_fix(self, vehicle: str, fix_type: int) -> list[Command]:

@@ -196,7 +196,7 @@ class SlotKeeper:
         return self._sent_m_s
 
     def update(self, now_s: float, error_m: float, planned_speed_m_s: float,
-               wind_along_m_s: float = 0.0) -> KeeperOutput:
+               wind_along_m_s: float = 0.0, reference_error_m: float = 0.0) -> KeeperOutput:
         """Feed one measurement; returns the command and whether to send it.
 
         Parameters
@@ -210,36 +210,44 @@ class SlotKeeper:
         wind_along_m_s : float
             Wind component along the follower's track (tail wind > 0), if
             known: the airspeed feed-forward is the ground speed minus it.
+        reference_error_m : float
+            The error the feed-forward itself is expected to leave now
+            (:class:`gcs.search.speed_schedule.SpeedSchedule` runs ahead of the
+            slot before a speed step and behind it after, on purpose): the
+            feedback acts on ``error_m - reference_error_m``.  The reported
+            error, the recovery watch and the summary stay ``error_m``.
         """
         p = self.p
-        if not (math.isfinite(error_m) and math.isfinite(planned_speed_m_s) and math.isfinite(now_s)):
+        if not (math.isfinite(error_m) and math.isfinite(planned_speed_m_s) and math.isfinite(now_s)
+                and math.isfinite(reference_error_m)):
             raise ValueError(f"update: expected finite now_s, error_m, planned_speed_m_s, got "
                              f"{now_s!r}, {error_m!r}, {planned_speed_m_s!r}")
         dt = 0.0 if self._t_s is None else now_s - self._t_s
         if dt < 0.0:
             raise ValueError(f"now_s: expected >= the previous update's {self._t_s!r}, got {now_s!r}")
+        e_fb = error_m - reference_error_m
         if self._t_s is not None and dt > 0.0:
-            raw_rate = (error_m - self._e_m) / dt
+            raw_rate = (e_fb - self._e_m) / dt
             a = 1.0 - math.exp(-dt / p.rate_time_constant_s)
             self._rate_m_s += a * (raw_rate - self._rate_m_s)
         if self._t_s is None or dt > 0.0:
             self._t_s = now_s
-            self._e_m = error_m
+            self._e_m = e_fb
         ff = planned_speed_m_s - (wind_along_m_s if math.isfinite(wind_along_m_s) else 0.0)
         if self._ff_m_s is not None:
             ff_step = p.feed_forward_rate_limit_m_s2 * dt
             ff = min(max(ff, self._ff_m_s - ff_step), self._ff_m_s + ff_step)
         self._ff_m_s = ff
         lo, hi = p.airspeed_min_m_s, p.airspeed_max_m_s
-        raw = ff + p.kp_1_s * error_m + p.kd * self._rate_m_s + self._integral_m_s
+        raw = ff + p.kp_1_s * e_fb + p.kd * self._rate_m_s + self._integral_m_s
         # conditional integration: not while the command is pinned at the limit the error pushes towards
-        pushing_up, pushing_down = raw >= hi and error_m > 0.0, raw <= lo and error_m < 0.0
+        pushing_up, pushing_down = raw >= hi and e_fb > 0.0, raw <= lo and e_fb < 0.0
         if dt > 0.0 and not (pushing_up or pushing_down):
             span = hi - lo
-            self._integral_m_s = min(max(self._integral_m_s + p.ki_1_s2 * error_m * dt, -span), span)
+            self._integral_m_s = min(max(self._integral_m_s + p.ki_1_s2 * e_fb * dt, -span), span)
         # the feedback's rate limit leaves the feed-forward alone: its steps (the planned speed
         # profile at turn entries) must reach the airframe soon, its own speed lag smooths them
-        fb_target = min(max(ff + p.kp_1_s * error_m + p.kd * self._rate_m_s + self._integral_m_s, lo), hi) - ff
+        fb_target = min(max(ff + p.kp_1_s * e_fb + p.kd * self._rate_m_s + self._integral_m_s, lo), hi) - ff
         if self._fb_m_s is None:
             fb = fb_target
         else:

@@ -40,6 +40,7 @@ import numpy as np
 
 from gcs.search.formation_keeping import KeepingParams, SlotKeeper, along_track_error_m
 from gcs.search.records import VehicleState
+from gcs.search.speed_schedule import SpeedSchedule, planned_airspeed_m_s
 
 __all__ = ["FormationLoop", "LagLaw", "SlotInputs", "WindEstimate", "slot_inputs"]
 
@@ -175,20 +176,39 @@ class FormationLoop:
         integral then takes the wind out alone.
     anticipate_s : float
         How far ahead along the plan the wind's component is taken (the
-        airframe's speed lag: ArduPlane SITL ~6 s).
+        airframe's speed lag: ArduPlane SITL ~6 s); without ``schedule``, also
+        the feed-forward's speed.
+    schedule : bool
+        Feed forward the :class:`gcs.search.speed_schedule.SpeedSchedule` of
+        the follower's planned airspeed (default) and let the PID act on the
+        error beyond the one the schedule expects; ``False``: the planned
+        speed ``anticipate_s`` ahead, rate-limited (the keeper before it).
+    speed_time_constant_s : float
+        The airframe's speed lag the schedule is solved for (ArduPlane SITL ~6 s).
+    wind_m_s : (float, float)
+        The wind (east, north) the plan was made for (the scenario's): the
+        schedule's airspeed is the planned ground velocity minus it.
     """
 
     def __init__(self, vehicles: Sequence[VehicleState], speed_range_m_s: tuple[float, float],
                  vehicle_time_rate: Callable[[], float], emit: Emit, params: KeepingParams | None = None,
-                 use_wind: bool = False, anticipate_s: float = 6.0) -> None:
+                 use_wind: bool = False, anticipate_s: float = 6.0, schedule: bool = True,
+                 speed_time_constant_s: float = 6.0, wind_m_s: tuple[float, float] = (0.0, 0.0)) -> None:
         lo, hi = speed_range_m_s
         self.vehicles = list(vehicles)
         self.vehicle_time_rate = vehicle_time_rate
         self.emit = emit
-        self.params = params if params is not None else KeepingParams(airspeed_min_m_s=lo, airspeed_max_m_s=hi)
+        if params is None:
+            params = KeepingParams(airspeed_min_m_s=lo, airspeed_max_m_s=hi,
+                                   feed_forward_rate_limit_m_s2=50.0 if schedule else 5.0)
+        self.params = params
         self.use_wind = use_wind
         self.anticipate_s = anticipate_s
+        self.schedule = schedule
+        self.wind_m_s = (float(wind_m_s[0]), float(wind_m_s[1]))
         followers = self.vehicles[1:]
+        self.schedules = {v.name: SpeedSchedule(speed_time_constant_s, params.airspeed_min_m_s,
+                                                params.airspeed_max_m_s) for v in followers}
         self.keepers = {v.name: SlotKeeper(self.params) for v in followers}
         self.air = {v.name: WindEstimate() for v in followers}
         self._seen = {v.name: 0 for v in followers}
@@ -212,7 +232,7 @@ class FormationLoop:
                       "along_track_error_p95_m": (round(float(np.percentile(np.abs(h[:, 1]), 95)), 1)
                                                   if len(h) else None),
                       "history_t_s_error_m_airspeed_m_s_wind_m_s": [[round(x, 2) for x in r] for r in self.history[n]]}
-        return {"law": "slot", "followers": out}
+        return {"law": "slot", "feed_forward": "schedule" if self.schedule else "anticipate", "followers": out}
 
     def step(self, leader: VehicleState, followers: Sequence[VehicleState]) -> SpeedCommands:
         """The followers' reports that came since the last step -> airspeed commands to send."""
@@ -245,8 +265,16 @@ class FormationLoop:
         tau_slot = lead.progress.tau_s + ahead_s
         inp = slot_inputs(tau_slot, v.progress.tau_s, v.progress.rows, self.anticipate_s)
         error = inp.error_m
-        wind = self.air[v.name].along_m_s(now_s, tr.heading_rad[-1], inp.course_ahead_rad, dt) if self.use_wind else 0.0
-        out = keeper.update(now_s, error, inp.planned_speed_m_s, wind)
+        if self.schedule:
+            rows, sched = v.progress.rows, self.schedules[v.name]
+            if rows.shape[0] != sched.t.size:  # the plan grew: schedule its new rows (once per segment)
+                sched.extend(rows[:, 0], planned_airspeed_m_s(rows[:, 4], rows[:, 3], *self.wind_m_s))
+            wind = 0.0  # the schedule is an airspeed already
+            out = keeper.update(now_s, error, sched.command_m_s(tau_slot), 0.0, sched.error_m(tau_slot))
+        else:
+            wind = (self.air[v.name].along_m_s(now_s, tr.heading_rad[-1], inp.course_ahead_rad, dt)
+                    if self.use_wind else 0.0)
+            out = keeper.update(now_s, error, inp.planned_speed_m_s, wind)
         self.max_abs_error_m[v.name] = max(self.max_abs_error_m[v.name], abs(error))
         hist = self.history[v.name]
         if len(hist) < MAX_HISTORY and (not hist or now_s - hist[-1][0] >= HISTORY_EVERY_S):
