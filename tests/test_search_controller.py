@@ -366,8 +366,8 @@ def test_slot_law_commands_a_lagging_follower_faster_and_reports_its_figures_at_
     h = Harness(formation_law="slot")
     h.start_flying()
     h.fly_to(40.0, ("leader",))
-    h.fly_to(30.0, ("follower_1", "follower_2"))
-    speeds = {x.vehicle: x.airspeed_m_s for x in h.timer(0.2) if isinstance(x, c.ChangeSpeed)}
+    cmds = h.fly_to(30.0, ("follower_1", "follower_2"))  # the slot law answers each follower report
+    speeds = {x.vehicle: x.airspeed_m_s for x in cmds + h.timer(0.2) if isinstance(x, c.ChangeSpeed)}
     assert set(speeds) == {"follower_1", "follower_2"} and min(speeds.values()) > SPEED
     h.ctl.on_abort(h.now)
     fk = h.record.formation_keeping
