@@ -314,6 +314,15 @@ class Wind(_Model):
     from_deg: Annotated[float, Field(ge=-360, le=360)] = 0.0
     gust_m_s: Annotated[float, Field(ge=0, le=20)] = 0.0
 
+    def velocity_m_s(self) -> tuple[float, float]:
+        """The mean wind's velocity (east, north), m/s: where the air moves *to*.
+
+        >>> [round(c, 6) + 0.0 for c in Wind(speed_m_s=5.0, from_deg=270.0).velocity_m_s()]
+        [5.0, 0.0]
+        """
+        a = math.radians(self.from_deg)
+        return -self.speed_m_s * math.sin(a), -self.speed_m_s * math.cos(a)
+
 
 class GeoOriginSpec(_Model):
     """WGS84 point of the local frame's ``(0, 0)`` (the area's south-west corner); converted by ``gcs.geo``."""

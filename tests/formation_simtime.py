@@ -32,6 +32,7 @@ from gcs.search.demo import DemoOptions, run_demo, sim_run_options  # noqa: E402
 from gcs.search.runner import RunOptions  # noqa: E402
 from gcs.study.run_outputs import resampled_tracks  # noqa: E402
 from planner.formation import formation_metrics  # noqa: E402
+from planner.scenario import Wind  # noqa: E402
 from sitl_stub.dynamics import WindField  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -40,13 +41,17 @@ SETTLE_S = 60.0
 
 
 def fly_simtime(run_dir: Path, wind_m_s: float, law: str, *, seed: int = 1, segments: int = 20,
-                wind_from_deg: float = 250.0, settle_s: float = SETTLE_S) -> dict[str, Any]:
+                wind_from_deg: float = 250.0, settle_s: float = SETTLE_S, scenario_wind: bool = True) -> dict[str, Any]:
     """Fly one search (see the module docstring) into ``run_dir``; returns its figures."""
     sc = load_scenario(SCENARIO)
     sc = sc.model_copy(update={"target": None,
                                "stop": sc.stop.model_copy(update={"mode": "segments", "segments": segments})})
-    demo = DemoOptions(speedup=20.0, seed=seed, wind=WindField(speed_m_s=wind_m_s, from_deg=wind_from_deg),
-                       arduplane_dynamics=True)
+    if wind_m_s > 0.0 and scenario_wind:  # the scenario's wind: the stub flies in it and the GCS plans for it
+        sc = sc.model_copy(update={"wind": Wind(speed_m_s=wind_m_s, from_deg=wind_from_deg)})
+        wind = WindField()
+    else:  # only the stub knows the wind
+        wind = WindField(speed_m_s=wind_m_s, from_deg=wind_from_deg)
+    demo = DemoOptions(speedup=20.0, seed=seed, wind=wind, arduplane_dynamics=True)
     opts = sim_run_options(RunOptions(seed=seed, formation_law=law), demo.speedup)
     record, summary = run_demo(sc, run_dir, opts, demo, sim_time=True, sim_limit_s=30000)
     t, res = resampled_tracks(record)
@@ -62,7 +67,7 @@ def fly_simtime(run_dir: Path, wind_m_s: float, law: str, *, seed: int = 1, segm
         h = np.array(f["history_t_s_error_m_airspeed_m_s_wind_m_s"]).reshape(-1, 4)
         h = h[h[:, 0] >= h[0, 0] + settle_s] if len(h) else h
         slot[name] = float(np.percentile(np.abs(h[:, 1]), 95)) if len(h) else None
-    return {"wind_m_s": wind_m_s, "law": law, "seed": seed, "segments": summary["segments"],
+    return {"wind_m_s": wind_m_s, "scenario_wind": scenario_wind and wind_m_s > 0.0, "law": law, "seed": seed, "segments": summary["segments"],
             "end_reason": summary["end_reason"],
             "distance_p95_pct": float(100.0 * np.percentile(ok_err, 95) / sc.formation_distance_m),
             "azimuth_inside": float(np.mean((ok_az >= lo) & (ok_az <= hi))),

@@ -108,13 +108,22 @@ class PlanProgress:
         d = np.hypot(seg[:, 1] - x_m, seg[:, 2] - y_m)
         i = lo + int(np.argmin(d))
         self.index = i
-        # refine by projection on the neighbouring planned step
-        j = min(i + 1, n - 1)
-        a, b = self.rows[i, 1:3], self.rows[j, 1:3]
-        ab = b - a
-        L2 = float(ab @ ab)
-        u = 0.0 if L2 == 0 else float(np.clip(((x_m, y_m) - a) @ ab / L2, 0.0, 1.0))
-        self.tau_s = float(self.rows[i, 0] + u * (self.rows[j, 0] - self.rows[i, 0]))
+        # refine by projection on the nearer of the two planned steps around row i (only the step
+        # after it left the plan time stuck at row i while the vehicle was still before it: up to
+        # a row's time, 85 m at 85 m/s, of along-track error the formation keeper chased)
+        best_d2, best_tau = math.inf, float(self.rows[i, 0])
+        for k in (i - 1, i):
+            if k < 0 or k + 1 >= n:
+                continue
+            a, b = self.rows[k, 1:3], self.rows[k + 1, 1:3]
+            ab = b - a
+            L2 = float(ab @ ab)
+            u = 0.0 if L2 == 0 else float(np.clip(((x_m, y_m) - a) @ ab / L2, 0.0, 1.0))
+            px, py = a + u * ab
+            d2 = (px - x_m) ** 2 + (py - y_m) ** 2
+            if d2 < best_d2:
+                best_d2, best_tau = d2, float(self.rows[k, 0] + u * (self.rows[k + 1, 0] - self.rows[k, 0]))
+        self.tau_s = best_tau
 
     def planned_speed(self, tau_s: float) -> float:
         if self.rows.shape[0] == 0:
