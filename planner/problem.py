@@ -72,6 +72,7 @@ from planner.obstacles import ObstacleField
 from planner.potential import softmin_distance_m
 from planner.rollout import Rollout, rollout
 from planner.scenario import Scenario
+from planner.wind import design_wind_m_s, ground_speed_range_m_s, ground_turn_radius_m
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -114,6 +115,10 @@ class MissionContext:
         v, rmin, rs = uav.speed_m_s, uav.min_turn_radius_m, uav.sensor_radius_m
         d = scenario.formation_distance_m
         vmin, vmax = uav.speed_range_m_s
+        if scenario.wind is not None and (w := design_wind_m_s(scenario.wind.speed_m_s, scenario.wind.gust_m_s)) > 0:
+            # ground-frame limits the aircraft can fly in that wind (planner/wind.py); calm: unchanged
+            rmin = ground_turn_radius_m(rmin, v, w)
+            vmin, vmax = ground_speed_range_m_s(vmin, vmax, w)
         follower = FollowerModel(
             distance_m=d, rmin_m=rmin, speed_min_m_s=vmin, speed_max_m_s=vmax,
             accel_max_m_s2=uav.follower_accel_max_m_s2,
