@@ -141,9 +141,8 @@ class SearchController(FlightMixin):
         if self._stall is not None:
             self._stall.start(belief0.mass)
         lo, hi = scenario.uav.speed_range_m_s
-        wind_m_s = scenario.wind.velocity_m_s() if scenario.wind is not None else (0.0, 0.0)  # what the plan knows
         self.formation: LagLaw | FormationLoop = (
-            FormationLoop(self.vehicles, (lo, hi), self.sizer.vehicle_time_rate, self._emit, wind_m_s=wind_m_s)
+            FormationLoop(self.vehicles, (lo, hi), self.sizer.vehicle_time_rate, self._emit)
             if opts.formation_law == "slot" else LagLaw((lo, hi), opts.formation_gain_1_s))
 
     # ------------------------------------------------------------------ plumbing

@@ -186,8 +186,12 @@ class FormationLoop:
     speed_time_constant_s : float
         The airframe's speed lag the schedule is solved for (ArduPlane SITL ~6 s).
     wind_m_s : (float, float)
-        The wind (east, north) the plan was made for (the scenario's): the
-        schedule's airspeed is the planned ground velocity minus it.
+        A wind (east, north) to take out of the schedule: its airspeed is then
+        the planned ground velocity minus it.  The controller leaves it calm:
+        on the stub, scenario II in 5 m/s from 250 deg, planned for that wind,
+        feeding the scenario's wind forward made the slot error p95 65/71 m
+        against 24/22 m without it (and 75/66 m with its sign flipped, so not
+        a sign error); the integral takes the wind out.  Cause not found.
     """
 
     def __init__(self, vehicles: Sequence[VehicleState], speed_range_m_s: tuple[float, float],
