@@ -118,7 +118,7 @@ class MissionContext:
         if scenario.wind is not None and (w := design_wind_m_s(scenario.wind.speed_m_s, scenario.wind.gust_m_s)) > 0:
             # ground-frame limits the aircraft can fly in that wind (planner/wind.py); calm: unchanged
             rmin = ground_turn_radius_m(rmin, v, w)
-            vmin, vmax = ground_speed_range_m_s(vmin, vmax, w)
+            vmin, vmax = ground_speed_range_m_s(vmin, vmax, w, v)
         follower = FollowerModel(
             distance_m=d, rmin_m=rmin, speed_min_m_s=vmin, speed_max_m_s=vmax,
             accel_max_m_s2=uav.follower_accel_max_m_s2,

@@ -14,8 +14,10 @@ airspeeds.  In a wind ``w`` a ground path is flyable only if
   ground whose curvature varies between ``V^2 / (Rmin (V + w)^2)`` and ``V^2 / (Rmin (V - w)^2)``;
   the planner does not plan trochoids: it plans ground circles the aircraft *can* hold (L1 steers
   the ground track, the bank varies along the turn);
-* its ground speed ``g`` along every course leaves an airspeed ``|g - w|`` inside the limits:
-  ``lo + w <= g <= hi - w`` is enough for any course (:func:`ground_speed_range_m_s`).
+* a follower's planned ground speed leaves it an airspeed inside the limits: the followers'
+  slots move with the leader's progress and the leader flies its cruise airspeed, so a follower
+  planned at ``k V`` needs ``k V + (k - 1) w_along`` of airspeed; the range shrinks by
+  ``(k - 1) w`` at both ends (:func:`ground_speed_range_m_s`).
 
 What the planner does with a scenario ``wind`` block (:meth:`planner.problem.MissionContext.from_scenario`):
 ``Rmin`` -> :func:`ground_turn_radius_m` and the follower speed range -> :func:`ground_speed_range_m_s`,
@@ -59,18 +61,29 @@ def ground_turn_radius_m(rmin_m: float, airspeed_m_s: float, wind_m_s: float) ->
     return rmin_m * (1.0 + wind_m_s / airspeed_m_s) ** 2
 
 
-def ground_speed_range_m_s(lo_m_s: float, hi_m_s: float, wind_m_s: float) -> tuple[float, float]:
-    """Ground speeds that leave the airspeed inside ``[lo_m_s, hi_m_s]`` on any course in ``wind_m_s``.
+def ground_speed_range_m_s(lo_m_s: float, hi_m_s: float, wind_m_s: float, speed_m_s: float) -> tuple[float, float]:
+    """Planned follower ground speeds whose airspeed stays inside ``[lo_m_s, hi_m_s]`` in ``wind_m_s``.
+
+    The follower's slot moves with the leader's *progress* along its plan, not with the clock, and
+    the leader flies its cruise airspeed ``speed_m_s``: its ground speed is ``V + w_a`` (``w_a`` the
+    wind along its course), so a follower planned at ``k V`` must fly ``k (V + w_a)`` over the
+    ground, an airspeed of about ``k V + (k - 1) w_a``.  Its airspeed leaves the plan by
+    ``(k - 1) w`` at most, not by ``w``: the range shrinks by ``(hi / V - 1) w`` at the top and
+    ``(1 - lo / V) w`` at the bottom.  (Narrowing by the whole ``w`` left a 22 m/s airframe with a
+    28 m/s limit no ground speed above its leader's in 5 m/s: no feasible segment after 13.)
 
     Examples
     --------
-    >>> ground_speed_range_m_s(28.5, 91.2, 5.0)
-    (33.5, 86.2)
+    >>> [round(x, 2) for x in ground_speed_range_m_s(28.5, 91.2, 5.0, 57.0)]
+    [31.0, 88.2]
     """
-    lo, hi = lo_m_s + wind_m_s, hi_m_s - wind_m_s
-    if not lo < hi:
-        raise ValueError(f"wind: {wind_m_s!r} m/s leaves no ground speed inside the airspeed range "
-                         f"[{lo_m_s!r}, {hi_m_s!r}] on every course")
+    v = speed_m_s
+    if not lo_m_s < v < hi_m_s:
+        raise ValueError(f"speed_m_s: expected inside ({lo_m_s!r}, {hi_m_s!r}), got {v!r}")
+    lo, hi = lo_m_s + (1.0 - lo_m_s / v) * wind_m_s, hi_m_s - (hi_m_s / v - 1.0) * wind_m_s
+    if not lo < v < hi:
+        raise ValueError(f"wind: {wind_m_s!r} m/s leaves no follower ground speed around {v!r} inside the airspeed "
+                         f"range [{lo_m_s!r}, {hi_m_s!r}]")
     return lo, hi
 
 

@@ -32,7 +32,8 @@ def test_wind_widens_the_ground_turn_radius_and_narrows_the_follower_ground_spee
     v = sc.uav.speed_m_s
     assert b.rmin_m == pytest.approx(a.rmin_m * (1.0 + 6.0 / v) ** 2)
     lo, hi = sc.uav.speed_range_m_s
-    assert (b.follower.speed_min_m_s, b.follower.speed_max_m_s) == pytest.approx((lo + 6.0, hi - 6.0))
+    assert (b.follower.speed_min_m_s, b.follower.speed_max_m_s) == pytest.approx(
+        (lo + (1 - lo / v) * 6.0, hi - (hi / v - 1) * 6.0))
     # the planned ground circle flown downwind (ground speed V + w) needs exactly the bank limit: the
     # least curvature of a turn at that bank; upwind the same bank would turn tighter than calm
     k_least, k_most = trochoid_curvature_range_1_m(a.rmin_m, v, 6.0)
@@ -49,7 +50,7 @@ def test_a_segment_planned_in_wind_keeps_its_ground_curvature_and_speeds_flyable
     lead = step.segment.trajectories["leader"]
     rg = ground_turn_radius_m(sc.uav.min_turn_radius_m, sc.uav.speed_m_s, 5.0)
     assert max_curvature_1_m(lead) <= 1.02 / rg  # 1 s rows: the chord under-reads the arc by < 1 %
-    lo, hi = ground_speed_range_m_s(*sc.uav.speed_range_m_s, 5.0)
+    lo, hi = ground_speed_range_m_s(*sc.uav.speed_range_m_s, 5.0, sc.uav.speed_m_s)
     for name in ("follower_1", "follower_2"):
         v = step.segment.trajectories[name][:, 4]
         assert v.min() >= lo - 1e-6 and v.max() <= hi + 1e-6, (name, v.min(), v.max())
