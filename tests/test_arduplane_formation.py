@@ -6,8 +6,9 @@ A 24-segment search of ``scenarios/arduplane.json`` (:mod:`formation_arduplane`:
 for it).  One fleet at a time, stopped after each run.  Issue 12's bounds after the formation is
 established (60 s of leader vehicle time after AUTO): follower distance error p95 <= 10 % of d_LF
 calm and <= 15 % in wind, along-track slot error p95 <= 50 m, azimuth inside [28, 92] deg >= 95 %.
-Bounds the run does not meet are asserted at what it measured, with the measured figures in the
-parameter comment and README ("Formation keeping"), so a regression still fails.
+All four are met (one run each, 2026-12-16): calm distance p95 6.6 %, azimuth inside 100 %, slot
+p95 30/36 m; 5 m/s 9.0 %, 99.5 %, 33/37 m (the planner unaware of the wind, same 5 m/s: 9.5 %,
+100 %, 51/35 m).
 
 Skips/fails like ``test_arduplane_sitl.py`` (``MTS_ARDUPLANE``, ``MTS_REQUIRE_ARDUPLANE``).
 """

@@ -7,8 +7,8 @@ so the figures are the same at any machine speed.  Issue 12's bounds, all assert
 60 s: follower distance error p95 <= 10 % of d_LF calm, <= 15 % in wind; along-track slot error p95
 <= 50 m; azimuth inside [28, 92] deg >= 95 % of the time.
 
-Measured (deterministic): calm 3.5 %, slot 29/28 m, azimuth 99.5 %; 5 m/s 3.8 %, 24/22 m, 99.2 %;
-8 m/s 5.4 %, 30/32 m, 99.8 %.  Before the airspeed schedule, the per-report keeper, the plan-progress
+Measured (deterministic): calm 3.5 %, slot 29/28 m, azimuth 99.5 %; 5 m/s 4.1 %, 29/29 m, 99.7 %;
+8 m/s 3.8 %, 34/33 m, 99.4 %.  Before the airspeed schedule, the per-report keeper, the plan-progress
 fix and planning in wind: 4.8 %, 67/60 m, 96 % calm; 6.0 %, 95/137 m, 88 % at 5 m/s; 8 m/s ended
 after 16 segments ("no feasible segment").
 """
