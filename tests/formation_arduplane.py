@@ -64,6 +64,7 @@ def figures(run_dir: Path, scenario: dict[str, Any], settle_s: float = SETTLE_S)
     boot_auto = float(np.interp(t_auto, lead[:, 0], lead[:, 3]))
     wall_from = float(np.interp(boot_auto + settle_s, lead[:, 3], lead[:, 0]))
     wall_to = min(p[-1, 0] for p, _ in logs.values())
+    ratio = float(np.polyfit(lead[:, 0], lead[:, 3], 1)[0]) if len(lead) > 1 else 1.0  # vehicle s per wall s
     grid = np.arange(wall_from, wall_to, 0.1)
     pos = {}
     for n, (p, _) in logs.items():
@@ -87,7 +88,14 @@ def figures(run_dir: Path, scenario: dict[str, Any], settle_s: float = SETTLE_S)
         h = np.array(fk["history_t_s_error_m_airspeed_m_s_wind_m_s"]).reshape(-1, 4)
         h = h[h[:, 0] >= h[0, 0] + settle_s] if len(h) else h
         slot[name] = float(np.percentile(np.abs(h[:, 1]), 95)) if len(h) else None
-    return {"segments": summary["segments"], "end_reason": summary["end_reason"],
+    series = {"t_s": ((grid - grid[0]) * ratio).round(1).tolist() if grid.size else [],
+              "distance_error_pct": {n: (100.0 * (np.hypot(*(pos[n] - pos["leader"]).T) - d_lf) / d_lf)[::10]
+                                     .round(2).tolist() for n in NAMES[1:]},
+              "slot_error_m": {name: np.array(fk["history_t_s_error_m_airspeed_m_s_wind_m_s"]).reshape(-1, 4)[:, :2]
+                               .round(1).tolist()
+                               for name, fk in (summary.get("formation_keeping") or {}).get("followers", {}).items()}}
+    series["t_s"] = series["t_s"][::10]
+    return {"segments": summary["segments"], "end_reason": summary["end_reason"], "series": series,
             "verdict": summary.get("verdict"), "samples": int(e.size),
             "distance_p95_pct": float(100.0 * np.percentile(e, 95) / d_lf) if e.size else math.nan,
             "distance_within_10pct": float(np.mean(e <= 0.1 * d_lf)) if e.size else math.nan,

@@ -67,7 +67,13 @@ def fly_simtime(run_dir: Path, wind_m_s: float, law: str, *, seed: int = 1, segm
         h = np.array(f["history_t_s_error_m_airspeed_m_s_wind_m_s"]).reshape(-1, 4)
         h = h[h[:, 0] >= h[0, 0] + settle_s] if len(h) else h
         slot[name] = float(np.percentile(np.abs(h[:, 1]), 95)) if len(h) else None
-    return {"wind_m_s": wind_m_s, "scenario_wind": scenario_wind and wind_m_s > 0.0, "law": law, "seed": seed, "segments": summary["segments"],
+    series = {"t_s": (t[keep] - t[0]).round(1).tolist(),
+              "distance_error_pct": {n: (100.0 * m.distance_error_m[i] / sc.formation_distance_m).round(2).tolist()
+                                     for i, n in enumerate(("follower_1", "follower_2"))},
+              "slot_error_m": {name: np.array(f["history_t_s_error_m_airspeed_m_s_wind_m_s"]).reshape(-1, 4)[:, :2]
+                               .round(1).tolist()
+                               for name, f in (summary.get("formation_keeping") or {}).get("followers", {}).items()}}
+    return {"wind_m_s": wind_m_s, "scenario_wind": scenario_wind and wind_m_s > 0.0, "law": law, "series": series, "seed": seed, "segments": summary["segments"],
             "end_reason": summary["end_reason"],
             "distance_p95_pct": float(100.0 * np.percentile(ok_err, 95) / sc.formation_distance_m),
             "azimuth_inside": float(np.mean((ok_az >= lo) & (ok_az <= hi))),
