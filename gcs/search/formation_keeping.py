@@ -32,6 +32,12 @@ Feedback at 2 m/s2 (its derivative sees the report noise) and feed-forward at
 calm, one run each, same hour) the change is neutral: distance p95 7.2/10.9 %,
 slot 50/61 m, against 7.6/10.9 %, 51/57 m for the first tuning.
 
+With :class:`gcs.search.speed_schedule.SpeedSchedule` (the ``slot`` law's default) the
+feed-forward is the solved airspeed schedule instead of the planned speed ahead, and
+``reference_error_m`` (the error the schedule itself leaves, on purpose) is taken out of the
+error the PID sees: on the stub in simulated time the slot error p95 fell from 67/60 m to 29/28 m
+calm (with the plan-progress fix), figures in README.
+
 The integral only integrates while the command is not saturated in the
 direction of the error (conditional integration: no wind-up against the
 limits) and is itself bounded to what the limits can use.  A command is sent

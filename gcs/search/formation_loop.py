@@ -1,15 +1,17 @@
 """Formation keeping of the followers: reports in, airspeed commands (``DO_CHANGE_SPEED``) out. No I/O.
 
-Two laws, both called by :class:`gcs.search.controller.SearchController` every
-``formation_period_s`` on the vehicles' state (plan progress, reports, ``VFR_HUD``
-and ``WIND``); they return ``(follower, airspeed)`` pairs the driver sends:
+Two laws, called by :class:`gcs.search.controller.SearchController` on the vehicles' state
+(plan progress, reports, ``VFR_HUD`` and ``WIND``); they return ``(follower, airspeed)`` pairs
+the driver sends:
 
-* ``lag`` (:class:`LagLaw`, the default): ``v_plan(tau_F) * (1 + K (tau_L - tau_F))``
-  clipped to the follower speed range, sent when it moved by 0.2 m/s;
-* ``slot`` (:class:`FormationLoop`): the PID of
-  :class:`gcs.search.formation_keeping.SlotKeeper` on the along-track slot error
-  (better on ArduPlane-like dynamics with 10 Hz positions; with positions seconds
-  apart, e.g. the stub at speed-up 50, it is worse).
+* ``lag`` (:class:`LagLaw`, the default; every ``formation_period_s``):
+  ``v_plan(tau_F) * (1 + K (tau_L - tau_F))`` clipped to the follower speed range, sent when it
+  moved by 0.2 m/s;
+* ``slot`` (:class:`FormationLoop`; on every follower report): the
+  :class:`gcs.search.speed_schedule.SpeedSchedule` of the follower's planned speed fed forward
+  and the PID of :class:`gcs.search.formation_keeping.SlotKeeper` on the along-track slot error
+  beyond the one the schedule expects (issue 12's bounds met on the ArduPlane-dynamics stub and on
+  ArduPlane SITL, calm and in wind: README).
 
 Per follower, on each new position report (vehicle time of that follower):
 
