@@ -27,6 +27,8 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 from shapely.geometry import Point, Polygon
 
+from planner.wind import design_wind_m_s, ground_speed_range_m_s, ground_turn_radius_m
+
 GRAVITY_M_S2 = 9.80665
 
 
@@ -363,6 +365,15 @@ class Scenario(_Model):
 
     @model_validator(mode="after")
     def _cross_checks(self) -> Scenario:
+        if self.wind is not None and (self.wind.speed_m_s or self.wind.gust_m_s):
+            w = design_wind_m_s(self.wind.speed_m_s, self.wind.gust_m_s)
+            lo, hi = self.uav.speed_range_m_s
+            try:  # the planner's ground-frame limits in that wind (planner/wind.py) must exist
+                ground_turn_radius_m(self.uav.min_turn_radius_m, self.uav.speed_m_s, w)
+                ground_speed_range_m_s(lo, hi, w, self.uav.speed_m_s)
+            except ValueError as exc:
+                raise ValueError(f"wind.speed_m_s + wind.gust_m_s = {w:g} m/s: too strong for uav.speed_m_s "
+                                 f"{self.uav.speed_m_s:g} ({exc})") from None
         f, rs = self.formation, self.uav.sensor_radius_m
         d = self.formation_distance_m
         if f.azimuth_min_deg > f.azimuth_max_deg:

@@ -54,3 +54,12 @@ def test_a_segment_planned_in_wind_keeps_its_ground_curvature_and_speeds_flyable
     for name in ("follower_1", "follower_2"):
         v = step.segment.trajectories[name][:, 4]
         assert v.min() >= lo - 1e-6 and v.max() <= hi + 1e-6, (name, v.min(), v.max())
+
+
+def test_a_wind_too_strong_for_the_airframe_is_refused_naming_the_field() -> None:
+    sc = load_scenario(SCENARIO)
+    data = sc.model_dump()
+    data["wind"] = {"speed_m_s": 40.0, "from_deg": 0.0}
+    data["uav"]["speed_m_s"] = 30.0
+    with pytest.raises(ValueError, match="wind.speed_m_s"):
+        type(sc).model_validate(data)
