@@ -41,8 +41,10 @@ FloatArray = NDArray[np.float64]
 
 __all__ = ["SpeedSchedule", "airspeed_schedule", "planned_airspeed_m_s"]
 
-#: Rows solved at once (bounded CPU and memory: an (n, n) matrix).
-MAX_ROWS = 600
+#: Rows solved at once (bounded CPU and memory: an (n, n) matrix, a few ms at 200) and the rows of
+#: one window solved again at the start of the next (they must see what comes after them).
+MAX_ROWS = 200
+WINDOW_OVERLAP = 40
 
 
 def planned_airspeed_m_s(speed_m_s: FloatArray, course_rad: FloatArray, wind_east_m_s: float,
@@ -70,7 +72,8 @@ def airspeed_schedule(t_s: FloatArray, airspeed_m_s: FloatArray, time_constant_s
     ----------
     t_s, airspeed_m_s : arrays (n,)
         Planned times (increasing) and airspeeds; at most :data:`MAX_ROWS` rows are solved together
-        (longer profiles in consecutive windows, each started where the last left off).
+        (longer profiles in windows overlapping by :data:`WINDOW_OVERLAP` rows, each started from
+        the state the previous one left at its first re-solved row).
     time_constant_s : float
         The airframe's first-order speed lag.
     lo_m_s, hi_m_s : float
@@ -105,9 +108,11 @@ def airspeed_schedule(t_s: FloatArray, airspeed_m_s: FloatArray, time_constant_s
     i = 0
     while i < n:
         j = min(i + MAX_ROWS, n)
-        u[i:j], e[i:j], y[i:j], y0, e0 = _solve(t[i:j], v[i:j], y0, e0, time_constant_s, lo_m_s, hi_m_s,
-                                                smooth_m2_s2)
-        i = j
+        uw, ew, yw, y_end, e_end = _solve(t[i:j], v[i:j], y0, e0, time_constant_s, lo_m_s, hi_m_s, smooth_m2_s2)
+        keep = j - i if j == n else j - i - WINDOW_OVERLAP
+        u[i:i + keep], e[i:i + keep], y[i:i + keep] = uw[:keep], ew[:keep], yw[:keep]
+        y0, e0 = (y_end, e_end) if j == n else (float(yw[keep]), float(ew[keep]))
+        i += keep
     return u, e, y
 
 
