@@ -35,6 +35,8 @@ from pydantic import (
 )
 from shapely.geometry import Point, Polygon
 
+from planner.wind import design_wind_m_s, ground_speed_range_m_s, ground_turn_radius_m
+
 GRAVITY_M_S2 = 9.80665
 POLYGON_TOLERANCE_M = 1.0  # a drawn area's vertices may reach this far past the rectangle (rounding)
 
@@ -375,6 +377,15 @@ class Wind(_Model):
     from_deg: Annotated[float, Field(ge=-360, le=360)] = 0.0
     gust_m_s: Annotated[float, Field(ge=0, le=20)] = 0.0
 
+    def velocity_m_s(self) -> tuple[float, float]:
+        """The mean wind's velocity (east, north), m/s: where the air moves *to*.
+
+        >>> [round(c, 6) + 0.0 for c in Wind(speed_m_s=5.0, from_deg=270.0).velocity_m_s()]
+        [5.0, 0.0]
+        """
+        a = math.radians(self.from_deg)
+        return -self.speed_m_s * math.sin(a), -self.speed_m_s * math.cos(a)
+
 
 class GeoOriginSpec(_Model):
     """WGS84 point of the local frame's ``(0, 0)`` (the area's south-west corner); converted by ``gcs.geo``."""
@@ -415,6 +426,15 @@ class Scenario(_Model):
 
     @model_validator(mode="after")
     def _cross_checks(self) -> Scenario:
+        if self.wind is not None and (self.wind.speed_m_s or self.wind.gust_m_s):
+            w = design_wind_m_s(self.wind.speed_m_s, self.wind.gust_m_s)
+            lo, hi = self.uav.speed_range_m_s
+            try:  # the planner's ground-frame limits in that wind (planner/wind.py) must exist
+                ground_turn_radius_m(self.uav.min_turn_radius_m, self.uav.speed_m_s, w)
+                ground_speed_range_m_s(lo, hi, w, self.uav.speed_m_s)
+            except ValueError as exc:
+                raise ValueError(f"wind.speed_m_s + wind.gust_m_s = {w:g} m/s: too strong for uav.speed_m_s "
+                                 f"{self.uav.speed_m_s:g} ({exc})") from None
         f, rs = self.formation, self.uav.sensor_radius_m
         d = self.formation_distance_m
         if f.azimuth_min_deg > f.azimuth_max_deg:
