@@ -113,15 +113,17 @@ def fly_arduplane(run_dir: Path, wind_m_s: float, law: str = "slot", *, wind_fro
     ``scenario_wind`` False: only ArduPlane knows the wind (the scenario has no ``wind`` block).
     """
     scenario = json.loads(SCENARIO.read_text())
-    path = SCENARIO
+    # MTS segments only, as tests/formation_simtime.py: the sweep hand-over (issue 10) flies lanes line
+    # abreast at 90 deg, the edge of the azimuth bound; these figures measure the keeper on the paper's formation
+    scenario.setdefault("planning", {})["sweep_handover"] = False
     params: dict[str, float] = {}
     if wind_m_s > 0.0:
         params = {"SIM_WIND_SPD": wind_m_s, "SIM_WIND_DIR": wind_from_deg}
     if wind_m_s > 0.0 and scenario_wind:
         scenario["wind"] = {"speed_m_s": wind_m_s, "from_deg": wind_from_deg}
-        run_dir.parent.mkdir(parents=True, exist_ok=True)
-        path = run_dir.parent / f"{run_dir.name}-scenario.json"
-        path.write_text(json.dumps(scenario))
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    path = run_dir.parent / f"{run_dir.name}-scenario.json"
+    path.write_text(json.dumps(scenario))
     origin = origin_for(scenario)
     with arduplane_fleet(formation_homes(scenario, origin), speedup=speedup, params=params,
                          base_port=base_port) as fleet:
