@@ -20,10 +20,13 @@ from gcs.protocol import (
 )
 from gcs.protocol.messages import item_to_legacy_message, item_to_message
 
-CFG = TransferConfig()
+#: The classic one-request-at-a-time download (these tests were ported from MAVSDK's);
+#: the pipelined window has its own tests in test_protocol_pipeline.py.
+CFG = TransferConfig(download_window=1)
 
 
 def download(mission_type: int = MissionType.MISSION, **kwargs: Any) -> MissionDownload:
+    kwargs.setdefault("config", CFG)
     return MissionDownload(
         target_system=VEHICLE[0], target_component=VEHICLE[1], mission_type=mission_type, **kwargs
     )

@@ -367,8 +367,8 @@ def test_upload_request_out_of_range_is_protocol_error_and_nacks() -> None:
 def test_upload_stale_request_arriving_late_does_not_wedge_the_transfer() -> None:
     up = upload(5)
     up.start(0.0)
-    for seq in (0, 1, 2, 3, 1, 4):  # request 1 was duplicated and delivered late
-        assert len(up.on_message(request(seq), 0.1)) == 1
+    for k, seq in enumerate((0, 1, 2, 3, 1, 4)):  # request 1 was duplicated and delivered late
+        assert len(up.on_message(request(seq), 0.1 + 0.01 * k)) == 1
     up.on_message(ack(0), 0.2)
     assert up.result is Result.SUCCESS
 

@@ -14,7 +14,11 @@ Rules of this module (in the spirit of h11's ``_state.py``):
    unexpected or foreign input never raises.
 3. Re-sending is counted in one place (:meth:`TableMachine._send_counted`):
    a request sent more than ``retries + 1`` times turns the next expired
-   deadline into ``TIMER_EXHAUSTED`` instead of ``TIMER_RETRY``.
+   deadline into ``TIMER_EXHAUSTED`` instead of ``TIMER_RETRY``.  With a
+   round-trip estimate (``config.rtt``) the timer is its RTO (ceiling: the
+   spec's value), an expiry backs it off, an answer to a request sent once
+   is a sample (Karn's rule, :meth:`TableMachine._sample_answer`), and the
+   machine gives up only once ``retries + 1`` spec timers have passed too.
 4. The filter in :meth:`Operation.accepts` drops messages from another
    system/component, addressed to someone else, or for another mission
    type, before classification.
@@ -98,6 +102,10 @@ class TableMachine:
     _state: Enum
     _sends: int  # sends of the request now awaiting an answer
     _deadline: float | None
+    _sent_at: float = 0.0  # latest send of the awaited request
+    _first_sent_at: float = 0.0  # first send of the awaited request
+    _ceiling_s: float = 0.0  # spec timer of the awaited request
+    _adaptive: bool = False  # the armed deadline is an RTO (its expiry backs the estimate off)
 
     def __init_subclass__(cls) -> None:
         super().__init_subclass__()
@@ -113,12 +121,26 @@ class TableMachine:
         deadline = self.next_deadline()
         if deadline is None or now < deadline:
             return []
-        return self._fire(self._timer_event(), now, None)
+        if self._adaptive and self.config.rtt is not None:
+            self.config.rtt.on_timeout()
+        return self._fire(self._timer_event(now), now, None)
 
-    def _timer_event(self) -> Enum:
+    def _timer_event(self, now: float) -> Enum:
         """Event for an expired deadline: retry, or give up after ``retries`` re-sends."""
-        exhausted = self._sends > self.config.retries
+        exhausted = self._sends > self.config.retries and self._budget_spent(now, self._first_sent_at)
         return self.EVENTS["TIMER_EXHAUSTED" if exhausted else "TIMER_RETRY"]
+
+    def _budget_spent(self, now: float, since: float) -> bool:
+        """``True`` once the spec's fixed timers would have given up (always, without ``config.rtt``).
+
+        Adaptive timers re-send sooner, never give up sooner.
+        """
+        return self.config.rtt is None or now - since >= (self.config.retries + 1) * self._ceiling_s - 1e-9
+
+    def _sample_answer(self, now: float) -> None:
+        """The awaited request was answered: a round-trip sample if it was sent once (Karn's rule)."""
+        if self.config.rtt is not None and self._sends == 1:
+            self.config.rtt.sample(now - self._sent_at)
 
     def _fire(self, event: Enum, now: float, msg: MavMessage | None) -> list[MavMessage]:
         entry = self.TRANSITIONS.get((self._state, event))
@@ -130,11 +152,21 @@ class TableMachine:
 
     def _arm(self, now: float, timeout_s: float) -> None:
         self._deadline = now + timeout_s
+        self._adaptive = False
 
     def _send_counted(self, now: float, timeout_s: float, message: MavMessage) -> list[MavMessage]:
-        """Send ``message`` (a request awaiting an answer), count it and arm the deadline."""
+        """Send ``message`` (a request awaiting an answer), count it and arm the deadline.
+
+        ``timeout_s`` is the spec's timer; with ``config.rtt`` the deadline is
+        the RTO with that value as ceiling.
+        """
         self._sends += 1
-        self._arm(now, timeout_s)
+        if self._sends == 1:
+            self._first_sent_at = now
+        self._sent_at = now
+        self._ceiling_s = timeout_s
+        self._arm(now, self.config.timer_s(timeout_s))
+        self._adaptive = self.config.rtt is not None
         return [message]
 
 
@@ -195,6 +227,7 @@ class Operation(TableMachine):
         self._sends = 0
         self._started = False
         self._opaque_id: int | None = None  # mission id reported with an error ACK
+        self._now = 0.0  # ``now`` of the message being classified
 
     # ------------------------------------------------------------------ state
     @property
@@ -250,6 +283,7 @@ class Operation(TableMachine):
             return []
         if self.done:
             return self._answer_after_done(msg)
+        self._now = now  # for classifiers that look at timing (a duplicate request)
         event = self._classify(msg)
         if event is None:
             return []

@@ -10,10 +10,11 @@ knows about sockets, clocks or message objects.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
 
 from gcs.protocol.items import MissionItemInt
+from gcs.protocol.rtt import RttEstimator
 
 __all__ = [
     "Result",
@@ -173,6 +174,17 @@ class TransferConfig:
     retries
         How many times a message is sent *again* before the operation gives
         up with :attr:`Result.TIMEOUT` (so ``retries + 1`` sends in total).
+        With :attr:`rtt` the re-sends come sooner (and may be more), but the
+        operation still gives up only after ``retries + 1`` fixed timers'
+        worth of silence, so adapting never gives up earlier than the spec.
+    rtt
+        Round-trip estimate of the link (one per link, shared by every
+        operation on it), or ``None`` for the spec's fixed timers.  With it,
+        each timer is ``rtt.rto_s(fixed timer)``: Jacobson/Karels RTO clamped
+        to the fixed value as ceiling.
+    download_window
+        How many ``MISSION_REQUEST_INT`` a download keeps outstanding (5, as
+        MAVProxy); 1 is the classic one-at-a-time download.
 
     Examples
     --------
@@ -187,6 +199,8 @@ class TransferConfig:
     timeout_s: float = 1.5
     item_timeout_s: float = 0.25
     retries: int = 5
+    rtt: RttEstimator | None = field(default=None, compare=False, repr=False)
+    download_window: int = 5
 
     def __post_init__(self) -> None:
         for name in ("timeout_s", "item_timeout_s"):
@@ -197,6 +211,15 @@ class TransferConfig:
                 raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
         if isinstance(self.retries, bool) or not isinstance(self.retries, int) or self.retries < 0:
             raise ValueError(f"retries must be an int >= 0, got {self.retries!r}")
+        if self.rtt is not None and not isinstance(self.rtt, RttEstimator):
+            raise ValueError(f"rtt must be an RttEstimator or None, got {type(self.rtt)!r}")
+        window = self.download_window
+        if isinstance(window, bool) or not isinstance(window, int) or not 1 <= window <= 64:
+            raise ValueError(f"download_window must be an int in [1, 64], got {window!r}")
+
+    def timer_s(self, ceiling_s: float) -> float:
+        """Timer for a request whose spec timer is ``ceiling_s``: the RTO with :attr:`rtt`, else the spec value."""
+        return ceiling_s if self.rtt is None else self.rtt.rto_s(ceiling_s)
 
 
 @dataclass(frozen=True, slots=True)

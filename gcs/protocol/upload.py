@@ -16,13 +16,22 @@ Retry policy:
 * ``MISSION_COUNT`` is re-sent every ``timeout_s`` until the first request
   arrives, at most ``retries`` times, then :attr:`Result.TIMEOUT`.
 * Items are sent when requested.  A request for an item already sent
-  (the vehicle lost ours, a stale or duplicated request, or the vehicle
-  restarted the transfer) is answered again, at most ``retries`` times per
-  item; one more ends with :attr:`Result.TIMEOUT`.  Once items flow, each
-  ``timeout_s`` of silence uses one retry; after ``retries`` the upload
-  ends with :attr:`Result.TIMEOUT`.
+  (the vehicle lost ours, a stale request, or the vehicle restarted the
+  transfer) is answered again, at most ``retries`` times per item; one more
+  ends with :attr:`Result.TIMEOUT`, saying how often the vehicle asked.  A
+  *duplicate* request - one arriving within half a round trip of our answer
+  to the same item (``RttEstimator.duplicate_window_s``; 5 ms without an
+  estimate), so sent before our answer can have arrived - is neither
+  answered nor counted against that budget: a vehicle or link that repeats
+  requests cannot exhaust it.  Once items flow, each ``timeout_s`` of
+  silence uses one retry; after ``retries`` the upload ends with
+  :attr:`Result.TIMEOUT`.
+* Round trips (``config.rtt``): COUNT -> first request, item ``i`` -> request
+  ``i + 1``, last item -> ``MISSION_ACK``, each only when the item was sent
+  once (Karn's rule).  The count and final-ACK timers are the RTO; the
+  silence timer while the vehicle drives the transfer stays ``timeout_s``.
 * The only item sent on a timer is the last one: while the final
-  ``MISSION_ACK`` is awaited, each ``timeout_s`` of silence re-sends it.  A
+  ``MISSION_ACK`` is awaited, each timer of silence re-sends it.  A
   vehicle that lost it stores it now; one that already accepted the upload
   (and whose ACK was lost) answers with its ``MISSION_ACK(ACCEPTED)`` again
   (:class:`~gcs.protocol.server.MissionServer`), so a lost final ACK costs
@@ -95,6 +104,7 @@ class UploadEvent(Enum):
     REQUEST_FINAL_ITEM = "request_final_item"  # same, for the last item
     REQUEST_EXHAUSTED = "request_exhausted"  # item re-requested beyond its retry budget
     REQUEST_AHEAD = "request_ahead"  # skips items never sent: ignored
+    REQUEST_DUPLICATE = "request_duplicate"  # repeats a request our answer to which is still in flight
     REQUEST_OUT_OF_RANGE = "request_out_of_range"  # seq >= count
     ACK_COMPLETE = "ack_complete"  # ACCEPTED after every item was sent
     ACK_EARLY = "ack_early"  # ACCEPTED before every item was sent
@@ -122,9 +132,11 @@ UPLOAD_TRANSITIONS: TransitionTable = {
     (_S.SEND_COUNT, _E.TIMER_RETRY): (_S.SEND_COUNT, "send_count"),
     (_S.SEND_COUNT, _E.TIMER_EXHAUSTED): (_S.DONE, "time_out"),
     (_S.SEND_COUNT, _E.CANCEL): (_S.DONE, "send_cancel"),
+    (_S.SEND_ITEMS, _E.REQUEST_DUPLICATE): (_S.SEND_ITEMS, "count_duplicate"),
+    (_S.WAIT_ACK, _E.REQUEST_DUPLICATE): (_S.WAIT_ACK, "count_duplicate"),
     (_S.SEND_ITEMS, _E.REQUEST_ITEM): (_S.SEND_ITEMS, "send_item"),
     (_S.SEND_ITEMS, _E.REQUEST_FINAL_ITEM): (_S.WAIT_ACK, "send_item"),
-    (_S.SEND_ITEMS, _E.REQUEST_EXHAUSTED): (_S.DONE, "time_out"),
+    (_S.SEND_ITEMS, _E.REQUEST_EXHAUSTED): (_S.DONE, "give_up_item"),
     (_S.SEND_ITEMS, _E.REQUEST_OUT_OF_RANGE): (_S.DONE, "reject_sequence"),
     (_S.SEND_ITEMS, _E.ACK_COMPLETE): (_S.DONE, "succeed"),
     (_S.SEND_ITEMS, _E.ACK_EARLY): (_S.DONE, "ack_too_early"),
@@ -134,7 +146,7 @@ UPLOAD_TRANSITIONS: TransitionTable = {
     (_S.SEND_ITEMS, _E.CANCEL): (_S.DONE, "send_cancel"),
     (_S.WAIT_ACK, _E.REQUEST_ITEM): (_S.SEND_ITEMS, "send_item"),
     (_S.WAIT_ACK, _E.REQUEST_FINAL_ITEM): (_S.WAIT_ACK, "send_item"),
-    (_S.WAIT_ACK, _E.REQUEST_EXHAUSTED): (_S.DONE, "time_out"),
+    (_S.WAIT_ACK, _E.REQUEST_EXHAUSTED): (_S.DONE, "give_up_item"),
     (_S.WAIT_ACK, _E.REQUEST_OUT_OF_RANGE): (_S.DONE, "reject_sequence"),
     (_S.WAIT_ACK, _E.ACK_COMPLETE): (_S.DONE, "succeed"),
     (_S.WAIT_ACK, _E.ACK_ERROR): (_S.DONE, "fail_from_ack"),
@@ -180,6 +192,10 @@ class MissionUpload(Operation):
         self._resends: dict[int, int] = {}  # seq -> times re-sent
         self._silent = 0  # expired deadlines since the last valid request
         self._final_resent = False  # last item re-sent on a timer, no request since
+        self._sent_at_s: dict[int, float] = {}  # seq -> latest send (bounded by count)
+        self._requested: dict[int, int] = {}  # seq -> requests seen (for the give-up message)
+        self._duplicates = 0  # duplicate requests neither answered nor counted
+        self._final_first_s = 0.0  # first send of the last item (give-up budget in WAIT_ACK)
 
     @property
     def count(self) -> int:
@@ -214,8 +230,13 @@ class MissionUpload(Operation):
                 return UploadEvent.REQUEST_OUT_OF_RANGE
             if seq > self._highest_sent + 1:
                 return UploadEvent.REQUEST_AHEAD
-            if seq <= self._highest_sent and self._resends.get(seq, 0) >= self.config.retries:
-                return UploadEvent.REQUEST_EXHAUSTED
+            self._requested[seq] = self._requested.get(seq, 0) + 1
+            if seq <= self._highest_sent:
+                window = 0.005 if self.config.rtt is None else self.config.rtt.duplicate_window_s()
+                if self._now - self._sent_at_s.get(seq, -float("inf")) < window:
+                    return UploadEvent.REQUEST_DUPLICATE
+                if self._resends.get(seq, 0) >= self.config.retries:
+                    return UploadEvent.REQUEST_EXHAUSTED
             return UploadEvent.REQUEST_FINAL_ITEM if seq == self.count - 1 else UploadEvent.REQUEST_ITEM
         if kind == MSG_ID_MISSION_ACK:
             if (self._resends and not self._final_resent
@@ -227,11 +248,32 @@ class MissionUpload(Operation):
             return self._classify_ack(msg, complete)
         return None
 
-    def _timer_event(self) -> Enum:
+    def _timer_event(self, now: float) -> Enum:
         if self._state is UploadState.SEND_COUNT:
-            return super()._timer_event()  # counts MISSION_COUNT sends
+            return super()._timer_event(now)  # counts MISSION_COUNT sends
         exhausted = self._silent >= self.config.retries
+        if self._state is UploadState.WAIT_ACK:
+            exhausted = exhausted and self._budget_spent(now, self._final_first_s)
         return UploadEvent.TIMER_EXHAUSTED if exhausted else UploadEvent.TIMER_RETRY
+
+    def _arm_for_state(self, now: float) -> None:
+        """WAIT_ACK waits for our answer (an RTO); SEND_ITEMS for the vehicle's own timer (fixed)."""
+        if self._state is UploadState.WAIT_ACK:
+            self._ceiling_s = self.config.timeout_s
+            self._arm(now, self.config.timer_s(self.config.timeout_s))
+            self._adaptive = self.config.rtt is not None
+        else:
+            self._arm(now, self.config.timeout_s)
+
+    def _sample_item(self, now: float, seq: int) -> None:
+        """Round trip from item ``seq``'s send to the answer it caused, if it was sent once (Karn)."""
+        rtt = self.config.rtt
+        if rtt is None:
+            return
+        if seq < 0:
+            self._sample_answer(now)  # MISSION_COUNT -> first request
+        elif seq in self._sent_at_s and seq not in self._resends:
+            rtt.sample(now - self._sent_at_s[seq])
 
     # ------------------------------------------------------------- actions
     def _act_refuse(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
@@ -250,25 +292,44 @@ class MissionUpload(Operation):
         # duplicated request, vehicle restarting at 0); each has its own
         # budget of ``retries`` re-sends, so reordering cannot wedge us.
         if seq > self._highest_sent:
+            if seq == self._highest_sent + 1 and self._requested.get(seq, 0) == 1:
+                self._sample_item(now, seq - 1)
             self._highest_sent = seq
         else:
             self._resends[seq] = self._resends.get(seq, 0) + 1
+        self._sent_at_s[seq] = now
+        if seq == self.count - 1 and seq not in self._resends:
+            self._final_first_s = now
         self._silent = 0
         self._final_resent = False
-        self._arm(now, self.config.timeout_s)
+        self._arm_for_state(now)
         # One step is kept for the final ACK.
         self._advance_progress((self._highest_sent + 1) / (self.count + 1))
         return [item_to_message(self.items[seq], self.target_system, self.target_component)]
 
     def _act_wait_more(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         self._silent += 1
-        self._arm(now, self.config.timeout_s)
+        self._arm_for_state(now)
         return []
 
     def _act_resend_final_item(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         self._act_wait_more(now, msg)
         self._final_resent = True
+        self._sent_at_s[self.count - 1] = now
         return [item_to_message(self.items[-1], self.target_system, self.target_component)]
+
+    def _act_count_duplicate(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
+        self._duplicates += 1
+        return []
+
+    def _act_give_up_item(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
+        seq = int_field(msg, "seq")
+        assert seq is not None
+        asked = self._requested.get(seq, 0)
+        dups = f" ({self._duplicates} duplicate requests ignored)" if self._duplicates else ""
+        self._finish(Result.TIMEOUT, f"vehicle requested item {seq} {asked} times; no answer accepted after "
+                                     f"{self._resends.get(seq, 0)} resends{dups}")  # fmt: skip
+        return []
 
     def _act_final_ack_lost(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         code = int_field(msg, "type")
@@ -280,6 +341,8 @@ class MissionUpload(Operation):
         return []
 
     def _act_succeed(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
+        if not self._final_resent:
+            self._sample_item(now, self.count - 1)
         self._finish(Result.SUCCESS, opaque_id=opaque_id_of(msg))
         return []
 
