@@ -124,6 +124,7 @@ class _Request:
     first_s: float  # first send
     last_s: float  # latest send
     deadline_s: float  # re-send at
+    order: int  # rank of the latest send among all sends of this download
     sends: int = 1
 
 
@@ -157,6 +158,7 @@ class MissionDownload(Operation):
         self._expected = 0
         self._pending_item: MissionItemInt | None = None
         self._expired: list[int] = []  # requests whose timer fired (set by _timer_event)
+        self._order = 0  # sends so far (ranks requests sent in one batch)
         self.gap_requests = 0  # re-requests sent because a later answer overtook a lost one
 
     @property
@@ -234,11 +236,12 @@ class MissionDownload(Operation):
     def _send_request(self, now: float, seq: int) -> MavMessage:
         timer = self.config.timer_s(self.config.item_timeout_s)
         r = self._out.get(seq)
+        self._order += 1
         if r is None:
-            self._out[seq] = _Request(now, now, now + timer)
+            self._out[seq] = _Request(now, now, now + timer, self._order)
         else:
             r.sends += 1
-            r.last_s, r.deadline_s = now, now + timer
+            r.last_s, r.deadline_s, r.order = now, now + timer, self._order
         return mission_request_int(self.target_system, self.target_component, seq, self.mission_type)
 
     def _refill(self, now: float) -> list[MavMessage]:
@@ -292,7 +295,7 @@ class MissionDownload(Operation):
         if answered is not None:
             if answered.sends == 1 and self.config.rtt is not None:
                 self.config.rtt.sample(now - answered.last_s)
-            for seq in sorted(s for s, r in self._out.items() if s < item.seq and r.last_s < answered.last_s):
+            for seq in sorted(s for s, r in self._out.items() if s < item.seq and r.order < answered.order):
                 gaps.append(self._send_request(now, seq))
                 self.gap_requests += 1
         while len(self._items) in self._ahead:

@@ -194,7 +194,7 @@ class MissionUpload(Operation):
         self._final_resent = False  # last item re-sent on a timer, no request since
         self._sent_at_s: dict[int, float] = {}  # seq -> latest send (bounded by count)
         self._requested: dict[int, int] = {}  # seq -> requests seen (for the give-up message)
-        self._duplicates = 0  # duplicate requests neither answered nor counted
+        self._duplicates: dict[int, int] = {}  # seq -> duplicate requests neither answered nor counted
         self._final_first_s = 0.0  # first send of the last item (give-up budget in WAIT_ACK)
 
     @property
@@ -319,16 +319,19 @@ class MissionUpload(Operation):
         return [item_to_message(self.items[-1], self.target_system, self.target_component)]
 
     def _act_count_duplicate(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
-        self._duplicates += 1
+        seq = int_field(msg, "seq")
+        assert seq is not None
+        self._duplicates[seq] = self._duplicates.get(seq, 0) + 1
         return []
 
     def _act_give_up_item(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         seq = int_field(msg, "seq")
         assert seq is not None
         asked = self._requested.get(seq, 0)
-        dups = f" ({self._duplicates} duplicate requests ignored)" if self._duplicates else ""
-        self._finish(Result.TIMEOUT, f"vehicle requested item {seq} {asked} times; no answer accepted after "
-                                     f"{self._resends.get(seq, 0)} resends{dups}")  # fmt: skip
+        dups = self._duplicates.get(seq, 0)
+        note = f" ({dups} duplicates, not answered)" if dups else ""
+        self._finish(Result.TIMEOUT, f"vehicle requested item {seq} {asked} times{note}; no answer accepted after "
+                                     f"{self._resends.get(seq, 0)} resends")  # fmt: skip
         return []
 
     def _act_final_ack_lost(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
