@@ -401,7 +401,10 @@ def test_lost_final_ack_is_settled_by_a_download_that_matches() -> None:
     async def scenario() -> None:
         vehicle, link = await scripted(drop_accepts=3)  # the ACK and both answers to the re-sent last item
         items = mission(25)
-        v = await upload_vehicle(link, items, upload_config=TransferConfig(timeout_s=0.1, retries=2))
+        # Fixed timers: exactly ``retries`` re-sends of the last item (adaptive ones re-send more often
+        # within the same give-up time, and the fourth answer would get through).
+        config = TransferConfig(timeout_s=0.1, retries=2, adaptive_timers=False)
+        v = await upload_vehicle(link, items, upload_config=config)
         assert v.ok, v.summary()
         assert vehicle.dropped_accepts == 3
         first = v.attempts[0]

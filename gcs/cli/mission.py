@@ -210,7 +210,8 @@ class _Bars:
             return
         bar = self._bars[event.index]
         bar.n = round(1000 * event.fraction)
-        bar.set_postfix_str(event.phase, refresh=False)
+        srtt = event.rtt.split(",")[0] if event.rtt.startswith("srtt") else ""  # round-trip estimate
+        bar.set_postfix_str(f"{event.phase} ({srtt})" if srtt else event.phase, refresh=False)
         bar.refresh()
 
     def close(self) -> None:

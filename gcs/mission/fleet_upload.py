@@ -44,7 +44,7 @@ from collections.abc import Callable, Sequence
 from gcs.link.connection import LinkError, MavLink
 from gcs.link.state import LinkState
 from gcs.mission.compare import ItemMismatch, compare_items
-from gcs.mission.transfer import client_for, run_operation
+from gcs.mission.transfer import client_for, link_rtt, run_operation
 from gcs.mission.upload_report import (
     FleetUploadResult,
     ProgressHandler,
@@ -145,9 +145,15 @@ class _VehicleRun:
             return
         fraction = min(1.0, (self._done_weight + fraction_of_step * step_weight) / self._total)
         try:
-            self.on_progress(UploadProgress(self.index, self.name, phase, fraction))
+            self.on_progress(UploadProgress(self.index, self.name, phase, fraction, self.rtt_summary()))
         except Exception:  # a broken progress bar must not break the upload
             pass
+
+    def rtt_summary(self) -> str:
+        """The link's round-trip estimate, when the transfers use it."""
+        adaptive = any(c is not None and c.adaptive_timers for c in (self.upload_config or TransferConfig(),
+                                                                     self.download_config))  # fmt: skip
+        return link_rtt(self.link).summary() if adaptive else ""
 
     def step_reporter(self, phase: str, weight: float) -> Callable[[float], None]:
         def report(progress: float) -> None:
@@ -185,6 +191,7 @@ class _VehicleRun:
             verify_s=now - t_upload if self.t_upload is not None else 0.0,
             total_s=now - self.t0,
             verified=verified,
+            rtt=self.rtt_summary(),
         )
 
     # ---------------------------------------------------------------- steps

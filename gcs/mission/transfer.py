@@ -33,7 +33,9 @@ from __future__ import annotations
 
 import asyncio
 import math
+import weakref
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 from gcs.link.connection import LinkError, MavLink
@@ -47,8 +49,30 @@ from gcs.protocol import (
     TransferConfig,
     TransferOutcome,
 )
+from gcs.protocol.rtt import RttEstimator
 
-__all__ = ["client_for", "clear", "download", "run_operation", "set_current", "upload"]
+__all__ = ["client_for", "clear", "download", "link_rtt", "run_operation", "set_current", "upload"]
+
+_LINK_RTT: weakref.WeakKeyDictionary[MavLink, RttEstimator] = weakref.WeakKeyDictionary()
+
+
+def link_rtt(link: MavLink) -> RttEstimator:
+    """The round-trip estimate of ``link`` (one per link, created on first use, kept across transfers).
+
+    Every operation :func:`client_for` builds for the link shares it, so an
+    upload starts with the estimate the previous download left.
+    """
+    rtt = _LINK_RTT.get(link)
+    if rtt is None:
+        rtt = _LINK_RTT[link] = RttEstimator()
+    return rtt
+
+
+def _with_link_rtt(link: MavLink, config: TransferConfig | None) -> TransferConfig:
+    config = config if config is not None else TransferConfig()
+    if config.rtt is None and config.adaptive_timers:
+        config = replace(config, rtt=link_rtt(link))
+    return config
 
 
 class _Driver:
@@ -203,6 +227,10 @@ async def run_operation(
 def client_for(link: MavLink, config: TransferConfig | None = None) -> MissionClient:
     """:class:`~gcs.protocol.MissionClient` addressed to the link's vehicle.
 
+    Its operations use the link's :func:`link_rtt` estimate for their timers
+    unless ``config.adaptive_timers`` is ``False`` (spec timers) or
+    ``config.rtt`` names another estimator.
+
     Raises
     ------
     LinkError
@@ -213,7 +241,7 @@ def client_for(link: MavLink, config: TransferConfig | None = None) -> MissionCl
     return MissionClient(
         target_system=link.target_system,
         target_component=link.target_component,
-        config=config,
+        config=_with_link_rtt(link, config),
         own_system=link.system_id,
         own_component=link.component_id,
     )

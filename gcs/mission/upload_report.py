@@ -132,12 +132,16 @@ class UploadProgress:
         ``"upload mission"``, ``"download fence"``, ``"retry in 1.0 s (no_space)"``, ``"done"`` ...
     fraction : float
         Overall progress of this vehicle in [0, 1] (may step back on a retry).
+    rtt : str
+        The link's round-trip estimate (``RttEstimator.summary``, e.g.
+        ``"srtt 3.1 ms, rttvar 0.9 ms, rto 20.0 ms ..."``), empty with fixed timers.
     """
 
     index: int
     name: str
     phase: str
     fraction: float
+    rtt: str = ""
 
 
 #: Receives :class:`UploadProgress` events.
@@ -172,6 +176,8 @@ class VehicleUploadResult:
         Wall time spent waiting for the first heartbeat, uploading (retries,
         backoffs and a download settling a lost final ACK included),
         verifying, and in all.
+    rtt : str
+        The link's round-trip estimate at the end (empty with fixed timers).
     """
 
     index: int
@@ -192,6 +198,7 @@ class VehicleUploadResult:
     verify_s: float = 0.0
     total_s: float = 0.0
     verified: bool = False
+    rtt: str = ""
 
     @property
     def ok(self) -> bool:

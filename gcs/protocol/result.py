@@ -185,6 +185,12 @@ class TransferConfig:
     download_window
         How many ``MISSION_REQUEST_INT`` a download keeps outstanding (5, as
         MAVProxy); 1 is the classic one-at-a-time download.
+    adaptive_timers
+        For the drivers (:func:`gcs.mission.transfer.client_for`): ``True``
+        attaches the link's own :class:`~gcs.protocol.rtt.RttEstimator` when
+        :attr:`rtt` is ``None``; ``False`` keeps the spec's fixed timers (the
+        switch to compare against).  The machines themselves only look at
+        :attr:`rtt`.
 
     Examples
     --------
@@ -201,6 +207,7 @@ class TransferConfig:
     retries: int = 5
     rtt: RttEstimator | None = field(default=None, compare=False, repr=False)
     download_window: int = 5
+    adaptive_timers: bool = True
 
     def __post_init__(self) -> None:
         for name in ("timeout_s", "item_timeout_s"):
