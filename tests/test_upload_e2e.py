@@ -527,3 +527,33 @@ def test_fleet_upload_tlogs_hold_the_whole_exchange_readable_by_mavutil(tmp_path
         assert [m.seq for m in got_items] == list(range(40))
         stamps = np.array([m._timestamp for m in msgs])
         assert np.all(np.diff(stamps) >= 0)
+
+
+def test_upload_and_pipelined_verify_over_a_lossy_stub_report_the_link_rtt_that_the_tlog_confirms(
+    tmp_path: Path,
+) -> None:
+    """Adaptive timers and the download window over real UDP; the tlog replay gives a matching estimate."""
+    from gcs.mission.transfer import link_rtt
+    from gcs.mission.transfer_stats import transfer_stats
+
+    async def scenario() -> None:
+        options = SitlOptions(loss=0.1, seed=5, transfer=QUICK_VEHICLE, rate_hz=2.0)
+        async with SitlFleet(n=1, base_port=0, options=options) as fleet:
+            (link,) = await open_links(fleet.ports, tlog=tmp_path / "v.tlog")
+            items = mission(60)
+            seen: list[UploadProgress] = []
+            v = await upload_vehicle(link, items, on_progress=seen.append)
+            assert v.ok, v.summary()
+            assert_identical(items, v.downloaded_mission)
+            rtt = link_rtt(link)
+            assert rtt.samples > 10 and rtt.srtt_s is not None
+            assert v.rtt.startswith("srtt") and any(p.rtt.startswith("srtt") for p in seen)
+            await close_all([link], fleet)
+        stats = transfer_stats(tmp_path / "v.tlog")
+        assert stats.received.get("MISSION_ITEM_INT", 0) >= len(items)  # the verification download
+        assert stats.sent.get("MISSION_ITEM_INT", 0) >= len(items)  # the upload
+        assert stats.sent.get("MISSION_REQUEST_INT", 0) >= len(items)
+        assert len(stats.samples_s) > 10 and stats.rtt.srtt_s is not None
+        assert "round trips: median" in stats.summary()
+
+    run(scenario)
