@@ -151,3 +151,65 @@ def test_upload_give_up_says_how_often_the_vehicle_asked_and_how_often_we_answer
     assert up.outcome is not None
     assert up.outcome.detail == ("vehicle requested item 7 12 times (5 duplicates, not answered); "
                                  "no answer accepted after 5 resends")
+
+
+# ------------------------------------------------------------ upload push
+
+
+def pushing_upload(n: int) -> tuple[MissionUpload, RttEstimator]:
+    rtt = RttEstimator()
+    for _ in range(20):
+        rtt.sample(0.004)
+    config = TransferConfig(rtt=rtt, upload_push=True)
+    return MissionUpload(make_items(n), target_system=VEHICLE[0], target_component=VEHICLE[1], config=config), rtt
+
+
+def test_upload_push_re_sends_the_item_and_the_next_when_the_next_request_is_late() -> None:
+    up, rtt = pushing_upload(5)
+    up.start(0.0)
+    up.on_message(request(0), 0.01)
+    up.on_message(request(1), 0.02)
+    push_at = up.next_deadline()
+    assert push_at is not None and push_at == 0.02 + rtt.rto_s(0.25) and push_at < 0.1  # an RTO, not 1.5 s
+    pushed = up.on_timer(push_at)
+    assert [wire(m, GCS).seq for m in pushed] == [1, 2] and rtt.backoff == 2
+    # The vehicle had item 1 (its request for 2 was lost) and took the pushed 2: it asks for 3, not ignored.
+    assert [wire(m, GCS).seq for m in up.on_message(request(3), 0.05)] == [3]
+    assert len(up.on_message(request(4), 0.06)) == 1  # the last item: never pushed, WAIT_ACK
+    assert up.next_deadline() is not None
+    # ArduPilot's INVALID_SEQUENCE answer to the pushed duplicate of 1 does not end the upload.
+    assert up.on_message(wire(mavlink2.MAVLink_mission_ack_message(GCS[0], GCS[1], 13, 0)), 0.061) == []
+    up.on_message(wire(mavlink2.MAVLink_mission_ack_message(GCS[0], GCS[1], 0, 0)), 0.07)
+    assert up.result is Result.SUCCESS and up.pushes_sent == 2
+
+
+def test_upload_push_stops_after_retries_pushes_and_leaves_the_give_up_to_the_silence_timer() -> None:
+    up, _ = pushing_upload(5)
+    up.start(0.0)
+    up.on_message(request(0), 0.01)
+    pushes = 0
+    while not up.done:
+        deadline = up.next_deadline()
+        assert deadline is not None
+        pushes += sum(1 for m in up.on_timer(deadline) if m.get_type() == "MISSION_ITEM_INT")
+    assert up.result is Result.TIMEOUT
+    assert pushes == 2 * up.config.retries  # items 0 and 1, ``retries`` times
+
+
+def test_pushing_upload_to_the_server_over_a_lossy_link_stores_every_item() -> None:
+    for seed in range(5):
+        up, _ = pushing_upload(80)
+        server = MissionServer(config=TransferConfig(item_timeout_s=0.25, retries=40))
+        link = FakeLink(up, server, rng=np.random.default_rng(seed), loss=0.2)
+        now = 0.0
+        link.send_to_vehicle(up.start(now))
+        while not up.done and now < 120.0:
+            now += 0.001
+            if link.step(now):
+                continue
+            deadlines = [d for d in (up.next_deadline(), server.next_deadline()) if d is not None]
+            now = max(now, min(deadlines))
+            link.send_to_vehicle(up.on_timer(now))
+            link.send_to_gcs(server.on_timer(now))
+        assert up.result is Result.SUCCESS, up.outcome
+        assert tuple(server.mission(0)) == up.items and up.pushes_sent > 0

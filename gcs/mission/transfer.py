@@ -53,6 +53,7 @@ from gcs.protocol.rtt import RttEstimator
 
 __all__ = ["client_for", "clear", "download", "link_rtt", "run_operation", "set_current", "upload"]
 
+_MAV_AUTOPILOT_ARDUPILOTMEGA = 3  # takes an unrequested item it waits for: upload push is safe
 _LINK_RTT: weakref.WeakKeyDictionary[MavLink, RttEstimator] = weakref.WeakKeyDictionary()
 
 
@@ -71,7 +72,9 @@ def link_rtt(link: MavLink) -> RttEstimator:
 def _with_link_rtt(link: MavLink, config: TransferConfig | None) -> TransferConfig:
     config = config if config is not None else TransferConfig()
     if config.rtt is None and config.adaptive_timers:
-        config = replace(config, rtt=link_rtt(link))
+        heartbeat = link.heartbeat
+        ardupilot = heartbeat is not None and heartbeat.autopilot == _MAV_AUTOPILOT_ARDUPILOTMEGA
+        config = replace(config, rtt=link_rtt(link), upload_push=config.upload_push or ardupilot)
     return config
 
 
@@ -229,7 +232,8 @@ def client_for(link: MavLink, config: TransferConfig | None = None) -> MissionCl
 
     Its operations use the link's :func:`link_rtt` estimate for their timers
     unless ``config.adaptive_timers`` is ``False`` (spec timers) or
-    ``config.rtt`` names another estimator.
+    ``config.rtt`` names another estimator; with the estimate, an ArduPilot
+    vehicle (heartbeat autopilot 3) also gets ``upload_push``.
 
     Raises
     ------

@@ -185,6 +185,13 @@ class TransferConfig:
     download_window
         How many ``MISSION_REQUEST_INT`` a download keeps outstanding (5, as
         MAVProxy); 1 is the classic one-at-a-time download.
+    upload_push
+        With :attr:`rtt`: when the request for the next item does not come
+        within an RTO of our item ``i``, send ``i`` and ``i + 1`` again
+        unrequested (see :mod:`gcs.protocol.upload`).  Only for vehicles
+        that take an unrequested item whose ``seq`` is the one they wait for
+        (ArduPilot, the stub); :func:`gcs.mission.transfer.client_for` turns
+        it on for ArduPilot heartbeats.
     adaptive_timers
         For the drivers (:func:`gcs.mission.transfer.client_for`): ``True``
         attaches the link's own :class:`~gcs.protocol.rtt.RttEstimator` when
@@ -207,6 +214,7 @@ class TransferConfig:
     retries: int = 5
     rtt: RttEstimator | None = field(default=None, compare=False, repr=False)
     download_window: int = 5
+    upload_push: bool = False
     adaptive_timers: bool = True
 
     def __post_init__(self) -> None:

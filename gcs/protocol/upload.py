@@ -30,6 +30,18 @@ Retry policy:
   ``i + 1``, last item -> ``MISSION_ACK``, each only when the item was sent
   once (Karn's rule).  The count and final-ACK timers are the RTO; the
   silence timer while the vehicle drives the transfer stays ``timeout_s``.
+* Push (``config.upload_push`` with ``config.rtt``; off by default): while
+  items flow the vehicle's own re-request timer (0.25 s in the spec, 1 s
+  on ArduPilot) decides what a lost packet costs.  So when the request
+  following our item ``i`` has not come within an RTO, ``i`` and ``i + 1``
+  are sent again unrequested: a lost item ``i`` is then stored and ``i + 1``
+  after it; a lost request for ``i + 1`` is answered by the pushed ``i + 1``
+  (ArduPilot's ``MissionItemProtocol::handle_mission_item`` stores any
+  item whose ``seq`` is the one it waits for and answers a duplicate with
+  ``MISSION_ACK(INVALID_SEQUENCE)``, ignored below).  The push repeats
+  (backed off) at most ``retries`` times per request and never sends the
+  last item, whose re-send has its own timer; pushed items are no RTT
+  samples (Karn) and use no resend budget.
 * The only item sent on a timer is the last one: while the final
   ``MISSION_ACK`` is awaited, each timer of silence re-sends it.  A
   vehicle that lost it stores it now; one that already accepted the upload
@@ -110,6 +122,7 @@ class UploadEvent(Enum):
     ACK_EARLY = "ack_early"  # ACCEPTED before every item was sent
     ACK_ERROR = "ack_error"  # any error code
     ACK_NOT_RECEIVING = "ack_not_receiving"  # ERROR / INVALID_SEQUENCE answering our timer re-send
+    PUSH_TIMER = "push_timer"  # no request within an RTO of our item: push it and the next
     TIMER_RETRY = "timer_retry"
     TIMER_EXHAUSTED = "timer_exhausted"
     CANCEL = "cancel"
@@ -142,6 +155,7 @@ UPLOAD_TRANSITIONS: TransitionTable = {
     (_S.SEND_ITEMS, _E.ACK_EARLY): (_S.DONE, "ack_too_early"),
     (_S.SEND_ITEMS, _E.ACK_ERROR): (_S.DONE, "fail_from_ack"),
     (_S.SEND_ITEMS, _E.TIMER_RETRY): (_S.SEND_ITEMS, "wait_more"),
+    (_S.SEND_ITEMS, _E.PUSH_TIMER): (_S.SEND_ITEMS, "push_items"),
     (_S.SEND_ITEMS, _E.TIMER_EXHAUSTED): (_S.DONE, "time_out"),
     (_S.SEND_ITEMS, _E.CANCEL): (_S.DONE, "send_cancel"),
     (_S.WAIT_ACK, _E.REQUEST_ITEM): (_S.SEND_ITEMS, "send_item"),
@@ -196,6 +210,11 @@ class MissionUpload(Operation):
         self._requested: dict[int, int] = {}  # seq -> requests seen (for the give-up message)
         self._duplicates: dict[int, int] = {}  # seq -> duplicate requests neither answered nor counted
         self._final_first_s = 0.0  # first send of the last item (give-up budget in WAIT_ACK)
+        self._push_at: float | None = None  # when to push (SEND_ITEMS with upload_push only)
+        self._pushes = 0  # pushes since the last request
+        self._pushed: set[int] = set()  # items ever pushed: no RTT sample from them
+        self._last_request = -1  # seq of the latest answered request
+        self.pushes_sent = 0  # items sent unrequested, in all
 
     @property
     def count(self) -> int:
@@ -239,7 +258,7 @@ class MissionUpload(Operation):
                     return UploadEvent.REQUEST_EXHAUSTED
             return UploadEvent.REQUEST_FINAL_ITEM if seq == self.count - 1 else UploadEvent.REQUEST_ITEM
         if kind == MSG_ID_MISSION_ACK:
-            if (self._resends and not self._final_resent
+            if ((self._resends or self._pushed) and not self._final_resent
                     and int_field(msg, "type") == MAV_MISSION_INVALID_SEQUENCE):
                 return None  # ArduPilot's answer to a duplicate item; it keeps receiving
             if self._final_resent and int_field(msg, "type") in _NOT_RECEIVING_CODES:
@@ -272,8 +291,27 @@ class MissionUpload(Operation):
             return
         if seq < 0:
             self._sample_answer(now)  # MISSION_COUNT -> first request
-        elif seq in self._sent_at_s and seq not in self._resends:
+        elif seq in self._sent_at_s and seq not in self._resends and seq not in self._pushed:
             rtt.sample(now - self._sent_at_s[seq])
+
+    def next_deadline(self) -> float | None:
+        deadline = super().next_deadline()
+        if self._push_at is None or deadline is None:
+            return deadline
+        return min(deadline, self._push_at)
+
+    def on_timer(self, now: float) -> list[MavMessage]:
+        if self._push_at is not None and now >= self._push_at and not self.done:
+            if self.config.rtt is not None:
+                self.config.rtt.on_timeout()
+            return self._fire(UploadEvent.PUSH_TIMER, now, None)
+        return super().on_timer(now)
+
+    def _arm_push(self, now: float) -> None:
+        rtt = self.config.rtt
+        can_push = (self.config.upload_push and rtt is not None and self._state is UploadState.SEND_ITEMS
+                    and self._pushes < self.config.retries)  # fmt: skip
+        self._push_at = now + rtt.rto_s(self.config.item_timeout_s) if can_push and rtt is not None else None
 
     # ------------------------------------------------------------- actions
     def _act_refuse(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
@@ -302,7 +340,10 @@ class MissionUpload(Operation):
             self._final_first_s = now
         self._silent = 0
         self._final_resent = False
+        self._last_request = seq
+        self._pushes = 0
         self._arm_for_state(now)
+        self._arm_push(now)
         # One step is kept for the final ACK.
         self._advance_progress((self._highest_sent + 1) / (self.count + 1))
         return [item_to_message(self.items[seq], self.target_system, self.target_component)]
@@ -317,6 +358,17 @@ class MissionUpload(Operation):
         self._final_resent = True
         self._sent_at_s[self.count - 1] = now
         return [item_to_message(self.items[-1], self.target_system, self.target_component)]
+
+    def _act_push_items(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
+        seqs = [self._last_request] + ([self._last_request + 1] if self._last_request + 1 < self.count - 1 else [])
+        self._pushes += 1
+        for seq in seqs:
+            self._pushed.add(seq)
+            self._sent_at_s[seq] = now
+        self._highest_sent = max(self._highest_sent, seqs[-1])
+        self.pushes_sent += len(seqs)
+        self._arm_push(now)
+        return [item_to_message(self.items[seq], self.target_system, self.target_component) for seq in seqs]
 
     def _act_count_duplicate(self, now: float, msg: MavMessage | None) -> list[MavMessage]:
         seq = int_field(msg, "seq")
