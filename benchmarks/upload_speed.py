@@ -441,7 +441,7 @@ def main(argv: list[str] | None = None) -> int:
 
     profile_rows: list[dict[str, Any]] = []
     if args.profile:
-        prof = cProfile.Profile()
+        prof = cProfile.Profile(time.process_time)  # CPU, not wall: waiting on the stub is not GCS cost
         run_block("ours", 0.0, args.vehicles, args.items, 3, args.seed, prof)
         text, profile_rows = profile_report(prof)
         print("\ncProfile of ours at 0 % loss (GCS process only, 3 repetitions), by own time:")

@@ -39,6 +39,7 @@ Examples
 from __future__ import annotations
 
 import asyncio
+import math
 from collections.abc import Callable, Sequence
 
 from gcs.link.connection import LinkError, MavLink
@@ -138,6 +139,7 @@ class _VehicleRun:
         self._weights = {t: len(items) + 1 for t, items in lists}
         self._total = 2.0 * sum(self._weights.values())
         self._done_weight = 0.0
+        self._rtt_text, self._rtt_at = "", -math.inf
 
     # ------------------------------------------------------------- progress
     def report(self, phase: str, fraction_of_step: float = 0.0, step_weight: float = 0.0) -> None:
@@ -150,10 +152,17 @@ class _VehicleRun:
             pass
 
     def rtt_summary(self) -> str:
-        """The link's round-trip estimate, when the transfers use it."""
-        adaptive = any(c is not None and c.adaptive_timers for c in (self.upload_config or TransferConfig(),
-                                                                     self.download_config))  # fmt: skip
-        return link_rtt(self.link).summary() if adaptive else ""
+        """The link's round-trip estimate, when the transfers use it (formatted at most every 0.5 s)."""
+        now = self.loop.time()
+        if now >= self._rtt_at:
+            adaptive = any(c.adaptive_timers for c in (self.upload_config or TransferConfig(), self.download_config))
+            self._rtt_text = link_rtt(self.link).summary() if adaptive else ""
+            self._rtt_at = now + 0.5
+        return self._rtt_text
+
+    def _final_rtt(self) -> str:
+        self._rtt_at = -math.inf
+        return self.rtt_summary()
 
     def step_reporter(self, phase: str, weight: float) -> Callable[[float], None]:
         def report(progress: float) -> None:
@@ -191,7 +200,7 @@ class _VehicleRun:
             verify_s=now - t_upload if self.t_upload is not None else 0.0,
             total_s=now - self.t0,
             verified=verified,
-            rtt=self.rtt_summary(),
+            rtt=self._final_rtt(),
         )
 
     # ---------------------------------------------------------------- steps

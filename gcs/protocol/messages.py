@@ -154,9 +154,11 @@ def int_field(msg: object, name: str) -> int | None:
     True
     """
     value = getattr(msg, name, None)
+    if type(value) is int:  # the hot path (~8 calls per message): pymavlink fields are plain ints
+        return value
     if isinstance(value, bool) or not isinstance(value, int):
         return None
-    return value
+    return int(value)
 
 
 def opaque_id_of(msg: object) -> int | None:
@@ -267,9 +269,15 @@ def item_to_legacy_message(item: MissionItemInt, target_system: int, target_comp
 
 def _float_field(msg: object, name: str) -> float | None:
     value = getattr(msg, name, None)
+    if type(value) is float:
+        return value
     if isinstance(value, bool) or not isinstance(value, int | float):
         return None
     return float(value)
+
+
+_INT_FIELDS = ("seq", "frame", "command", "current", "autocontinue", "mission_type")
+_FLOAT_FIELDS = ("param1", "param2", "param3", "param4", "z")
 
 
 def item_from_message(msg: object) -> MissionItemInt | None:
@@ -289,12 +297,9 @@ def item_from_message(msg: object) -> MissionItemInt | None:
     kind = msg_id(msg)
     if kind not in (MSG_ID_MISSION_ITEM_INT, MSG_ID_MISSION_ITEM):
         return None
-    ints = {
-        name: int_field(msg, name)
-        for name in ("seq", "frame", "command", "current", "autocontinue", "mission_type")
-    }
-    floats = {name: _float_field(msg, name) for name in ("param1", "param2", "param3", "param4", "z")}
-    if any(v is None for v in ints.values()) or any(v is None for v in floats.values()):
+    ints = {name: int_field(msg, name) for name in _INT_FIELDS}
+    floats = {name: _float_field(msg, name) for name in _FLOAT_FIELDS}
+    if None in ints.values() or None in floats.values():
         return None
     frame = ints["frame"]
     assert frame is not None
