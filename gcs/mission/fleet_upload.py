@@ -154,7 +154,7 @@ class _VehicleRun:
     def rtt_summary(self) -> str:
         """The link's round-trip estimate, when the transfers use it (formatted at most every 0.5 s)."""
         now = self.loop.time()
-        if now >= self._rtt_at:
+        if now >= self._rtt_at or not self._rtt_text.startswith("srtt"):
             adaptive = any(c.adaptive_timers for c in (self.upload_config or TransferConfig(), self.download_config))
             self._rtt_text = link_rtt(self.link).summary() if adaptive else ""
             self._rtt_at = now + 0.5
