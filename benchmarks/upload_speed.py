@@ -51,7 +51,7 @@ import sys
 import threading
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
@@ -69,17 +69,16 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 from gcs.files.atomic import atomic_write_text  # noqa: E402
 from gcs.link.connection import MavLink  # noqa: E402
 from gcs.mission.compare import compare_items  # noqa: E402
-from gcs.mission.fleet_upload import upload_and_verify  # noqa: E402
+from gcs.mission.fleet_upload import DEFAULT_DOWNLOAD_CONFIG, upload_and_verify  # noqa: E402
 from gcs.mission.mavsdk_bridge import from_mavsdk, mavsdk_vehicle, to_mavsdk  # noqa: E402
 from gcs.mission.upload_report import RetryPolicy  # noqa: E402
-from gcs.protocol import MissionItemInt  # noqa: E402
+from gcs.protocol import MissionItemInt, TransferConfig  # noqa: E402
 from sitl_stub.server import SitlFleet, SitlOptions  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "upload_speed.json"
 LAT0_E7 = -353632620
 LON0_E7 = 1491652370
 FRAME_REL = mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
-TARGET_0_LOSS_S = 0.5
 
 
 # --------------------------------------------------------------------------- missions
@@ -112,11 +111,11 @@ def make_mission(n_items: int, vehicle: int, rep: int) -> list[MissionItemInt]:
 # --------------------------------------------------------------------------- stub process
 
 
-def _serve_stub(n: int, loss: float, seed: int, conn: Connection) -> None:
+def _serve_stub(n: int, loss: float, latency_s: float, seed: int, conn: Connection) -> None:
     """Child process: run a ``SitlFleet`` until the parent writes to ``conn``."""
 
     async def main() -> None:
-        fleet = SitlFleet(n, base_port=0, options=SitlOptions(loss=loss, seed=seed))
+        fleet = SitlFleet(n, base_port=0, options=SitlOptions(loss=loss, latency_s=latency_s, seed=seed))
         await fleet.start()
         conn.send(list(fleet.ports))
         stop = asyncio.Event()
@@ -139,10 +138,10 @@ def _cpu_s(pid: int) -> float:
 class StubProcess:
     """A ``SitlFleet`` of ``n`` vehicles in a child process (context manager, ``ports``, ``cpu_s()``)."""
 
-    def __init__(self, n: int, loss: float, seed: int) -> None:
+    def __init__(self, n: int, loss: float, seed: int, latency_s: float = 0.0) -> None:
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_serve_stub, args=(n, loss, seed, child), daemon=True)
+        self._proc = ctx.Process(target=_serve_stub, args=(n, loss, latency_s, seed, child), daemon=True)
         self.ports: list[int] = []
 
     def __enter__(self) -> StubProcess:
@@ -189,6 +188,7 @@ class Trial:
 
     tool: str
     loss: float
+    latency_ms: float
     rep: int
     wall_s: float
     gcs_cpu_s: float
@@ -203,8 +203,14 @@ class Trial:
 # --------------------------------------------------------------------------- ours
 
 
-async def _ours_block(ports: Sequence[int], stub: StubProcess, loss: float, n_items: int, reps: int,
-                      profile: cProfile.Profile | None = None) -> list[Trial]:  # fmt: skip
+#: ``ours-fixed``: the spec's fixed timers and one download request in flight (the previous behaviour).
+FIXED_UPLOAD = TransferConfig(adaptive_timers=False)
+FIXED_DOWNLOAD = replace(DEFAULT_DOWNLOAD_CONFIG, adaptive_timers=False, download_window=1)
+
+
+async def _ours_block(ports: Sequence[int], stub: StubProcess, cond: Condition, n_items: int, reps: int,
+                      profile: cProfile.Profile | None = None, fixed: bool = False) -> list[Trial]:  # fmt: skip
+    loss = cond.loss
     links = [MavLink(f"udp:127.0.0.1:{p}", name=f"vehicle-{i + 1}") for i, p in enumerate(ports)]
     trials: list[Trial] = []
     try:
@@ -212,12 +218,13 @@ async def _ours_block(ports: Sequence[int], stub: StubProcess, loss: float, n_it
             await link.open()
         for link in links:
             await link.wait_heartbeat(10.0)
-        for rep in range(-1 if loss == 0.0 else 0, reps):  # rep -1: warm-up (0 % loss only), not recorded
+        for rep in range(-1 if loss == 0.0 and cond.latency_ms == 0 else 0, reps):  # rep -1: warm-up, not recorded
             missions = [make_mission(n_items, v, rep + 1) for v in range(len(links))]
             cpu0, stub0, t0 = time.process_time(), stub.cpu_s(), time.perf_counter()
             if profile is not None and rep >= 0:
                 profile.enable()
-            result = await upload_and_verify(links, missions)
+            configs: dict[str, Any] = {"upload_config": FIXED_UPLOAD, "download_config": FIXED_DOWNLOAD} if fixed else {}
+            result = await upload_and_verify(links, missions, **configs)
             if profile is not None and rep >= 0:
                 profile.disable()
             wall = time.perf_counter() - t0
@@ -235,7 +242,8 @@ async def _ours_block(ports: Sequence[int], stub: StubProcess, loss: float, n_it
                 )
                 for v in result.vehicles
             )
-            trials.append(Trial("ours", loss, rep, wall, time.process_time() - cpu0, stub.cpu_s() - stub0, vehicles))
+            trials.append(Trial("ours-fixed" if fixed else "ours", loss, cond.latency_ms, rep, wall,
+                                time.process_time() - cpu0, stub.cpu_s() - stub0, vehicles))  # fmt: skip
     finally:
         for link in links:
             await link.close()
@@ -314,7 +322,8 @@ async def _mavsdk_vehicle(plugin: MissionRawAsync, items: list[MissionItemInt], 
     return VehicleTiming(ok, t_up - t0, t_end - t_up, up_attempts, down_attempts, ack_lost, detail)
 
 
-async def _mavsdk_block(ports: Sequence[int], stub: StubProcess, loss: float, n_items: int, reps: int) -> list[Trial]:
+async def _mavsdk_block(ports: Sequence[int], stub: StubProcess, cond: Condition, n_items: int, reps: int) -> list[Trial]:
+    loss = cond.loss
     trials: list[Trial] = []
     retry = RetryPolicy()
     async with contextlib.AsyncExitStack() as stack:
@@ -322,7 +331,7 @@ async def _mavsdk_block(ports: Sequence[int], stub: StubProcess, loss: float, n_
             *(stack.enter_async_context(mavsdk_vehicle(f"udpout://127.0.0.1:{port}", timeout_s=10.0)) for port in ports)
         )
         plugins = [v.mission_raw for v in connected]
-        for rep in range(-1 if loss == 0.0 else 0, reps):  # rep -1: warm-up (0 % loss only), not recorded
+        for rep in range(-1 if loss == 0.0 and cond.latency_ms == 0 else 0, reps):  # rep -1: warm-up, not recorded
             missions = [make_mission(n_items, v, rep + 1) for v in range(len(ports))]
             cpu0, stub0, t0 = time.process_time(), stub.cpu_s(), time.perf_counter()
             vehicles = await asyncio.gather(
@@ -330,7 +339,7 @@ async def _mavsdk_block(ports: Sequence[int], stub: StubProcess, loss: float, n_
             )
             wall = time.perf_counter() - t0
             if rep >= 0:
-                trials.append(Trial("mavsdk", loss, rep, wall, time.process_time() - cpu0, stub.cpu_s() - stub0,
+                trials.append(Trial("mavsdk", loss, cond.latency_ms, rep, wall, time.process_time() - cpu0, stub.cpu_s() - stub0,
                                     tuple(vehicles)))  # fmt: skip
     return trials
 
@@ -338,12 +347,32 @@ async def _mavsdk_block(ports: Sequence[int], stub: StubProcess, loss: float, n_
 # --------------------------------------------------------------------------- driver
 
 
-def run_block(tool: str, loss: float, n_vehicles: int, n_items: int, reps: int, seed: int,
+@dataclass(frozen=True)
+class Condition:
+    """One link condition: loss probability (both directions) and one-way latency."""
+
+    loss: float
+    latency_ms: float = 0.0
+
+    @property
+    def key(self) -> str:
+        return f"{self.loss:g}" if self.latency_ms == 0 else f"{self.loss:g}/{self.latency_ms:g}ms"
+
+    @property
+    def label(self) -> str:
+        return f"{100 * self.loss:g} % loss" + (f", {self.latency_ms:g} ms" if self.latency_ms else "")
+
+
+TOOLS = ("ours", "ours-fixed", "mavsdk")
+
+
+def run_block(tool: str, cond: Condition | float, n_vehicles: int, n_items: int, reps: int, seed: int,
               profile: cProfile.Profile | None = None) -> list[Trial]:  # fmt: skip
-    with StubProcess(n_vehicles, loss, seed) as stub:
-        if tool == "ours":
-            return asyncio.run(_ours_block(stub.ports, stub, loss, n_items, reps, profile))
-        return asyncio.run(_mavsdk_block(stub.ports, stub, loss, n_items, reps))
+    cond = cond if isinstance(cond, Condition) else Condition(float(cond))
+    with StubProcess(n_vehicles, cond.loss, seed, cond.latency_ms / 1000.0) as stub:
+        if tool in ("ours", "ours-fixed"):
+            return asyncio.run(_ours_block(stub.ports, stub, cond, n_items, reps, profile, tool == "ours-fixed"))
+        return asyncio.run(_mavsdk_block(stub.ports, stub, cond, n_items, reps))
 
 
 def _median(values: Sequence[float]) -> float:
@@ -385,38 +414,106 @@ def profile_report(profile: cProfile.Profile, top: int = 25) -> tuple[str, list[
     return f"profiled total own time {total:.3f} s\n" + stream.getvalue(), rows
 
 
+def _parse_conditions(ap: argparse.ArgumentParser, losses: str, latencies: str) -> list[Condition]:
+    try:
+        conds = [Condition(float(x)) for x in losses.split(",") if x.strip()]
+        conds += [Condition(0.0, float(x)) for x in latencies.split(",") if x.strip()]
+    except ValueError:
+        ap.error(f"--loss / --latency-ms: expected comma-separated numbers, got {losses!r} / {latencies!r}")
+    for c in conds:
+        if not (0.0 <= c.loss < 1.0 and 0.0 <= c.latency_ms <= 5000.0):
+            ap.error(f"--loss / --latency-ms: expected loss in [0, 1) and latency in [0, 5000] ms, got {c}")
+    if not conds:
+        ap.error("--loss / --latency-ms: expected at least one condition")
+    return conds
+
+
+def _counts(ap: argparse.ArgumentParser, name: str, text: str, n: int) -> list[int]:
+    try:
+        values = [int(x) for x in text.split(",")]
+    except ValueError:
+        ap.error(f"{name}: expected comma-separated counts, got {text!r}")
+    if len(values) not in (1, n) or min(values) < 1:
+        ap.error(f"{name}: expected 1 or {n} counts >= 1 (one per condition), got {values}")
+    return values * n if len(values) == 1 else values
+
+
+def _table(conds: Sequence[Condition], summary: dict[str, dict[str, Any]]) -> list[list[str]]:
+    rows = [["condition", "ours median [s] (min-max)", "fixed timers [s]", "MAVSDK [s]", "ours/MAVSDK",
+             "ours/fixed", "up / verify ours | fixed | MAVSDK [s]", "retries up/down ours|fixed|MAVSDK",
+             "failed vehicles ours|fixed|MAVSDK"]]  # fmt: skip
+    for c in conds:
+        o, f, m = (summary.get(f"{t}@{c.key}") for t in TOOLS)
+
+        def cell(s: dict[str, Any] | None, minmax: bool = False) -> str:
+            if not s:
+                return "-"
+            return f"{s['median_s']:.3f}" + (f" ({s['min_s']:.2f}-{s['max_s']:.2f})" if minmax else "")
+
+        def ratio(a: dict[str, Any] | None, b: dict[str, Any] | None) -> str:
+            return f"{a['median_s'] / b['median_s']:.2f}" if a and b and b["median_s"] > 0 else "-"
+
+        def split(s: dict[str, Any] | None) -> str:
+            return f"{s['median_upload_s']:.2f}/{s['median_verify_s']:.2f}" if s else "-"
+
+        def retries(s: dict[str, Any] | None) -> str:
+            return f"{s['upload_retries']}/{s['download_retries']}" if s else "-"
+
+        def failed(s: dict[str, Any] | None) -> str:
+            return str(s["failed_vehicles"]) if s else "-"
+
+        rows.append([c.label, cell(o, True), cell(f), cell(m), ratio(o, m), ratio(o, f),
+                     " | ".join(split(x) for x in (o, f, m)), " | ".join(retries(x) for x in (o, f, m)),
+                     " | ".join(failed(x) for x in (o, f, m))])  # fmt: skip
+    return rows
+
+
+def _targets(summary: dict[str, dict[str, Any]]) -> dict[str, bool]:
+    """The issue-16 targets that the run measured."""
+    checks: dict[str, bool] = {}
+
+    def med(tool: str, key: str) -> float | None:
+        s = summary.get(f"{tool}@{key}")
+        return None if s is None or not s["all_ok"] else float(s["median_s"])
+
+    for key, limit in (("0.2", 20.0), ("0.05", 5.0)):
+        if (v := med("ours", key)) is not None or f"ours@{key}" in summary:
+            checks[f"ours {100 * float(key):g} % loss <= {limit:g} s"] = v is not None and v <= limit
+    o, m = med("ours", "0"), med("mavsdk", "0")
+    if "ours@0" in summary and "mavsdk@0" in summary:
+        checks["ours 0 % <= MAVSDK"] = o is not None and m is not None and o <= m
+    for key in ("0/20ms", "0/200ms"):
+        o, f = med("ours", key), med("ours-fixed", key)
+        if f"ours@{key}" in summary and f"ours-fixed@{key}" in summary:
+            checks[f"ours {key} <= fixed timers"] = o is not None and f is not None and o <= f
+    return checks
+
+
 def main(argv: list[str] | None = None) -> int:
     doc = __doc__ or ""
     ap = argparse.ArgumentParser(description=doc.splitlines()[0])
-    ap.add_argument("--loss", default="0,0.05,0.2", help="comma-separated loss probabilities (default 0,0.05,0.2)")
-    ap.add_argument("--reps", default="5,3,3", help="timed repetitions per round and loss level (default 5,3,3)")
-    ap.add_argument(
-        "--rounds",
-        default="3,2,1",
-        help="rounds per loss level, each a fresh stub per tool, tool order alternating (default 3,2,1)",
-    )
+    ap.add_argument("--loss", default="0,0.05,0.2", help="comma-separated loss probabilities at 0 latency")
+    ap.add_argument("--latency-ms", default="20,200", help="comma-separated one-way latencies at 0 %% loss")
+    ap.add_argument("--reps", default="5,3,3,2,1", help="timed repetitions per round and condition")
+    ap.add_argument("--rounds", default="3,2,1,1,1",
+                    help="rounds per condition, each a fresh stub per tool, tool order rotating")  # fmt: skip
     ap.add_argument("--vehicles", type=int, default=3)
     ap.add_argument("--items", type=int, default=200)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--tools", default="ours,mavsdk")
-    ap.add_argument("--quick", action="store_true", help="0 %% and 5 %% loss, 3 repetitions each")
-    ap.add_argument("--profile", action="store_true", help="also cProfile ours at 0 %% loss")
+    ap.add_argument("--tools", default=",".join(TOOLS), help=f"comma-separated subset of {', '.join(TOOLS)}")
+    ap.add_argument("--quick", action="store_true", help="0 %% and 5 %% loss only, fewer repetitions")
+    ap.add_argument("--profile", action="store_true", help="also cProfile ours at 0 %% loss (CPU time)")
     ap.add_argument("--out", type=Path, default=RESULTS)
     args = ap.parse_args(argv)
-    losses = [float(x) for x in args.loss.split(",")]
-    reps_list = [int(x) for x in args.reps.split(",")]
-    rounds_list = [int(x) for x in args.rounds.split(",")]
     if args.quick:
-        losses, reps_list, rounds_list = [0.0, 0.05], [3, 3], [2, 1]
-    for name, values in (("--reps", reps_list), ("--rounds", rounds_list)):
-        if len(values) not in (1, len(losses)) or min(values) < 1:
-            ap.error(f"{name}: expected 1 or {len(losses)} counts >= 1 (one per loss level), got {values}")
-    reps_list = reps_list * len(losses) if len(reps_list) == 1 else reps_list
-    rounds_list = rounds_list * len(losses) if len(rounds_list) == 1 else rounds_list
+        args.loss, args.latency_ms, args.reps, args.rounds = "0,0.05", "", "3,3", "2,1"
+    conds = _parse_conditions(ap, args.loss, args.latency_ms)
+    reps_list = _counts(ap, "--reps", args.reps, len(conds))
+    rounds_list = _counts(ap, "--rounds", args.rounds, len(conds))
     tools = [t.strip() for t in args.tools.split(",") if t.strip()]
     for t in tools:
-        if t not in ("ours", "mavsdk"):
-            ap.error(f"--tools: expected ours and/or mavsdk, got {t!r}")
+        if t not in TOOLS:
+            ap.error(f"--tools: expected a subset of {', '.join(TOOLS)}, got {t!r}")
 
     log = _MavsdkLog()
     mavsdk_logging.log_subscribe(log)
@@ -424,52 +521,31 @@ def main(argv: list[str] | None = None) -> int:
           f"loss both directions; MAVSDK {mavsdk.__version__}: {args.vehicles} instances concurrently", flush=True)  # fmt: skip
     trials: list[Trial] = []
     summary: dict[str, dict[str, Any]] = {}
-    for loss, reps, rounds in zip(losses, reps_list, rounds_list, strict=True):
+    for cond, reps, rounds in zip(conds, reps_list, rounds_list, strict=True):
         blocks: dict[str, list[Trial]] = {tool: [] for tool in tools}
         for r in range(rounds):
-            for tool in tools if r % 2 == 0 else tools[::-1]:
+            order = tools[r % len(tools):] + tools[: r % len(tools)]
+            for tool in order:
                 t0 = time.perf_counter()
-                block = run_block(tool, loss, args.vehicles, args.items, reps, args.seed + r)
+                block = run_block(tool, cond, args.vehicles, args.items, reps, args.seed + r)
                 blocks[tool].extend(block)
                 s = summarize(block)
-                print(f"  round {r + 1}/{rounds} {tool:6s} loss {100 * loss:4.1f} %: median {s['median_s']:.3f} s "
+                print(f"  round {r + 1}/{rounds} {tool:10s} {cond.label:16s}: median {s['median_s']:.3f} s "
                       f"({s['min_s']:.3f}-{s['max_s']:.3f}), ok={s['all_ok']}  [{time.perf_counter() - t0:.0f} s]",
                       flush=True)  # fmt: skip
         for tool in tools:
             trials.extend(blocks[tool])
-            summary[f"{tool}@{loss:g}"] = summarize(blocks[tool])
+            summary[f"{tool}@{cond.key}"] = summarize(blocks[tool])
 
     profile_rows: list[dict[str, Any]] = []
     if args.profile:
         prof = cProfile.Profile(time.process_time)  # CPU, not wall: waiting on the stub is not GCS cost
         run_block("ours", 0.0, args.vehicles, args.items, 3, args.seed, prof)
         text, profile_rows = profile_report(prof)
-        print("\ncProfile of ours at 0 % loss (GCS process only, 3 repetitions), by own time:")
+        print("\ncProfile of ours at 0 % loss (GCS process CPU, 3 repetitions), by own time:")
         print(text)
 
-    rows = [["loss", "ours median [s] (min-max)", "MAVSDK median [s] (min-max)", "ours/MAVSDK",
-             "ours up / verify [s]", "MAVSDK up / verify [s]", "retries up/down ours | MAVSDK",
-             "final ACK lost ours | MAVSDK",
-             "failed vehicles ours | MAVSDK"]]  # fmt: skip
-    for loss in losses:
-        o, m = summary.get(f"ours@{loss:g}"), summary.get(f"mavsdk@{loss:g}")
-
-        def cell(s: dict[str, Any] | None) -> str:
-            return f"{s['median_s']:.3f} ({s['min_s']:.2f}-{s['max_s']:.2f})" if s else "-"
-
-        def split(s: dict[str, Any] | None) -> str:
-            return f"{s['median_upload_s']:.2f} / {s['median_verify_s']:.2f}" if s else "-"
-
-        def retries(s: dict[str, Any] | None) -> str:
-            return f"{s['upload_retries']}/{s['download_retries']}" if s else "-"
-
-        def acks(s: dict[str, Any] | None) -> str:
-            return str(s["final_acks_lost"]) if s else "-"
-
-        ratio = f"{o['median_s'] / m['median_s']:.2f}" if o and m and m["median_s"] > 0 else "-"
-        failed = f"{o['failed_vehicles'] if o else '-'} | {m['failed_vehicles'] if m else '-'}"
-        rows.append([f"{100 * loss:g} %", cell(o), cell(m), ratio, split(o), split(m),
-                     f"{retries(o)} | {retries(m)}", f"{acks(o)} | {acks(m)}", failed])  # fmt: skip
+    rows = _table(conds, summary)
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     print()
     for k, r in enumerate(rows):
@@ -478,14 +554,7 @@ def main(argv: list[str] | None = None) -> int:
             print("-+-".join("-" * w for w in widths))
     print("\nCPU per repetition (median): " + ", ".join(
         f"{k}: GCS {v['median_gcs_cpu_s']:.2f} s, stub {v['median_stub_cpu_s']:.2f} s" for k, v in summary.items()))  # fmt: skip
-
-    checks: dict[str, bool] = {}
-    if "ours@0" in summary:
-        checks[f"ours 0 % < {TARGET_0_LOSS_S} s"] = summary["ours@0"]["median_s"] < TARGET_0_LOSS_S
-    for loss in (0.0, 0.05):
-        o, m = summary.get(f"ours@{loss:g}"), summary.get(f"mavsdk@{loss:g}")
-        if o and m:
-            checks[f"ours <= MAVSDK at {100 * loss:g} %"] = o["median_s"] <= m["median_s"]
+    checks = _targets(summary)
     print("targets: " + ", ".join(f"{k}: {'met' if v else 'NOT met'}" for k, v in checks.items()))
     if log.lines:
         print(f"MAVSDK warnings/errors logged: {len(log.lines)}, e.g. {sorted(set(log.lines))[:3]}")
@@ -500,13 +569,15 @@ def main(argv: list[str] | None = None) -> int:
         },
         "mavsdk_version": mavsdk.__version__,
         "setup": {
-            "stub": "sitl_stub.SitlFleet in a separate process, loss both directions",
-            "ours": "gcs.mission.fleet_upload.upload_and_verify, 3 MavLink, concurrently",
+            "stub": "sitl_stub.SitlFleet in a separate process, loss both directions, latency each way",
+            "ours": "gcs.mission.fleet_upload.upload_and_verify, 3 MavLink, concurrently; RTT-adaptive timers, "
+                    "upload push (ArduPilot heartbeat), download window 5",
+            "ours-fixed": "the same with TransferConfig(adaptive_timers=False) and download_window=1 (spec timers)",
             "mavsdk": "3 Mavsdk instances (udpout), MissionRaw upload+download, concurrently, same retry logic",
-            "warmup_reps": "1 per round at 0 % loss, none at other levels",
-            "seed": f"{args.seed} + round index (same for both tools)",
-            "reps_per_round": dict(zip([f"{x:g}" for x in losses], reps_list, strict=True)),
-            "rounds": dict(zip([f"{x:g}" for x in losses], rounds_list, strict=True)),
+            "warmup_reps": "1 per round at 0 % loss and 0 latency, none otherwise",
+            "seed": f"{args.seed} + round index (same for every tool)",
+            "reps_per_round": dict(zip([c.key for c in conds], reps_list, strict=True)),
+            "rounds": dict(zip([c.key for c in conds], rounds_list, strict=True)),
         },
         "summary": summary,
         "targets": checks,
