@@ -172,7 +172,7 @@ def test_upload_push_re_sends_the_item_and_the_next_when_the_next_request_is_lat
     push_at = up.next_deadline()
     assert push_at is not None and push_at == 0.02 + rtt.rto_s(0.25) and push_at < 0.1  # an RTO, not 1.5 s
     pushed = up.on_timer(push_at)
-    assert [wire(m, GCS).seq for m in pushed] == [1, 2] and rtt.backoff == 2
+    assert [wire(m, GCS).seq for m in pushed] == [1, 2] and rtt.backoff == 1  # a push does not back the RTO off
     # The vehicle had item 1 (its request for 2 was lost) and took the pushed 2: it asks for 3, not ignored.
     assert [wire(m, GCS).seq for m in up.on_message(request(3), 0.05)] == [3]
     assert len(up.on_message(request(4), 0.06)) == 1  # the last item: never pushed, WAIT_ACK

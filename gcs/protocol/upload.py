@@ -20,7 +20,7 @@ Retry policy:
   transfer) is answered again, at most ``retries`` times per item; one more
   ends with :attr:`Result.TIMEOUT`, saying how often the vehicle asked.  A
   *duplicate* request - one arriving within half a round trip of our answer
-  to the same item (``RttEstimator.duplicate_window_s``; 5 ms without an
+  to an earlier request for the same item (a push is no answer) (``RttEstimator.duplicate_window_s``; 5 ms without an
   estimate), so sent before our answer can have arrived - is neither
   answered nor counted against that budget: a vehicle or link that repeats
   requests cannot exhaust it.  Once items flow, each ``timeout_s`` of
@@ -39,7 +39,7 @@ Retry policy:
   (ArduPilot's ``MissionItemProtocol::handle_mission_item`` stores any
   item whose ``seq`` is the one it waits for and answers a duplicate with
   ``MISSION_ACK(INVALID_SEQUENCE)``, ignored below).  The push repeats
-  (backed off) at most ``retries`` times per request and never sends the
+  every RTO (not backed off: loss does not grow with pushing) at most ``retries`` times per request and never sends the
   last item, whose re-send has its own timer; pushed items are no RTT
   samples (Karn) and use no resend budget.
 * The only item sent on a timer is the last one: while the final
@@ -207,6 +207,7 @@ class MissionUpload(Operation):
         self._silent = 0  # expired deadlines since the last valid request
         self._final_resent = False  # last item re-sent on a timer, no request since
         self._sent_at_s: dict[int, float] = {}  # seq -> latest send (bounded by count)
+        self._answered_at_s: dict[int, float] = {}  # seq -> latest answer to a request (duplicate window)
         self._requested: dict[int, int] = {}  # seq -> requests seen (for the give-up message)
         self._duplicates: dict[int, int] = {}  # seq -> duplicate requests neither answered nor counted
         self._final_first_s = 0.0  # first send of the last item (give-up budget in WAIT_ACK)
@@ -252,7 +253,7 @@ class MissionUpload(Operation):
             self._requested[seq] = self._requested.get(seq, 0) + 1
             if seq <= self._highest_sent:
                 window = 0.005 if self.config.rtt is None else self.config.rtt.duplicate_window_s()
-                if self._now - self._sent_at_s.get(seq, -float("inf")) < window:
+                if self._now - self._answered_at_s.get(seq, -float("inf")) < window:
                     return UploadEvent.REQUEST_DUPLICATE
                 if self._resends.get(seq, 0) >= self.config.retries:
                     return UploadEvent.REQUEST_EXHAUSTED
@@ -302,8 +303,8 @@ class MissionUpload(Operation):
 
     def on_timer(self, now: float) -> list[MavMessage]:
         if self._push_at is not None and now >= self._push_at and not self.done:
-            if self.config.rtt is not None:
-                self.config.rtt.on_timeout()
+            # No backoff: a push is a guess about loss (which does not grow with pushing), bounded by
+            # ``retries`` per request; backing the link's RTO off here drove it to the ceiling at 20 % loss.
             return self._fire(UploadEvent.PUSH_TIMER, now, None)
         return super().on_timer(now)
 
@@ -335,7 +336,7 @@ class MissionUpload(Operation):
             self._highest_sent = seq
         else:
             self._resends[seq] = self._resends.get(seq, 0) + 1
-        self._sent_at_s[seq] = now
+        self._sent_at_s[seq] = self._answered_at_s[seq] = now
         if seq == self.count - 1 and seq not in self._resends:
             self._final_first_s = now
         self._silent = 0

@@ -64,11 +64,13 @@ class ItemProblem:
 
 
 def _is_int(value: object) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
+    kind = type(value)
+    return kind is int or (kind is not bool and isinstance(value, int))  # exact-type fast path first
 
 
 def _is_number(value: object) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
+    kind = type(value)
+    return kind is float or kind is int or (kind is not bool and isinstance(value, int | float))
 
 
 def check_mission_type(mission_type: object) -> ItemProblem | None:
