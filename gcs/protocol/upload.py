@@ -20,8 +20,9 @@ Retry policy:
   transfer) is answered again, at most ``retries`` times per item; one more
   ends with :attr:`Result.TIMEOUT`, saying how often the vehicle asked.  A
   *duplicate* request - one arriving within half a round trip of our answer
-  to an earlier request for the same item (a push is no answer) (``RttEstimator.duplicate_window_s``; 5 ms without an
-  estimate), so sent before our answer can have arrived - is neither
+  to an earlier request for the same item (a push is no answer;
+  ``RttEstimator.duplicate_window_s``, 5 ms without an estimate), so sent
+  before our answer can have arrived - is neither
   answered nor counted against that budget: a vehicle or link that repeats
   requests cannot exhaust it.  Once items flow, each ``timeout_s`` of
   silence uses one retry; after ``retries`` the upload ends with
@@ -39,9 +40,10 @@ Retry policy:
   (ArduPilot's ``MissionItemProtocol::handle_mission_item`` stores any
   item whose ``seq`` is the one it waits for and answers a duplicate with
   ``MISSION_ACK(INVALID_SEQUENCE)``, ignored below).  The push repeats
-  every RTO (not backed off: loss does not grow with pushing) at most ``retries`` times per request and never sends the
-  last item, whose re-send has its own timer; pushed items are no RTT
-  samples (Karn) and use no resend budget.
+  every RTO (not backed off: loss does not grow with pushing), at most
+  ``retries`` times per request, and never sends the last item, whose
+  re-send has its own timer; pushed items are no RTT samples (Karn) and
+  use no resend budget.
 * The only item sent on a timer is the last one: while the final
   ``MISSION_ACK`` is awaited, each timer of silence re-sends it.  A
   vehicle that lost it stores it now; one that already accepted the upload
