@@ -39,12 +39,13 @@ Examples
 from __future__ import annotations
 
 import asyncio
+import math
 from collections.abc import Callable, Sequence
 
 from gcs.link.connection import LinkError, MavLink
 from gcs.link.state import LinkState
 from gcs.mission.compare import ItemMismatch, compare_items
-from gcs.mission.transfer import client_for, run_operation
+from gcs.mission.transfer import client_for, link_rtt, run_operation
 from gcs.mission.upload_report import (
     FleetUploadResult,
     ProgressHandler,
@@ -138,6 +139,7 @@ class _VehicleRun:
         self._weights = {t: len(items) + 1 for t, items in lists}
         self._total = 2.0 * sum(self._weights.values())
         self._done_weight = 0.0
+        self._rtt_text, self._rtt_at = "", -math.inf
 
     # ------------------------------------------------------------- progress
     def report(self, phase: str, fraction_of_step: float = 0.0, step_weight: float = 0.0) -> None:
@@ -145,9 +147,22 @@ class _VehicleRun:
             return
         fraction = min(1.0, (self._done_weight + fraction_of_step * step_weight) / self._total)
         try:
-            self.on_progress(UploadProgress(self.index, self.name, phase, fraction))
+            self.on_progress(UploadProgress(self.index, self.name, phase, fraction, self.rtt_summary()))
         except Exception:  # a broken progress bar must not break the upload
             pass
+
+    def rtt_summary(self) -> str:
+        """The link's round-trip estimate, when the transfers use it (formatted at most every 0.5 s)."""
+        now = self.loop.time()
+        if now >= self._rtt_at or not self._rtt_text.startswith("srtt"):
+            adaptive = any(c.adaptive_timers for c in (self.upload_config or TransferConfig(), self.download_config))
+            self._rtt_text = link_rtt(self.link).summary() if adaptive else ""
+            self._rtt_at = now + 0.5
+        return self._rtt_text
+
+    def _final_rtt(self) -> str:
+        self._rtt_at = -math.inf
+        return self.rtt_summary()
 
     def step_reporter(self, phase: str, weight: float) -> Callable[[float], None]:
         def report(progress: float) -> None:
@@ -185,6 +200,7 @@ class _VehicleRun:
             verify_s=now - t_upload if self.t_upload is not None else 0.0,
             total_s=now - self.t0,
             verified=verified,
+            rtt=self._final_rtt(),
         )
 
     # ---------------------------------------------------------------- steps

@@ -33,7 +33,9 @@ from __future__ import annotations
 
 import asyncio
 import math
+import weakref
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 from gcs.link.connection import LinkError, MavLink
@@ -47,8 +49,33 @@ from gcs.protocol import (
     TransferConfig,
     TransferOutcome,
 )
+from gcs.protocol.rtt import RttEstimator
 
-__all__ = ["client_for", "clear", "download", "run_operation", "set_current", "upload"]
+__all__ = ["client_for", "clear", "download", "link_rtt", "run_operation", "set_current", "upload"]
+
+_MAV_AUTOPILOT_ARDUPILOTMEGA = 3  # takes an unrequested item it waits for: upload push is safe
+_LINK_RTT: weakref.WeakKeyDictionary[MavLink, RttEstimator] = weakref.WeakKeyDictionary()
+
+
+def link_rtt(link: MavLink) -> RttEstimator:
+    """The round-trip estimate of ``link`` (one per link, created on first use, kept across transfers).
+
+    Every operation :func:`client_for` builds for the link shares it, so an
+    upload starts with the estimate the previous download left.
+    """
+    rtt = _LINK_RTT.get(link)
+    if rtt is None:
+        rtt = _LINK_RTT[link] = RttEstimator()
+    return rtt
+
+
+def _with_link_rtt(link: MavLink, config: TransferConfig | None) -> TransferConfig:
+    config = config if config is not None else TransferConfig()
+    if config.rtt is None and config.adaptive_timers:
+        heartbeat = link.heartbeat
+        ardupilot = heartbeat is not None and heartbeat.autopilot == _MAV_AUTOPILOT_ARDUPILOTMEGA
+        config = replace(config, rtt=link_rtt(link), upload_push=config.upload_push or ardupilot)
+    return config
 
 
 class _Driver:
@@ -203,6 +230,11 @@ async def run_operation(
 def client_for(link: MavLink, config: TransferConfig | None = None) -> MissionClient:
     """:class:`~gcs.protocol.MissionClient` addressed to the link's vehicle.
 
+    Its operations use the link's :func:`link_rtt` estimate for their timers
+    unless ``config.adaptive_timers`` is ``False`` (spec timers) or
+    ``config.rtt`` names another estimator; with the estimate, an ArduPilot
+    vehicle (heartbeat autopilot 3) also gets ``upload_push``.
+
     Raises
     ------
     LinkError
@@ -213,7 +245,7 @@ def client_for(link: MavLink, config: TransferConfig | None = None) -> MissionCl
     return MissionClient(
         target_system=link.target_system,
         target_component=link.target_component,
-        config=config,
+        config=_with_link_rtt(link, config),
         own_system=link.system_id,
         own_component=link.component_id,
     )
