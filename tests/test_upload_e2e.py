@@ -524,7 +524,9 @@ def test_fleet_upload_tlogs_hold_the_whole_exchange_readable_by_mavutil(tmp_path
         sent_items = [m for m in msgs if m.get_type() == "MISSION_ITEM_INT" and m.get_srcSystem() == 255]
         got_items = [m for m in msgs if m.get_type() == "MISSION_ITEM_INT" and m.get_srcSystem() == i + 1]
         assert [m.seq for m in sent_items] == list(range(40))
-        assert [m.seq for m in got_items] == list(range(40))
+        # the verification download pipelines its requests with timers from the measured round trip: on a
+        # loaded machine a request can time out and be sent again, and the vehicle answers it again
+        assert sorted(set(m.seq for m in got_items)) == list(range(40)), [m.seq for m in got_items]
         stamps = np.array([m._timestamp for m in msgs])
         assert np.all(np.diff(stamps) >= 0)
 

@@ -80,10 +80,8 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 OPTIMIZERS = NAMES  # planner.optim's one list of optimiser names
-CSV_COLUMNS = (
-    "scenario", "optimizer", "seed", "mean_J", "mission_et_s", "detection_t_s", "segments", "n_evaluations",
-    "wall_s", "stop_reason", "error",
-)
+CSV_COLUMNS = ("scenario", "optimizer", "seed", "mean_J", "mission_et_s", "detection_t_s", "segments",
+               "n_evaluations", "wall_s", "stop_reason", "error")
 _REACH_REL_TOL = 1e-9
 _MAX_CONVERGENCE_PANELS = 6
 _COLOURS = {"acor": "tab:red", "pso": "tab:blue", "acor+": "tab:green"}
