@@ -109,15 +109,19 @@ class SweepOption:
         return self.covered_mass / self.duration_s if self.duration_s > 0 else 0.0
 
 
-def _clip_lanes(st: _Setup, layout: LaneLayout, belief: BeliefGrid) -> tuple[tuple[Lane, ...], FloatArray]:
-    """The layout's lanes clipped to the remaining belief in each lane's share of the area, and their masses."""
+def _clip_lanes(st: _Setup, layout: LaneLayout, belief: BeliefGrid, left_out: float = LEFT_OUT_FRACTION
+                ) -> tuple[tuple[Lane, ...], FloatArray]:
+    """The layout's lanes clipped to the remaining belief in each lane's share of the area, and their masses.
+
+    The lightest samples holding ``left_out`` of the remaining mass are left out.
+    """
     v = belief.values
     flat = np.sort(v.ravel())
     total = float(flat.sum())
     if not total > 0:
         return (), np.empty(0)
-    cut = flat[int(np.searchsorted(np.cumsum(flat), LEFT_OUT_FRACTION * total, side="right"))
-               if LEFT_OUT_FRACTION > 0 else 0]
+    cut = flat[min(int(np.searchsorted(np.cumsum(flat), left_out * total, side="right")), flat.size - 1)
+               if left_out > 0 else 0]
     keep = v >= max(float(cut), 1e-300)
     gx, gy = belief.sample_xy()
     along, across = (gx[keep], gy[keep]) if st.axis == "x" else (gy[keep], gx[keep])
@@ -236,6 +240,7 @@ class SweepHandover:
     history: list[tuple[float, float]] = field(default_factory=list)  # (t_s, mass) at MTS segment ends
     prior_mass: float = 1.0  # the prior's mass (COVER_GOAL is a share of it)
     square: bool = False  # offer the expanding square about the datum too (planner.handover_square)
+    nested: bool = True  # offer the dense core's lanes first, then the rest's (planner.handover_nested)
     _now: SweepOption | None = None  # cached sweep from the latest state
     _gates: list[Gate] | None = None  # lawnmower._find_gates is slow; the same for both lane axes
 
@@ -326,6 +331,10 @@ class SweepHandover:
                 if (o := self._option(k, state, belief, rate)) is not None]
         if self.square:
             opts += self._square_options(state, belief)
+        if self.nested:
+            from planner.handover_nested import nested_options
+
+            opts += nested_options(self, state, belief)
         if not opts:
             return None
         goal = [o for o in opts if math.isfinite(o.goal_s)]
@@ -333,12 +342,13 @@ class SweepHandover:
             return min(goal, key=lambda o: o.cost_s)
         return max(opts, key=lambda o: o.covered_mass)
 
-    def _option(self, k: int, state: FleetState, belief: BeliefGrid, by_rate: bool) -> SweepOption | None:
+    def _option(self, k: int, state: FleetState, belief: BeliefGrid, by_rate: bool,
+                left_out: float = LEFT_OUT_FRACTION) -> SweepOption | None:
         st, layout = self.layouts[k]
         left_s = self.time_cap_s - state.t_s
         if left_s <= 0:
             return None
-        lanes, lane_mass = _clip_lanes(st, layout, belief)
+        lanes, lane_mass = _clip_lanes(st, layout, belief, left_out)
         if not lanes:
             return None
         lay = LaneLayout(layout.lane_axis, layout.azimuth_deg, layout.swath_m, layout.spacing_m,
