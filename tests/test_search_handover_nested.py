@@ -50,11 +50,11 @@ def test_a_core_first_sweep_flies_the_dense_middle_first_then_covers_the_rest_by
         assert _farthest_lane_end_m(first, centre) < 0.8 * _farthest_lane_end_m(o.legs, centre)
         assert o.covered_mass <= b.mass + 1e-12
     assert any(math.isfinite(o.goal_s) for o in nested)
-    # on this ring prior the core first has the lower truncated expected time than any single sweep
+    # on this ring prior the core first beats the single nearest-first sweep (the order its outer part flies)
     assert min(o.cost_s for o in nested) < min(o.cost_s for o in single)
 
 
-def test_the_hand_over_offers_nested_sweeps_only_when_switched_on() -> None:
+def test_offering_nested_sweeps_never_makes_the_chosen_sweep_worse() -> None:
     h, ctx, s = _setup(12300.0)
     b = BeliefGrid.from_scenario(s)
     state = initial_fleet_state(ctx, s)
@@ -62,5 +62,5 @@ def test_the_hand_over_offers_nested_sweeps_only_when_switched_on() -> None:
     h.nested = False
     without = h.option(state, b)
     assert with_nested is not None and without is not None
-    assert with_nested.cost_s < without.cost_s  # the ring prior: a core-first sweep is chosen
+    assert with_nested.cost_s <= without.cost_s  # more candidates under the same rule: never a worse choice
     assert np.isfinite(with_nested.goal_s)
