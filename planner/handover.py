@@ -47,6 +47,12 @@ still cover it all.  The choice is made explicit:
   cover, 95 % of the remaining mass against 99.7 %), so it was never
   chosen and only doubled the planning time.
 
+  The candidates also include core-first sweeps (``SweepHandover.nested``,
+  on; :mod:`planner.handover_nested`): lanes over the densest 80 % of the
+  remaining mass first, then a full sweep of what they leave - IAMSAR's
+  successive search areas, under the same rule.  On the benchmark's ring4
+  instance 0 three of five targets were found 2.9-4.7 x sooner, one 3.7 x later.
+
   With no feasible segment at all the sweep is flown instead of ending the
   plan with "no feasible segment".  After a sweep MTS resumes if time and
   mass remain.
