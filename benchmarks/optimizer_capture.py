@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 import planner.search as search
+from gcs.study.montecarlo_same_start import recording_optimise
 from planner.problem import SegmentProblem
 from planner.scenario import Scenario
 
@@ -53,19 +54,9 @@ def capture(
     scenario: Scenario, label: str, segments: list[int], seed: int = 1, optimizer: str = "acor"
 ) -> list[CapturedProblem]:
     """Plan ``scenario`` (``optimizer``, ``seed``) and return the problems of the listed segment indices."""
-    real = search._optimise
     calls: list[tuple[Any, ...]] = []
-
-    def recording(ctx: Any, state: Any, belief: Any, optimizer: str, rng: Any, goal_m: Any = None) -> Any:
-        out = real(ctx, state, belief, optimizer, rng, goal_m)
-        calls.append((ctx, state, belief, goal_m, out))
-        return out
-
-    search._optimise = recording  # type: ignore[assignment]
-    try:
+    with recording_optimise(calls):
         plan = search.plan_mission(scenario, optimizer, np.random.default_rng(seed), seed=seed)
-    finally:
-        search._optimise = real  # type: ignore[assignment]
     out: list[CapturedProblem] = []
     for i in segments:
         seg = plan.segments[i]

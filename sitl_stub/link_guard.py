@@ -23,7 +23,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.link.signing import RADIO_IDS, SigningConfig, SigningParser, SigningState, signature_failure
+from gcs.link.signing import RADIO_IDS, SigningConfig, SigningParser, SigningState, frame_kind
 
 __all__ = ["LinkGuard"]
 
@@ -74,19 +74,16 @@ class LinkGuard:
         good: list[Any] = []
         broken = False
         for msg in msgs:
-            if msg.get_type() == "BAD_DATA":
-                failure = signature_failure(msg)
-                if failure == "unsigned":
-                    self.unsigned += 1
-                elif failure is not None:
-                    self.bad_signature += 1
-                else:
-                    broken = True
-            elif isinstance(msg, mavlink2.MAVLink_unknown):
-                self.unknown_frames += 1
-                broken = True
-            else:
+            kind = frame_kind(msg)
+            if kind == "ok":
                 good.append(msg)
+            elif kind == "unsigned":
+                self.unsigned += 1
+            elif kind == "bad_signature":
+                self.bad_signature += 1
+            else:
+                self.unknown_frames += msg.get_type() != "BAD_DATA"  # an unknown id, not a bad CRC
+                broken = True
         return good, broken
 
     def teaches_address(self, msg: Any) -> bool:

@@ -18,9 +18,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from typing import Any
 
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2
-
-from gcs.link.signing import signature_failure
+from gcs.link.signing import frame_kind
 
 __all__ = ["Admission"]
 
@@ -53,18 +51,14 @@ class Admission:
         self.bad += broken
         bad = False
         for msg in msgs:
-            kind = msg.get_type()
-            if kind == "BAD_DATA":
-                failure = signature_failure(msg)
-                if failure == "unsigned":
+            kind = frame_kind(msg)
+            if kind != "ok":
+                if kind == "unsigned":
                     self.unsigned += 1
-                elif failure is not None:
+                elif kind == "bad_signature":
                     self.bad_signature += 1
                 else:
                     bad = True
-                continue
-            if isinstance(msg, mavlink2.MAVLink_unknown):
-                bad = True
                 continue
             if sender is not None:
                 if not adopts(msg):

@@ -50,6 +50,7 @@ __all__ = [
     "keygen",
     "link_security",
     "load_key",
+    "frame_kind",
     "signature_failure",
     "signing_timestamp",
 ]
@@ -297,6 +298,20 @@ def signature_failure(msg: Any) -> str | None:
     data = bytes(getattr(msg, "data", b""))
     signed = len(data) > 2 and data[0] == mavlink2.PROTOCOL_MARKER_V2 and bool(data[2] & mavlink2.MAVLINK_IFLAG_SIGNED)
     return "bad_signature" if signed else "unsigned"
+
+
+def frame_kind(msg: Any) -> str:
+    """What a parsed frame is to a receiver: ``"ok"``, ``"unsigned"``, ``"bad_signature"``, or ``"broken"``.
+
+    ``"broken"``: a ``BAD_DATA`` that is not about a signature (bad CRC, garbage) or a
+    ``MAVLink_unknown`` (an unknown message id, returned by pymavlink before its CRC is checked).
+    Neither side (GCS links, the stub) lets anything but ``"ok"`` count as traffic.
+    """
+    if msg.get_type() == "BAD_DATA":
+        return signature_failure(msg) or "broken"
+    if isinstance(msg, mavlink2.MAVLink_unknown):
+        return "broken"
+    return "ok"
 
 
 def link_security(links: Sequence[Any]) -> dict[str, dict[str, Any]]:

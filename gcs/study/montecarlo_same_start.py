@@ -37,7 +37,9 @@ import planner.search as search
 from planner.scenario import Scenario
 from planner.search import MissionPlan
 
-__all__ = ["SameStartSegment", "convergence_panels", "same_start_convergence_figure", "solve_same_start"]
+__all__ = [
+    "SameStartSegment", "convergence_panels", "recording_optimise", "same_start_convergence_figure", "solve_same_start",
+]
 
 FloatArray = NDArray[np.float64]
 COLOURS = {"acor": "tab:red", "pso": "tab:blue"}
@@ -70,8 +72,12 @@ class SameStartSegment:
 
 
 @contextlib.contextmanager
-def _recording(calls: list[tuple[Any, ...]]) -> Iterator[None]:
-    """Record every ``planner.search._optimise`` call (one task at a time per worker process)."""
+def recording_optimise(calls: list[tuple[Any, ...]]) -> Iterator[None]:
+    """Record every ``planner.search._optimise`` call as ``(ctx, state, belief, goal_m, result)``.
+
+    One plan at a time per process (a study worker runs one task at a time; the benchmarks are
+    sequential): the recorder replaces the module attribute while the ``with`` block runs.
+    """
     real = search._optimise
 
     def recording(ctx: Any, state: Any, belief: Any, optimizer: str, rng: Any, goal_m: Any = None) -> Any:
@@ -94,7 +100,7 @@ def solve_same_start(scenario: Scenario, optimizers: Sequence[str], seed: int
     """
     ref = optimizers[0]
     calls: list[tuple[Any, ...]] = []
-    with _recording(calls):
+    with recording_optimise(calls):
         plan = search.plan_mission(scenario, ref, np.random.default_rng(seed), seed=seed)
     out: list[SameStartSegment] = []
     for seg in plan.segments:
