@@ -19,7 +19,7 @@ import numpy as np
 
 from gcs.cli import argtypes
 from gcs.cli.argtypes import CliError
-from gcs.cli.first_run import announce_compile
+from gcs.cli.first_run import announce_compile, compile_first
 from gcs.cli.signing import add_signing_argument, add_signing_parsers
 from gcs.cli.study_args import add_study_arguments, study_settings
 from gcs.files.atomic import atomic_write_text
@@ -252,7 +252,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
                         cut_at_wall_s=args.cut_at_s, cut_duration_s=args.cut_duration_s,
                         stub_profile=args.stub_profile, origin=origin, wind=wind_from_args(args),
                         arduplane_dynamics=args.arduplane_dynamics, signing=args.signing_key)
-    announce_compile()  # the planner worker compiles while the fleet connects
+    compile_first()  # before the fleet starts: a worker compiling in flight costs the formation
     print(f"mts-gcs demo: {scenario.name}, 3 simulated ArduPlanes ({args.stub_profile} profile) at speed-up "
           f"{args.speedup:g}{' on a simulated clock' if args.sim_time else ''}, run dir {run_dir}",
           file=sys.stderr)
@@ -275,7 +275,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     run_dir = _run_dir(args.run_dir, scenario.name)
     _refuse_unflyable_pattern(scenario, args.optimizer)
     printer = ProgressPrinter()
-    announce_compile()
+    compile_first()
     opts = RunOptions(optimizer=args.optimizer, seed=args.seed, fence=args.fence,
                       max_mission_items=args.max_mission_items, upload_failure_limit=args.upload_failure_limit,
                       link_loss_limit_s=args.link_loss_limit_s, formation_law=args.formation_law)
