@@ -48,3 +48,61 @@ def test_ctrl_c_of_demo_exits_130_within_2_s_without_traceback_and_keeps_the_sum
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["found"] is False and summary["verdict"] == "cancelled"
     assert summary["provenance"]["ended_utc"] >= summary["provenance"]["started_utc"]
+
+
+def test_ctrl_c_ends_a_run_that_swallowed_the_first_cancellation() -> None:
+    """A single cancel() can be lost (3.11's wait_for); the run is cancelled again until it has ended."""
+    import asyncio
+
+    import pytest
+
+    from gcs.cli.interrupt import run_interruptible
+
+    swallowed: list[bool] = []
+
+    async def stubborn_run() -> str:
+        for _ in range(100):
+            try:
+                await asyncio.sleep(0.05)
+            except asyncio.CancelledError:
+                if not swallowed:
+                    swallowed.append(True)  # as a racing wait_for returns its result instead
+                    continue
+                raise
+        return "flew to the end"
+
+    async def main() -> str:
+        asyncio.get_running_loop().call_later(0.1, os.kill, os.getpid(), signal.SIGINT)
+        return await run_interruptible(stubborn_run())
+
+    t0 = time.monotonic()
+    with pytest.raises(KeyboardInterrupt):
+        asyncio.run(main())
+    assert swallowed == [True] and time.monotonic() - t0 < 1.0
+
+
+def test_a_run_winding_down_after_ctrl_c_is_not_cancelled_again() -> None:
+    import asyncio
+
+    import pytest
+
+    from gcs.cli.interrupt import run_interruptible
+
+    cancels: list[int] = []
+
+    async def cleanup_taking_half_a_second() -> None:
+        try:
+            await asyncio.sleep(10)
+        except asyncio.CancelledError:
+            cancels.append(1)
+            await asyncio.sleep(0.5)  # loiter commands, the record: must not be cut short
+            cancels.append(2)
+            raise
+
+    async def main() -> None:
+        asyncio.get_running_loop().call_later(0.05, os.kill, os.getpid(), signal.SIGINT)
+        await run_interruptible(cleanup_taking_half_a_second(), stopping=lambda: bool(cancels))
+
+    with pytest.raises(KeyboardInterrupt):
+        asyncio.run(main())
+    assert cancels == [1, 2]

@@ -39,10 +39,10 @@ def test_every_surface_takes_its_optimiser_names_from_the_one_list() -> None:
     assert NAMES == get_args(OptimizerName) and "acor+" in NAMES
     assert RUN_OPTIMIZERS == (*NAMES, *PATTERNS)  # plan, demo and fly
     assert OPTIMIZERS == NAMES  # montecarlo
-    assert web.records.RUN_OPTIMIZERS == NAMES  # web /run
-    assert web.planning.OPTIMIZERS == (*NAMES, "lawnmower")  # web /plans
-    assert get_args(RunCreate.model_fields["optimizer"].annotation) == NAMES
-    assert get_args(PlanCreate.model_fields["optimizer"].annotation) == (*NAMES, "lawnmower")
+    assert web.records.RUN_OPTIMIZERS == (*NAMES, *PATTERNS)  # web /run: the optimisers and the baselines
+    assert web.planning.OPTIMIZERS == (*NAMES, "lawnmower", "expanding-square", "sector")  # web /plans
+    assert get_args(RunCreate.model_fields["optimizer"].annotation) == (*NAMES, *PATTERNS)
+    assert get_args(PlanCreate.model_fields["optimizer"].annotation) == (*NAMES, *PATTERNS)
 
 
 @pytest.mark.parametrize("command", ["plan x.json", "demo", "fly x.json --vehicles udp:1:1,udp:1:2,udp:1:3"])
@@ -58,8 +58,9 @@ def test_cli_commands_accept_acor_plus_and_refuse_an_unknown_optimiser(command: 
 def test_web_run_and_plan_requests_accept_acor_plus_and_refuse_an_unknown_optimiser() -> None:
     assert RunCreate.model_validate({"scenario_id": "s", "optimizer": "acor+"}).optimizer == "acor+"
     assert PlanCreate.model_validate({"scenario_id": "s", "optimizer": "acor+"}).optimizer == "acor+"
+    assert RunCreate.model_validate({"scenario_id": "s", "optimizer": "sector"}).optimizer == "sector"
     with pytest.raises(ValidationError):
-        RunCreate.model_validate({"scenario_id": "s", "optimizer": "lawnmower"})
+        RunCreate.model_validate({"scenario_id": "s", "optimizer": "acor++"})
     with pytest.raises(ValidationError):
         PlanCreate.model_validate({"scenario_id": "s", "optimizer": "acor++"})
 

@@ -20,6 +20,7 @@ import numpy as np
 from gcs.cli import argtypes
 from gcs.cli.argtypes import CliError
 from gcs.cli.first_run import announce_compile, compile_first
+from gcs.cli.interrupt import run_interruptible
 from gcs.cli.signing import add_signing_argument, add_signing_parsers
 from gcs.cli.study_args import add_study_arguments, study_settings
 from gcs.files.atomic import atomic_write_text
@@ -184,14 +185,20 @@ def _run_dir(arg: str | None, scenario_name: str) -> Path:
     return p
 
 
-def _run_search(coro_factory: Any, run_dir: Path, sim_time: bool = False) -> int:
+def _run_search(coro_factory: Any, run_dir: Path, sim_time: bool = False, printer: Any = None) -> int:
     import asyncio
 
     from gcs.search import simtime
     from gcs.search.demo import format_result
 
     try:
-        record, summary = simtime.run(coro_factory()) if sim_time else asyncio.run(coro_factory())
+        # our own SIGINT handling: one cancel() of the run can be lost (gcs/cli/interrupt.py)
+        def stopping() -> bool:  # the run saw the cancellation and winds down (loiter, record)
+            run = getattr(printer, "run", None)
+            return run is not None and run.record.end_reason == "cancelled by the operator"
+
+        coro = run_interruptible(coro_factory(), stopping)
+        record, summary = simtime.run(coro) if sim_time else asyncio.run(coro)
     except KeyboardInterrupt:
         print(f"mts-gcs: interrupted; vehicles told to loiter, outputs in {run_dir}", file=sys.stderr)
         return 130
@@ -258,7 +265,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
           file=sys.stderr)
     try:
         return _run_search(lambda: demo(scenario, run_dir, opts, dopts, on_event=printer,
-                                        on_run=lambda r: setattr(printer, "run", r)), run_dir, args.sim_time)
+                                        on_run=lambda r: setattr(printer, "run", r)), run_dir, args.sim_time,
+                           printer)
     except RunError as exc:
         raise CliError(str(exc)) from None
 
@@ -282,7 +290,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     try:
         return _run_search(lambda: fly(scenario, urls, origin, run_dir, opts, on_event=printer,
                                        on_run=lambda r: setattr(printer, "run", r), signing=args.signing_key),
-                           run_dir)  # fmt: skip
+                           run_dir, printer=printer)  # fmt: skip
     except RunError as exc:
         raise CliError(str(exc)) from None
 
