@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from track_checks import max_curvature_1_m
+from track_checks import assert_inside_and_flyable
 
 from planner.handover import ORIGIN, SweepHandover
 from planner.lawnmower import plan_lawnmower
@@ -82,14 +82,7 @@ def test_sweep_segments_keep_every_vehicle_inside_the_area_with_curvature_at_mos
     plan = plan_mission(s, "acor", np.random.default_rng(1), seed=1)
     sweeps = [seg for seg in plan.segments if seg.origin == ORIGIN]
     assert sweeps
-    for seg in sweeps:
-        for name in ("leader", "follower_1", "follower_2"):
-            tr = seg.trajectories[name]
-            assert (tr[:, 1] >= 0).all() and (tr[:, 1] <= SIZE_M).all()
-            assert (tr[:, 2] >= 0).all() and (tr[:, 2] <= SIZE_M).all()
-            if tr.shape[0] < 3:
-                continue
-            assert max_curvature_1_m(tr) <= 1.0 / s.uav.min_turn_radius_m * 1.01, name
+    assert_inside_and_flyable(sweeps, SIZE_M, s.uav.min_turn_radius_m)
 
 
 def test_the_handover_decision_does_not_depend_on_the_hidden_target() -> None:
