@@ -20,7 +20,7 @@ from typing import Any
 from gcs.geo.local_frame import LocalFrame
 from gcs.geo.origin import with_origin
 from gcs.link.connection import LinkError
-from gcs.search.runner import RunError, RunOptions, SearchRun
+from gcs.search.runner import CANCELLED_REASON, RunError, RunOptions, SearchRun
 from planner.belief import BeliefGrid
 from web.errors import Conflict, Invalid, VehicleTimeout
 from web.records import (
@@ -157,7 +157,7 @@ class RunJobs:
                     self.emit("error", f"run {info.id}: the fleet's task failed: {beside.exception()}")
         except asyncio.CancelledError:
             if run is not None and not run.record.end_reason:
-                run.record.end_reason = "cancelled by the operator"
+                run.record.end_reason = CANCELLED_REASON
             self.emit("run", f"run {info.id}: cancelled")
         except (RunError, LinkError, OSError, ValueError) as exc:
             info.error = str(exc)

@@ -190,12 +190,13 @@ def _run_search(coro_factory: Any, run_dir: Path, sim_time: bool = False, printe
 
     from gcs.search import simtime
     from gcs.search.demo import format_result
+    from gcs.search.runner import CANCELLED_REASON
 
     try:
         # our own SIGINT handling: one cancel() of the run can be lost (gcs/cli/interrupt.py)
         def stopping() -> bool:  # the run saw the cancellation and winds down (loiter, record)
             run = getattr(printer, "run", None)
-            return run is not None and run.record.end_reason == "cancelled by the operator"
+            return run is not None and run.record.end_reason == CANCELLED_REASON
 
         coro = run_interruptible(coro_factory(), stopping)
         record, summary = simtime.run(coro) if sim_time else asyncio.run(coro)

@@ -67,6 +67,9 @@ __all__ = ["MAV_AUTOPILOT_ARDUPILOTMEGA", "MAV_TYPE_FIXED_WING", "PlanProgress",
            "VehicleState", "VehicleTrack", "densify"]
 _REEXPORTED = (_WORKER, _pattern_step, _worker_init, _worker_plan)  # tests and simtime use them from here
 
+CANCELLED_REASON = "cancelled by the operator"
+"""``RunRecord.end_reason`` once the run saw its cancellation (Ctrl-C, the panel): it winds down, loiter + record."""
+
 
 def _terminate_workers(pool: concurrent.futures.ProcessPoolExecutor) -> None:
     """End ``pool``'s worker processes now (they ignore SIGINT; a plan may run for seconds)."""
@@ -381,7 +384,7 @@ class SearchRun(WindowedUploads, FleetModes):
             await warm
             await self._drive()
         except asyncio.CancelledError:
-            self.record.end_reason = "cancelled by the operator"
+            self.record.end_reason = CANCELLED_REASON
             self._drop_work()
             _terminate_workers(pool)  # a plan in flight is not waited for (Ctrl-C exits at once)
             await asyncio.shield(self._all_loiter("run cancelled"))
