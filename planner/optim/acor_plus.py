@@ -18,6 +18,19 @@ every batch is spent far from the best.  ACO_R+ keeps the paper's machinery and 
    reached can still be found late (scenario II segment 3, 5 seeds: the worst seeds' best J
    134/176 -> 129/125; the medians of the other problems within their seed noise).
 5. **Final refinement**: the last ``refine_fraction`` of the budget is a local search around the best.
+6. **Coordinate scans** (``scan_points``): every burst and the final refinement open with one batch of
+   ``scan_points`` stratified points along each variable's *whole* range through the best (the other
+   variables fixed).  Why (issue 18, third pass): on scenario II segment 3 and scenario I segments 0-1
+   the collapsed archive (spread 0.1-2 % of each range) sat 10-90 % of the distance range away from
+   the best known candidate, bearing and turn nearly equal; halving compass steps never cross that.
+7. **Projected local moves** (``clip_local``): local-search and scan points are clipped onto the
+   bounds of the non-periodic variables instead of reflected, so an optimum *on* a bound (the best
+   known candidates of II-3, I-0 and I-1 have the azimuth at 89.4-90 of [30, 90] deg, I-0's distance at
+   its upper bound) is reachable exactly.
+
+Both measured on held-out seeds 100-129 (30 seeds, 7 problems + 3 ring2 ones, nominal budget;
+``benchmarks/optimizer_variants.py``): mean gap of the median to the best known J 1.38 -> 0.85 %
+(II-3 4.73 -> 1.65, I-1 0.43 -> 0.23, ring2-0 3.93 -> 3.00, ring2-1 1.87 -> 0.65; I-0 2.51 -> 2.64).
 
 The local search is a batched compass (pattern) search: the ``2 d`` points ``best +- step_j e_j``
 plus ``d`` random-direction points, evaluated as one batch (the batched ``evaluate`` is several
@@ -32,7 +45,11 @@ Options measured on held-out seeds (``benchmarks/optimizer_variants.py``) and of
 they did not win there: ``local="cma"`` (bursts and refinement by :class:`~planner.optim.cma_local.LocalCMA`)
 or ``"compass+cma"`` (CMA-ES refinement only), ``archive_fraction`` (stop redrawing the initial
 archive once that share of the budget is spent), ``adaptive_heuristic`` (the heuristic ants' share
-halves when they enter the archive less often than the kernels' ants, grows by 1.5 when more often).
+halves when they enter the archive less often than the kernels' ants, grows by 1.5 when more often),
+``archive_local`` (that share of every archive redraw drawn around the feasible candidates found so
+far, sigma ``archive_sigma`` of each range), ``scan_lines`` (random-direction lines added to each
+scan), ``scan_bounds`` (each scan includes both bounds exactly); ``scan_points=0, clip_local=False``
+is the second pass's ACO_R+.
 """
 
 from __future__ import annotations
@@ -72,6 +89,12 @@ class ACORPlus:
         cma_floor: float = 0.01,
         archive_fraction: float = 1.0,
         adaptive_heuristic: bool = False,
+        scan_points: int = 16,
+        clip_local: bool = True,
+        archive_local: float = 0.0,
+        archive_sigma: float = 0.1,
+        scan_lines: int = 0,
+        scan_bounds: bool = False,
     ) -> None:
         if archive_size < 2 or new_solutions < 1 or max_evaluations < 1:
             raise ValueError(f"ACORPlus: need archive_size >= 2, new_solutions >= 1, max_evaluations >= 1; got "
@@ -97,6 +120,14 @@ class ACORPlus:
         self.cma_floor = cma_floor
         self.archive_fraction = archive_fraction
         self.adaptive_heuristic = adaptive_heuristic
+        if scan_points < 0:
+            raise ValueError(f"scan_points must be >= 0, got {scan_points}")
+        self.scan_points = scan_points
+        self.clip_local = clip_local
+        self.archive_local = archive_local
+        self.archive_sigma = archive_sigma
+        self.scan_lines = scan_lines
+        self.scan_bounds = scan_bounds
         self.state = AlgorithmState()
 
     def setup(self, problem: Problem) -> None:
@@ -118,6 +149,9 @@ class ACORPlus:
         self._cma: LocalCMA | None = None
         self._cma_best = np.inf  # best J of the current CMA-ES run
         self._cma_stale = 0  # its generations without improvement
+        self._scan_due = False  # a coordinate scan opens the next local phase
+        self._scanned_refine = False  # the final refinement's scan was drawn
+        self._last_scan = False
 
     # ---- proposals -------------------------------------------------------------------------
     def _heuristic(self, n: int) -> FloatArray:
@@ -134,10 +168,22 @@ class ACORPlus:
         st = self.state
         if st.iteration == 0:
             n_h = int(round(self.p * self.K))
-            x = np.concatenate([self._heuristic(n_h), self.problem.random(self.K - n_h, self.rng)])
+            n_l = int(round(self.archive_local * self.K)) if self.archive_f.size else 0
+            x = np.concatenate([self._heuristic(n_h), self._near_feasible(n_l),
+                                self.problem.random(self.K - n_h - n_l, self.rng)])
             self._last_local = False
         elif self._burst > 0 or self._refining():
-            x = self._local_batch()
+            if self.scan_points and self._burst == 0 and not self._scanned_refine:
+                self._scanned_refine, self._scan_due = True, True
+            if self.scan_points and self._scan_due:
+                self._scan_due = False
+                x = self._scan_batch()
+                self._last_scan = True
+            else:
+                x = self._local_batch()
+                self._last_scan = False
+            if self.clip_local:
+                x = self._clip(x)
             self._last_local = True
         else:
             n_h = int(round(self._p_iter * self.H))
@@ -157,6 +203,44 @@ class ACORPlus:
         sigma = np.maximum(kernel_sigma(self.archive_x, self.xi, self.problem.periodic), floor * self._span)
         mu = self.archive_x[idx]
         return np.asarray(mu + sigma[idx] * self.rng.standard_normal(mu.shape), dtype=np.float64)
+
+    def _near_feasible(self, n: int) -> FloatArray:
+        """``n`` draws around feasible candidates found so far (uniformly chosen), sigma ``archive_sigma`` x range."""
+        if n <= 0:
+            return np.empty((0, self.problem.n_var))
+        mu = self.archive_x[self.rng.integers(self.archive_x.shape[0], size=n)]
+        return np.asarray(mu + self.archive_sigma * self._span * self.rng.standard_normal(mu.shape), dtype=np.float64)
+
+    def _clip(self, x: FloatArray) -> FloatArray:
+        """Project the bounded (non-periodic) variables onto their bounds instead of reflecting them."""
+        lo, hi = np.asarray(self.problem.lower), np.asarray(self.problem.upper)
+        per = np.asarray(self.problem.periodic, dtype=bool)
+        return np.asarray(np.where(per, x, np.clip(x, lo, hi)), dtype=np.float64)
+
+    def _scan_batch(self) -> FloatArray:
+        """``scan_points`` points along each coordinate's whole range through the best, one batch.
+
+        Why: on the captured problems the collapsed archive's best differs from the best known J's
+        candidate mostly along one coordinate (the segment's distance, or the arrival turn) by 10-90 %
+        of its range, with the other coordinates nearly equal; step-halving local search never gets
+        there, a stratified scan of that line does.
+        """
+        best = self.archive_x[0]
+        d, n = best.size, self.scan_points
+        lo = np.asarray(self.problem.lower, dtype=np.float64)
+        u = (np.arange(n)[None, :] + self.rng.uniform(size=(d, n))) / n  # stratified in [0, 1)
+        pts = np.repeat(best[None, :], d * n, axis=0)
+        for j in range(d):
+            pts[j * n:(j + 1) * n, j] = lo[j] + u[j] * self._span[j]
+            if self.scan_bounds and not self.problem.periodic[j] and n >= 2:
+                pts[j * n, j], pts[(j + 1) * n - 1, j] = lo[j], lo[j] + self._span[j]
+        if self.scan_lines:  # random lines through the best, +-1 range along a random unit direction
+            v = self.rng.standard_normal((self.scan_lines, d))
+            v /= np.linalg.norm(v, axis=1, keepdims=True)
+            t = ((np.arange(n)[None, :] + self.rng.uniform(size=(self.scan_lines, n))) / n) * 2.0 - 1.0
+            extra = best[None, None, :] + t[:, :, None] * v[:, None, :] * self._span[None, None, :]
+            pts = np.concatenate([pts, extra.reshape(-1, d)])
+        return pts
 
     def _start_step(self) -> FloatArray:
         sig = kernel_sigma(self.archive_x, self.xi, self.problem.periodic)[0]
@@ -210,7 +294,9 @@ class ACORPlus:
             if self.archive_f.size < 2 and not spent:
                 return
         else:
-            if self._last_local and self._cma is not None:
+            if self._last_local and self._last_scan:
+                self._step = None  # the best may sit in a new basin: steps restart from its kernel
+            elif self._last_local and self._cma is not None:
                 self._cma_tell(x, f)
             elif self._last_local:
                 self._adapt_step(bool(self.archive_f[0] < before))
@@ -222,6 +308,7 @@ class ACORPlus:
                         self._aco_best[-1 - n]):
                     self._aco_best.clear()  # less than 0.1 % better over the last n iterations: stalled
                     self._burst = self.burst_batches
+                    self._scan_due = self.scan_points > 0
                     self._step = None
                     self._cma = None
         st.best_f = float(self.archive_f[0])
