@@ -3,11 +3,11 @@
 Why: a change to ACO_R+ must be chosen on seeds the scored benchmark (``optimizer_peers.py``,
 seeds 0-9) never sees, or it is tuned to them.  This runs each variant (keyword overrides of
 :class:`planner.optim.ACORPlus`) at the scenario's nominal budget on seeds ``--first``..``--first +
---seeds - 1`` (default 100-109) and prints the median best J and its gap to the best J known from
+--seeds - 1`` (default 100-129) and prints the median best J and its gap to the best J known from
 ``benchmarks/results/optimizer_peers*.json`` (any method, seeds 0-9).  ``--ring`` adds the three
 distance-rings problems as a second check.
 
-Usage: ``nice -n 15 python benchmarks/optimizer_variants.py [--first 100] [--seeds 10] [--ring]``
+Usage: ``nice -n 15 python benchmarks/optimizer_variants.py [--first 100] [--seeds 30] [--ring]``
 """
 
 from __future__ import annotations
@@ -31,20 +31,27 @@ from planner.optim.base import NoFeasibleSolution  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 VARIANTS: dict[str, dict[str, Any]] = {
-    "default": {},  # compass bursts and refinement (ACO_R+ as shipped)
+    "default": {},  # ACO_R+ as shipped: compass bursts + refinement, coordinate scans, projected local moves
+    "pass2": {"scan_points": 0, "clip_local": False},  # the second pass's ACO_R+ (no scans, reflected moves)
+    "scan-reflect": {"clip_local": False},  # scans, local moves reflected into the bounds
+    "clip-noscan": {"scan_points": 0},  # projected local moves, no scans
+    "scan24": {"scan_points": 24},
+    "scan+lines4": {"scan_lines": 4},  # 4 random-direction lines added to every scan
+    "scan+bounds": {"scan_bounds": True},  # every scan includes both bounds exactly
+    "archive-near0.5": {"archive_local": 0.5},  # half of each archive redraw near the feasible found so far
+    "refine0.3": {"refine_fraction": 0.3},
+    "stall2": {"stall_iterations": 2},
+    "no-explore": {"explore_fraction": 0.0},
     "cma": {"local": "cma"},  # CMA-ES for bursts and refinement (planner/optim/cma_local.py)
-    "compass+cma": {"local": "compass+cma"},  # compass bursts, CMA-ES refinement
-    "cma-wide": {"local": "cma", "cma_floor": 0.1},  # CMA-ES started with >= 10 % of each range
     "archive<=20%": {"archive_fraction": 0.2},  # the initial archive's redraws stop at 20 % of the budget
     "adaptive-h": {"adaptive_heuristic": True},  # heuristic ants' share follows their archive entry rate
-    "explore-0.4/0.5": {"explore_fraction": 0.4, "explore_floor": 0.5},
 }
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--first", type=int, default=100)
-    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--seeds", type=int, default=30)
     ap.add_argument("--ring", action="store_true")
     args = ap.parse_args(argv)
     if args.seeds < 1 or args.first < 0:

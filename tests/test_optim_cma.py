@@ -55,6 +55,7 @@ def test_local_cma_reads_a_wrapped_angle_as_the_small_step_it_is() -> None:
 
 OPTIONS: list[dict[str, Any]] = [
     {"local": "cma"}, {"local": "compass+cma"}, {"archive_fraction": 0.2}, {"adaptive_heuristic": True},
+    {"scan_points": 0, "clip_local": False},
 ]
 
 
