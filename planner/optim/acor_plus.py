@@ -29,8 +29,8 @@ every batch is spent far from the best.  ACO_R+ keeps the paper's machinery and 
    its upper bound) is reachable exactly.
 
 Both measured on held-out seeds 100-129 (30 seeds, 7 problems + 3 ring2 ones, nominal budget;
-``benchmarks/optimizer_variants.py``): mean gap of the median to the best known J 1.38 -> 0.85 %
-(II-3 4.73 -> 1.65, I-1 0.43 -> 0.23, ring2-0 3.93 -> 3.00, ring2-1 1.87 -> 0.65; I-0 2.51 -> 2.64).
+``benchmarks/optimizer_variants.py``): mean gap of the median to the best known J 1.48 -> 0.95 %
+(II-3 6.14 -> 3.02, I-1 0.43 -> 0.23, ring2-0 3.93 -> 3.00, ring2-1 1.87 -> 0.65; I-0 2.18 -> 2.31).
 
 The local search is a batched compass (pattern) search: the ``2 d`` points ``best +- step_j e_j``
 plus ``d`` random-direction points, evaluated as one batch (the batched ``evaluate`` is several
