@@ -82,7 +82,8 @@ def test_demo_at_speedup_1_on_a_simulated_clock_keeps_formation_within_4_percent
     assert summary["verdict"] == "found" and not any(summary["loitered_before_end"].values())
     assert sum(summary["obstacle_or_geofence_incursions"].values()) == 0
     assert all(v == 0 for v in summary["mission_current_regressions"].values())
-    assert summary["formation_from_telemetry"]["distance_error_m"]["p95"] < 0.04 * sc.formation_distance_m  # 1.3 %
+    # the default slot law, told the stub's 1 s speed lag: 1.7 % (seeds 1-3: 1.7/1.3/1.9 %; the lag law 1.4/1.2/2.2 %)
+    assert summary["formation_from_telemetry"]["distance_error_m"]["p95"] < 0.04 * sc.formation_distance_m
 
 
 def _position_reports_in_tlog(path: Path) -> int:

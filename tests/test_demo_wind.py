@@ -6,7 +6,8 @@ import math
 
 from gcs.cli.main import build_parser
 from gcs.files.scenario import load_scenario
-from gcs.search.demo import DemoOptions, airframe_for, demo_airframe
+from gcs.search.demo import DemoOptions, airframe_for, demo_airframe, sim_run_options
+from gcs.search.records import RunOptions
 from sitl_stub.arduplane import ARDUPLANE_ROLL, ARDUPLANE_SPEED_TIME_CONSTANT_S
 from sitl_stub.cli import wind_from_args
 from sitl_stub.dynamics import WindField
@@ -33,3 +34,20 @@ def test_demo_airframe_is_calm_and_quick_by_default_and_arduplane_like_on_reques
     assert windy.wind.speed_m_s == 5.0 and windy.wind.from_deg == 250.0
     assert windy.speed_time_constant_s == ARDUPLANE_SPEED_TIME_CONSTANT_S and windy.roll == ARDUPLANE_ROLL
     assert windy.cruise_speed_m_s == calm.cruise_speed_m_s and windy.max_bank_deg == calm.max_bank_deg
+
+
+def test_slot_law_is_the_default_of_demo_and_fly_and_lag_stays_selectable() -> None:
+    p = build_parser()
+    urls = "udp:127.0.0.1:1,udp:127.0.0.1:2,udp:127.0.0.1:3"
+    assert p.parse_args(["demo"]).formation_law == "slot"
+    fly = p.parse_args(["fly", "s.json", "--vehicles", urls])
+    assert fly.formation_law == "slot" and fly.speed_time_constant_s == ARDUPLANE_SPEED_TIME_CONSTANT_S
+    assert p.parse_args(["demo", "--formation-law", "lag"]).formation_law == "lag"
+    assert p.parse_args(["fly", "s.json", "--vehicles", urls, "--speed-time-constant-s", "2.5"]).speed_time_constant_s == 2.5
+    assert RunOptions().formation_law == "slot" and RunOptions().speed_time_constant_s == ARDUPLANE_SPEED_TIME_CONSTANT_S
+
+
+def test_simulated_fleets_tell_the_slot_law_their_own_airspeed_lag() -> None:
+    # the plain stub answers a speed command in 1 s; the schedule solved for ArduPlane's 6 s led every step
+    assert sim_run_options(RunOptions(), 20.0).speed_time_constant_s == airframe_for(SCENARIO).speed_time_constant_s
+    assert sim_run_options(RunOptions(), 20.0, speed_time_constant_s=6.0).speed_time_constant_s == 6.0

@@ -332,7 +332,7 @@ def test_lost_link_is_timed_and_a_regained_one_gets_its_mission_and_rates_again(
 
 
 def test_lag_law_speeds_up_a_lagging_follower_and_not_one_without_link() -> None:
-    h = Harness()
+    h = Harness(formation_law="lag")
     h.start_flying()
     h.fly_to(40.0, ("leader",))
     h.fly_to(30.0, ("follower_1", "follower_2"))  # both 10 s behind their slots
@@ -363,7 +363,7 @@ def test_a_one_step_segment_appends_no_waypoint_but_moves_the_loiter() -> None:
 
 
 def test_slot_law_commands_a_lagging_follower_faster_and_reports_its_figures_at_the_end() -> None:
-    h = Harness(formation_law="slot")
+    h = Harness()  # the default law
     h.start_flying()
     h.fly_to(40.0, ("leader",))
     cmds = h.fly_to(30.0, ("follower_1", "follower_2"))  # the slot law answers each follower report
@@ -372,6 +372,12 @@ def test_slot_law_commands_a_lagging_follower_faster_and_reports_its_figures_at_
     h.ctl.on_abort(h.now)
     fk = h.record.formation_keeping
     assert fk["law"] == "slot" and fk["followers"]["follower_1"]["speed_commands"] == 1
+    assert h.ctl.formation.schedules["follower_1"].tau == h.opts.speed_time_constant_s == 6.0
+
+
+def test_slot_law_schedules_for_the_speed_lag_it_is_told() -> None:
+    h = Harness(speed_time_constant_s=1.0)
+    assert {s.tau for s in h.ctl.formation.schedules.values()} == {1.0}
 
 
 def test_controller_and_its_collaborators_import_no_io() -> None:

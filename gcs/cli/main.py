@@ -287,7 +287,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
     compile_first()
     opts = RunOptions(optimizer=args.optimizer, seed=args.seed, fence=args.fence,
                       max_mission_items=args.max_mission_items, upload_failure_limit=args.upload_failure_limit,
-                      link_loss_limit_s=args.link_loss_limit_s, formation_law=args.formation_law)
+                      link_loss_limit_s=args.link_loss_limit_s, formation_law=args.formation_law,
+                      speed_time_constant_s=args.speed_time_constant_s)
     try:
         return _run_search(lambda: fly(scenario, urls, origin, run_dir, opts, on_event=printer,
                                        on_run=lambda r: setattr(printer, "run", r), signing=args.signing_key),
@@ -305,9 +306,10 @@ def _add_run_limits(p: argparse.ArgumentParser) -> None:
                    help="consecutive failed uploads of a vehicle that make the run degraded (default 3)")
     p.add_argument("--link-loss-limit-s", type=argtypes.positive_float, default=30.0,
                    help="a link lost longer than this (wall s) makes the run degraded (default 30)")
-    p.add_argument("--formation-law", choices=("lag", "slot"), default="lag",
-                   help="follower speed law: lag (proportional on the plan lag, default) or slot (PID on the "
-                        "slot error with speed-profile anticipation; needs >= 5 Hz positions in vehicle time)")
+    p.add_argument("--formation-law", choices=("lag", "slot"), default="slot",
+                   help="follower speed law: slot (default: the airspeed schedule of the planned speed profile "
+                        "for the airframe's speed lag plus a PID on the slot error; needs >= 5 Hz positions) or "
+                        "lag (the old law: proportional on the plan lag)")
 
 
 def cmd_schema(args: argparse.Namespace) -> int:
@@ -423,6 +425,9 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("--fence", action="store_true", help="also upload the geofence")
     fl.add_argument("--run-dir")
     _add_run_limits(fl)
+    fl.add_argument("--speed-time-constant-s", type=argtypes.positive_float, default=6.0,
+                    help="the followers' airspeed lag behind a DO_CHANGE_SPEED (first-order, s) the slot law "
+                         "plans its speed commands for (default 6: ArduPlane SITL's TECS, measured)")
     add_signing_argument(fl)
     fl.set_defaults(func=cmd_fly)
 

@@ -145,7 +145,8 @@ class SearchController(FlightMixin):
         self._handover = LoopHandover.for_run(scenario, opts.optimizer)
         lo, hi = scenario.uav.speed_range_m_s
         self.formation: LagLaw | FormationLoop = (
-            FormationLoop(self.vehicles, (lo, hi), self.sizer.vehicle_time_rate, self._emit)
+            FormationLoop(self.vehicles, (lo, hi), self.sizer.vehicle_time_rate, self._emit,
+                          speed_time_constant_s=opts.speed_time_constant_s)
             if opts.formation_law == "slot" else LagLaw((lo, hi), opts.formation_gain_1_s))
 
     # ------------------------------------------------------------------ plumbing

@@ -142,11 +142,15 @@ def fleet_starts(scenario: Scenario, altitude_m: float) -> tuple[StartState, ...
     return (lead, *fol)
 
 
+#: The simulated airframe's airspeed lag (s) without ArduPlane dynamics (``--arduplane-dynamics``: 6 s).
+SIM_SPEED_TIME_CONSTANT_S = 1.0
+
+
 def airframe_for(scenario: Scenario) -> AirframeParams:
     lo, hi = scenario.uav.speed_range_m_s
     return AirframeParams(cruise_speed_m_s=scenario.uav.speed_m_s, min_speed_m_s=lo, max_speed_m_s=hi,
                           max_bank_deg=55.0, sensor_radius_m=scenario.uav.sensor_radius_m,
-                          speed_time_constant_s=1.0)
+                          speed_time_constant_s=SIM_SPEED_TIME_CONSTANT_S)
 
 
 def demo_airframe(scenario: Scenario, demo_options: DemoOptions) -> AirframeParams:
@@ -275,14 +279,18 @@ SIM_AUTOPILOT_TRANSFER = TransferConfig(timeout_s=0.3, item_timeout_s=0.05, retr
 at speed-up 50 the spec's 250 ms would cost 12 s of simulated flight per lost packet."""
 
 
-def sim_run_options(options: RunOptions, speedup: float, lookahead_wall_s: float = 8.0) -> RunOptions:
+def sim_run_options(options: RunOptions, speedup: float, lookahead_wall_s: float = 8.0,
+                    speed_time_constant_s: float = SIM_SPEED_TIME_CONSTANT_S) -> RunOptions:
     """``options`` for flying simulated autopilots on loopback at ``speedup`` (``demo`` and the panel's sim fleet).
 
     The GCS gives up on a lost packet much sooner than the spec's 1.5 s (a lost final ACK would
     otherwise cost 7.5 s = 6 min of flight at 50x) unless ``options`` has its own transfer timings,
     and at least ``lookahead_wall_s`` (8) wall seconds of flight are kept uploaded ahead: a lossy
     upload can take seconds and a link can be cut for several (the runner's default is 300 s of
-    flight, plus three times the recent plan + upload time).
+    flight, plus three times the recent plan + upload time).  The ``slot`` formation law is told the
+    simulated airframe's airspeed lag ``speed_time_constant_s`` (its schedule solved for ArduPlane's
+    6 s on the 1 s stub led every speed step by seconds: formation error p95 5.1 % of d_LF against
+    1.7 % with the stub's own lag, ``demo --sim-time`` at speed-up 1).
 
     Examples
     --------
@@ -292,7 +300,8 @@ def sim_run_options(options: RunOptions, speedup: float, lookahead_wall_s: float
     """
     if options.transfer == TransferConfig():
         options = replace(options, transfer=TransferConfig(timeout_s=0.4, item_timeout_s=0.1, retries=5))
-    return replace(options, lookahead_s=max(options.lookahead_s, lookahead_wall_s * speedup))
+    return replace(options, lookahead_s=max(options.lookahead_s, lookahead_wall_s * speedup),
+                   speed_time_constant_s=speed_time_constant_s)
 
 
 async def cut_link_after_auto(run: SearchRun, fleet: SitlFleet, vehicle: int, at_wall_s: float,
@@ -324,6 +333,7 @@ async def demo(
     """Start the simulated fleet, fly the search against it, stop everything."""
     targets = ((scenario.target.x_m, scenario.target.y_m),) if scenario.target else ()
     origin = demo_options.origin or origin_of(scenario) or DEFAULT_ORIGIN  # the CLI refuses a missing one
+    airframe = demo_airframe(scenario, demo_options)
     sopt = SitlOptions(
         speedup=demo_options.speedup,
         rate_hz=demo_options.rate_hz or max(10.0, 1.2 * demo_options.speedup),
@@ -333,13 +343,14 @@ async def demo(
         origin=origin,
         seed=demo_options.seed,
         starts=fleet_starts(scenario, options.mission.altitude_m),
-        params=demo_airframe(scenario, demo_options),
+        params=airframe,
         slow_until_auto=True,
         transfer=SIM_AUTOPILOT_TRANSFER,
         arduplane=stub_behaviour(demo_options.stub_profile),
         signing=replace(demo_options.signing, allow_unsigned=RADIO_IDS) if demo_options.signing else None,
     )
-    options = sim_run_options(options, demo_options.speedup, demo_options.lookahead_wall_s)
+    options = sim_run_options(options, demo_options.speedup, demo_options.lookahead_wall_s,
+                              airframe.speed_time_constant_s)
     async with SitlFleet(3, base_port=0, options=sopt) as fleet:
         urls = [f"udp:127.0.0.1:{p}" for p in fleet.ports]
 

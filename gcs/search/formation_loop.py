@@ -4,14 +4,16 @@ Two laws, called by :class:`gcs.search.controller.SearchController` on the vehic
 (plan progress, reports, ``VFR_HUD`` and ``WIND``); they return ``(follower, airspeed)`` pairs
 the driver sends:
 
-* ``lag`` (:class:`LagLaw`, the default; every ``formation_period_s``):
-  ``v_plan(tau_F) * (1 + K (tau_L - tau_F))`` clipped to the follower speed range, sent when it
-  moved by 0.2 m/s;
-* ``slot`` (:class:`FormationLoop`; on every follower report): the
+* ``slot`` (:class:`FormationLoop`, the default; on every follower report): the
   :class:`gcs.search.speed_schedule.SpeedSchedule` of the follower's planned speed fed forward
   and the PID of :class:`gcs.search.formation_keeping.SlotKeeper` on the along-track slot error
   beyond the one the schedule expects (issue 12's bounds met on the ArduPlane-dynamics stub and on
-  ArduPlane SITL, calm and in wind: README).
+  ArduPlane SITL, calm and in wind: README).  The schedule is solved for the airframe's own speed
+  lag (``RunOptions.speed_time_constant_s``: ArduPlane 6 s, the plain stub 1 s): solved for 6 s on
+  the 1 s stub it led every speed step by seconds (formation error p95 5.1 % of d_LF against 1.7 %);
+* ``lag`` (:class:`LagLaw`, the old law; every ``formation_period_s``):
+  ``v_plan(tau_F) * (1 + K (tau_L - tau_F))`` clipped to the follower speed range, sent when it
+  moved by 0.2 m/s.
 
 Per follower, on each new position report (vehicle time of that follower):
 

@@ -46,7 +46,10 @@ class RunOptions:
     lookahead_segments: int = 2  # at least this many segments planned and uploaded ahead ...
     lookahead_s: float = 300.0  # ... and at least this much plan time ahead (survives a lost link) ...
     lookahead_cycles: float = 3.0  # ... and this many times the recent plan+upload wall time, in vehicle time
-    formation_law: str = "lag"  # lag: proportional on the plan lag; slot: gcs.search.formation_loop
+    formation_law: str = "slot"  # slot: gcs.search.formation_loop (issue 12); lag: proportional on the plan lag
+    # the followers' first-order airspeed lag (s) the slot law's schedule is solved for: ArduPlane's TECS
+    # ~6 s (sitl_stub.dynamics); the demo and the panel's simulated fleet set their airframe's (1 s)
+    speed_time_constant_s: float = 6.0
     formation_gain_1_s: float = 0.05  # the "lag" law's gain
     formation_period_s: float = 0.1
     max_mission_items: int = 600  # a vehicle never holds more (ArduPlane SITL: 655; NO_SPACE teaches less)
