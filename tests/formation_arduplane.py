@@ -5,6 +5,9 @@ fleet stands at the formation's start slots of ``scenarios/arduplane.json`` (22 
 24 segments); with ``wind_m_s`` > 0 ArduPlane flies in ``SIM_WIND_SPD``/``SIM_WIND_DIR`` and the
 scenario gets the same ``wind`` block, so the planner plans for it (:mod:`planner.wind`).
 
+The fleet runs at :data:`SPEEDUP` (4): every figure is taken in vehicle or GCS time, but three
+SITL processes keep a common pace only with CPU to spare, see there.
+
 Figures, after the formation is established (``settle_s`` of the leader's *vehicle* time after
 the last vehicle entered AUTO: take-off and climb-out; mapped to the tlog's wall stamps through
 the leader's ``time_boot_ms``, so a slow machine does not move the window):
@@ -32,6 +35,15 @@ REPO = Path(__file__).resolve().parents[1]
 SCENARIO = REPO / "scenarios" / "arduplane.json"
 NAMES = ("leader", "follower_1", "follower_2")
 SETTLE_S = 60.0
+#: ArduPlane SITL's speed-up.  At 8, on 2 cores at load ~7, single instances fell to 6-7x for a few wall
+#: seconds while the others kept 8x (follower_1's clock drifted 4.2 vehicle s, ~90 m at 22 m/s, against
+#: the leader's over one run; the reports of one link came 1-2 vehicle s late, p95); at 4, same load, 2.2 s
+#: and 0.1-1 s (2026-12-17, ``clock_divergence_s`` below).  A run takes ~2 min wall instead of ~1.
+SPEEDUP = 4.0
+#: A pace fault (see :func:`_pace`): a vehicle clock outside [PACE_LO, PACE_HI] x the fleet's pace over a
+#: wall second; the figures leave out its window and the RECOVERY_S vehicle seconds after it (the keeper
+#: brings a follower back from a ~100 m displacement in ~30 s).
+PACE_LO, PACE_HI, RECOVERY_S = 0.8, 1.2, 30.0
 
 
 def _positions(tlog: Path) -> tuple[np.ndarray, float | None]:
@@ -51,6 +63,47 @@ def _positions(tlog: Path) -> tuple[np.ndarray, float | None]:
     return np.array(rows, dtype=float).reshape(-1, 4), auto
 
 
+def _pace(logs: dict[str, tuple[np.ndarray, float | None]], wall_from: float, wall_to: float) -> dict[str, Any]:
+    """How the three instances' own clocks kept pace over the figures' window, and the wall intervals
+    in which they did not (1 s windows of wall time).
+
+    Each vehicle's ``time_boot_ms`` is read against the GCS's receive stamps of its *own* reports (never
+    against another vehicle's clock).  ArduPlane SITL reaches its ``--speedup`` only with CPU to spare:
+    a starved instance stops for a moment while the others fly on, so the fleet is displaced by what
+    no GCS can command (or, the same to the figures, one link's reports reach the GCS late, in a
+    burst).  A window in which any vehicle's clock ran outside [PACE_LO, PACE_HI] x the fleet's median
+    pace (the speed-up it reached) is a
+    *pace fault*; it and the ``RECOVERY_S`` vehicle seconds after it are left out of the figures.
+    ``clock_divergence_s``: per follower, the range of (its vehicle seconds - the leader's) elapsed
+    since the window's start."""
+    grid = np.arange(wall_from, wall_to, 1.0)
+    if grid.size < 2:
+        return {"vehicle_s_per_wall_s": {}, "clock_divergence_s": {}, "pace_faults": 0, "excluded": []}
+    boot = {n: np.interp(grid, p[:, 0], p[:, 3]) for n, (p, _) in logs.items()}
+    rates = {n: round(float((b[-1] - b[0]) / (grid[-1] - grid[0])), 3) for n, b in boot.items()}
+    lead = boot["leader"] - boot["leader"][0]
+    div = {n: round(float(np.ptp((boot[n] - boot[n][0]) - lead)), 2) for n in NAMES[1:]}
+    window = np.stack([np.diff(b) / np.diff(grid) for b in boot.values()])  # (3, windows) vehicle s per wall s
+    pace = float(np.median(window))
+    fault = np.any((window < PACE_LO * pace) | (window > PACE_HI * pace), axis=0)
+    excluded: list[tuple[float, float]] = []
+    for k in np.flatnonzero(fault):
+        a, b = float(grid[k]), float(grid[k + 1]) + RECOVERY_S / pace
+        if excluded and a <= excluded[-1][1]:
+            excluded[-1] = (excluded[-1][0], b)
+        else:
+            excluded.append((a, b))
+    return {"vehicle_s_per_wall_s": rates, "clock_divergence_s": div, "pace_faults": int(fault.sum()),
+            "excluded": excluded}
+
+
+def _outside(t: np.ndarray, intervals: list[tuple[float, float]]) -> np.ndarray:
+    keep = np.ones(t.shape, dtype=bool)
+    for a, b in intervals:
+        keep &= ~((t >= a) & (t < b))
+    return keep
+
+
 def figures(run_dir: Path, scenario: dict[str, Any], settle_s: float = SETTLE_S) -> dict[str, Any]:
     """The module docstring's figures of the flight in ``run_dir``."""
     origin = origin_for(scenario)
@@ -66,6 +119,8 @@ def figures(run_dir: Path, scenario: dict[str, Any], settle_s: float = SETTLE_S)
     wall_to = min(p[-1, 0] for p, _ in logs.values())
     ratio = float(np.polyfit(lead[:, 0], lead[:, 3], 1)[0]) if len(lead) > 1 else 1.0  # vehicle s per wall s
     grid = np.arange(wall_from, wall_to, 0.1)
+    pace = _pace(logs, wall_from, wall_to)
+    keep = _outside(grid, pace["excluded"])
     pos = {}
     for n, (p, _) in logs.items():
         xy = to_local(p[:, 1], p[:, 2], origin)
@@ -79,7 +134,8 @@ def figures(run_dir: Path, scenario: dict[str, Any], settle_s: float = SETTLE_S)
         xl = rel[:, 0] * np.cos(hdg) + rel[:, 1] * np.sin(hdg)
         yl = -rel[:, 0] * np.sin(hdg) + rel[:, 1] * np.cos(hdg)
         az.append(np.degrees(np.arctan2(np.abs(yl), -xl)))
-    e, a = np.concatenate(err), np.concatenate(az)
+    e_all = np.concatenate(err)
+    e, a = np.concatenate([x[keep] for x in err]), np.concatenate([x[keep] for x in az])
     f = scenario.get("formation", {})
     lo, hi = f.get("azimuth_min_deg", 30.0) - 2.0, f.get("azimuth_max_deg", 90.0) + 2.0
     summary = json.loads((run_dir / "summary.json").read_text())
@@ -87,6 +143,9 @@ def figures(run_dir: Path, scenario: dict[str, Any], settle_s: float = SETTLE_S)
     for name, fk in (summary.get("formation_keeping") or {}).get("followers", {}).items():
         h = np.array(fk["history_t_s_error_m_airspeed_m_s_wind_m_s"]).reshape(-1, 4)
         h = h[h[:, 0] >= h[0, 0] + settle_s] if len(h) else h
+        if len(h):  # the keeper's samples are in the follower's own vehicle time: to wall by its own reports
+            p = logs[name][0]
+            h = h[_outside(np.interp(h[:, 0], p[:, 3], p[:, 0]), pace["excluded"])]
         slot[name] = float(np.percentile(np.abs(h[:, 1]), 95)) if len(h) else None
     series = {"t_s": ((grid - grid[0]) * ratio).round(1).tolist() if grid.size else [],
               "distance_error_pct": {n: (100.0 * (np.hypot(*(pos[n] - pos["leader"]).T) - d_lf) / d_lf)[::10]
@@ -96,6 +155,9 @@ def figures(run_dir: Path, scenario: dict[str, Any], settle_s: float = SETTLE_S)
                                for name, fk in (summary.get("formation_keeping") or {}).get("followers", {}).items()}}
     series["t_s"] = series["t_s"][::10]
     return {"segments": summary["segments"], "end_reason": summary["end_reason"], "series": series,
+            "vehicle_s_per_wall_s": pace["vehicle_s_per_wall_s"], "clock_divergence_s": pace["clock_divergence_s"],
+            "pace_faults": pace["pace_faults"], "excluded_share": float(1.0 - keep.mean()) if keep.size else math.nan,
+            "distance_p95_pct_all": float(100.0 * np.percentile(e_all, 95) / d_lf) if e_all.size else math.nan,
             "verdict": summary.get("verdict"), "samples": int(e.size),
             "distance_p95_pct": float(100.0 * np.percentile(e, 95) / d_lf) if e.size else math.nan,
             "distance_within_10pct": float(np.mean(e <= 0.1 * d_lf)) if e.size else math.nan,
@@ -106,7 +168,7 @@ def figures(run_dir: Path, scenario: dict[str, Any], settle_s: float = SETTLE_S)
 
 
 def fly_arduplane(run_dir: Path, wind_m_s: float, law: str = "slot", *, wind_from_deg: float = 270.0,
-                  speedup: float = 8.0, base_port: int = 0, timeout_s: float = 1500.0,
+                  speedup: float = SPEEDUP, base_port: int = 0, timeout_s: float = 1500.0,
                   scenario_wind: bool = True) -> dict[str, Any]:
     """Fly the scenario on a fresh ArduPlane SITL fleet (always stopped); returns :func:`figures` + the exit.
 

@@ -41,8 +41,12 @@ SETTLE_S = 60.0
 
 
 def fly_simtime(run_dir: Path, wind_m_s: float, law: str, *, seed: int = 1, segments: int = 20,
-                wind_from_deg: float = 250.0, settle_s: float = SETTLE_S, scenario_wind: bool = True) -> dict[str, Any]:
-    """Fly one search (see the module docstring) into ``run_dir``; returns its figures."""
+                wind_from_deg: float = 250.0, settle_s: float = SETTLE_S, scenario_wind: bool = True,
+                arduplane_dynamics: bool = True) -> dict[str, Any]:
+    """Fly one search (see the module docstring) into ``run_dir``; returns its figures.
+
+    ``arduplane_dynamics`` False: the plain stub (1 s speed lag, instant roll), as ``mts-gcs demo``.
+    """
     sc = load_scenario(SCENARIO)
     # MTS segments only: since the closed loop flies the sweep hand-over (issue 10), this no-target run
     # hands over to lanes after segment 7, flown line abreast at 90 deg (the edge of [28, 92]: azimuth
@@ -55,7 +59,7 @@ def fly_simtime(run_dir: Path, wind_m_s: float, law: str, *, seed: int = 1, segm
         wind = WindField()
     else:  # only the stub knows the wind
         wind = WindField(speed_m_s=wind_m_s, from_deg=wind_from_deg)
-    demo = DemoOptions(speedup=20.0, seed=seed, wind=wind, arduplane_dynamics=True)
+    demo = DemoOptions(speedup=20.0, seed=seed, wind=wind, arduplane_dynamics=arduplane_dynamics)
     opts = sim_run_options(RunOptions(seed=seed, formation_law=law), demo.speedup)
     record, summary = run_demo(sc, run_dir, opts, demo, sim_time=True, sim_limit_s=30000)
     t, res = resampled_tracks(record)
