@@ -9,6 +9,8 @@ calm and <= 15 % in wind, along-track slot error p95 <= 50 m, azimuth inside [28
 The figures are taken where the three SITL processes kept a common pace (:func:`formation_arduplane._pace`):
 at load ~7 on 2 cores an instance starved of CPU stops for a second while the others fly on (one calm
 run: 24.6 % over the whole flight, 7.0 % and slot 31/31 m outside the 26 % of it after such faults).
+Measured (one run each, 2026-12-17, load ~6): calm 7.0 % (12.5 % over the whole flight), azimuth
+inside 100 %, slot 28/37 m, 33 % left out; 5 m/s 10.0 % (9.7 %), 99.4 %, 32/39 m, 10 % left out.
 
 Skips/fails like ``test_arduplane_sitl.py`` (``MTS_ARDUPLANE``, ``MTS_REQUIRE_ARDUPLANE``).
 """
