@@ -47,6 +47,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.link.admission import Admission
+from gcs.link.codec import encode
 from gcs.link.commands import LinkCommands
 from gcs.link.heartbeat import VehicleHeartbeat, gcs_heartbeat, vehicle_heartbeat
 from gcs.link.params import check_link_numbers
@@ -189,7 +190,7 @@ class MavLink(LinkCommands):
             factory: Callable[[], Any] = lambda: SigningParser(state)  # noqa: E731
         else:
             factory = new_parser
-        self._transport = Transport(self.url, self.name, self._receive, factory)
+        self._transport = Transport(self.url, self.name, self._receive, factory, fast_decode=signing is None)
         self._states = StateTracker(self.name)
         self._heartbeat: VehicleHeartbeat | None = None
         self._listeners: list[Callable[[Any], None]] = []
@@ -467,6 +468,9 @@ class MavLink(LinkCommands):
             If the message cannot be packed (a field out of range).
         """
         try:
+            frame = encode(self._mav, msg)  # the fast codec; None: pymavlink packs it (signing, arrays, ...)
+            if frame is not None:
+                return self._transmit(frame)
             self._mav.send(msg)
         except Exception as exc:
             self._sink.packets.clear()

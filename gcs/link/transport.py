@@ -28,6 +28,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from gcs.link.codec import decode_frames
 from gcs.link.url import LinkUrl
 
 __all__ = ["TCP_RECONNECT_S", "MessagesHandler", "Transport", "new_parser"]
@@ -83,15 +84,19 @@ class Transport:
         (see :data:`MessagesHandler`).
     parser_factory : callable
         Makes the (robust) parser; the link's adds its signing state (:mod:`gcs.link.signing`).
+    fast_decode : bool
+        Parse the frames :mod:`gcs.link.codec` handles with it, the rest with the parser
+        (same messages either way; off for a signing link, whose parser checks signatures).
     """
 
     def __init__(self, url: LinkUrl, name: str, on_messages: MessagesHandler,
-                 parser_factory: Callable[[], Any] = new_parser) -> None:  # fmt: skip
+                 parser_factory: Callable[[], Any] = new_parser, *, fast_decode: bool = True) -> None:  # fmt: skip
         self.url = url
         self.name = name
         self._on_messages = on_messages
         self._new_parser = parser_factory
         self._parser = parser_factory()
+        self._fast_decode = fast_decode
         #: datagrams dropped because they did not come from the vehicle's address (``udp``)
         self.foreign_datagrams = 0
         self._udp: asyncio.DatagramTransport | None = None
@@ -215,11 +220,18 @@ class Transport:
         self._feed(data, stream=False, sender=None if from_peer else addr)
 
     def _feed(self, data: bytes, *, stream: bool, sender: Any = None) -> None:
+        fast: list[Any] = []
+        if self._fast_decode and self._parser.buf_len() == 0:  # nothing of an earlier chunk pending
+            fast, used = decode_frames(data)
+            if used == len(data):
+                self._on_messages(fast, 0, sender)
+                return
+            data = data[used:]  # pymavlink from the first frame the codec does not take
         try:
-            msgs = self._parser.parse_buffer(data) or []
+            msgs = fast + (self._parser.parse_buffer(data) or [])
         except Exception:
             self._parser = self._new_parser()
-            self._on_messages([], 1, sender)
+            self._on_messages(fast, 1, sender)
             return
         broken = 0
         if not stream and self._parser.buf_len() > 0:
