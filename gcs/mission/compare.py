@@ -44,6 +44,7 @@ an :class:`ItemMismatch`.
 
 Examples
 --------
+>>> from dataclasses import replace
 >>> sent = MissionItemInt(seq=1, frame=6, command=16, param2=5.0, x=-353632620, y=1491652370, z=100.0)
 >>> compare_items([sent], [replace(sent, frame=3)])   # ArduPilot's float frame: the same frame
 ()
@@ -57,11 +58,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, fields, replace
-
-import numpy as np
+from dataclasses import dataclass, fields
 
 from gcs.protocol import MissionItemInt, MissionType, quantize_item
+from gcs.protocol.messages import float32
 
 __all__ = ["ItemMismatch", "compare_items", "stored_form"]
 
@@ -110,10 +110,6 @@ class ItemMismatch:
         return f"{where}{item} {self.field}: expected {self.expected}, got {self.got}"
 
 
-def _f32(value: float) -> float:
-    return float(np.float32(value))
-
-
 def _trunc_uint(value: float, top: int) -> float:
     """C's conversion of a float to an unsigned integer field, clamped at ``top``."""
     if not math.isfinite(value) or value < 0.0:
@@ -148,7 +144,9 @@ def stored_form(item: MissionItemInt) -> MissionItemInt:
     elif _has_position(q):
         frame = _FRAME_STORED.get(q.frame, q.frame)
         if math.isfinite(z):
-            z = float(np.float32(np.trunc(np.float32(z) * np.float32(100.0))) / np.float32(100.0))
+            # float32 cm, truncated, back to float32 m: each step rounded once to float32 as ArduPilot's
+            # float arithmetic does (an exact double product / quotient of float32s, rounded once, is it)
+            z = float32(float32(math.trunc(float32(z * 100.0))) / 100.0)
     else:
         frame, x, y, z = 0, 0, 0, 0.0
     if int(q.mission_type) == MissionType.MISSION:
@@ -161,7 +159,8 @@ def stored_form(item: MissionItemInt) -> MissionItemInt:
             p1, p2, p3, p4 = _trunc_uint(p1, 65535), 0.0, 0.0, 0.0
         elif q.command == _DO_CHANGE_SPEED:
             p1, p4 = _trunc_uint(p1, 255), 0.0
-    return replace(q, frame=frame, autocontinue=auto, param1=p1, param2=p2, param3=p3, param4=p4, x=x, y=y, z=z)
+    return MissionItemInt(seq=q.seq, frame=frame, command=q.command, current=q.current, autocontinue=auto, param1=p1,
+                          param2=p2, param3=p3, param4=p4, x=x, y=y, z=z, mission_type=q.mission_type)  # fmt: skip
 
 
 def _same(a: object, b: object) -> bool:
@@ -188,6 +187,12 @@ def _field_ok(name: str, want: MissionItemInt, stored: MissionItemInt, have: Mis
     if isinstance(s, float) and isinstance(b, float):
         return _close_float(s, b)
     return _same(s, b)
+
+
+def _key(item: MissionItemInt, with_current: bool) -> tuple[int | float, ...]:
+    """Every compared field at once: equal keys pass (a NaN never does, and takes the field-by-field way)."""
+    return (item.seq, item.frame, item.command, item.current if with_current else 0, item.autocontinue,
+            item.param1, item.param2, item.param3, item.param4, item.x, item.y, item.z, item.mission_type)  # fmt: skip
 
 
 def compare_items(
@@ -220,8 +225,16 @@ def compare_items(
     out: list[ItemMismatch] = []
     for want_raw, have in zip(expected, got, strict=True):
         want = quantize_item(want_raw)
-        stored = stored_form(want_raw)
         home = not compare_home and want.seq == 0 and int(want.mission_type) == MissionType.MISSION
+        if not home:  # the usual case first: all of it as sent, or all of it in the stored form
+            key = _key(have, compare_current)
+            if key == _key(want, compare_current):
+                continue
+            stored = stored_form(want_raw)
+            if key == _key(stored, compare_current):
+                continue
+        else:
+            stored = stored_form(want_raw)
         for f in fields(MissionItemInt):
             name = f.name
             if name in skip or (home and name not in ("seq", "command", "mission_type")):

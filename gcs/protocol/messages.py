@@ -118,6 +118,7 @@ LOCAL_FRAMES: frozenset[int] = frozenset(
 _ACK_HAS_OPAQUE = "opaque_id" in mavlink2.MAVLink_mission_ack_message.fieldnames
 _COUNT_HAS_OPAQUE = "opaque_id" in mavlink2.MAVLink_mission_count_message.fieldnames
 _FLOAT32 = struct.Struct("<f")
+_FLOAT32X5 = struct.Struct("<5f")
 _INT32_MIN = -(2**31)
 _INT32_MAX = 2**31 - 1
 
@@ -191,19 +192,24 @@ def quantize_item(item: MissionItemInt) -> MissionItemInt:
     This is exactly what a pack/unpack round trip does, so a quantized item
     compares equal to the item downloaded from a vehicle.
     """
+    try:  # one pack / unpack for the five floats (the hot path of every verification)
+        p1, p2, p3, p4, z = _FLOAT32X5.unpack(_FLOAT32X5.pack(item.param1, item.param2, item.param3, item.param4,
+                                                              item.z))  # fmt: skip
+    except (OverflowError, struct.error, TypeError):  # beyond float32 (or not a number): field by field
+        p1, p2, p3, p4, z = (float32(v) for v in (item.param1, item.param2, item.param3, item.param4, item.z))
     return MissionItemInt(
         seq=item.seq,
         frame=item.frame,
         command=item.command,
         current=item.current,
         autocontinue=item.autocontinue,
-        param1=float32(item.param1),
-        param2=float32(item.param2),
-        param3=float32(item.param3),
-        param4=float32(item.param4),
+        param1=p1,
+        param2=p2,
+        param3=p3,
+        param4=p4,
         x=item.x,
         y=item.y,
-        z=float32(item.z),
+        z=z,
         mission_type=item.mission_type,
     )
 
@@ -280,6 +286,26 @@ _INT_FIELDS = ("seq", "frame", "command", "current", "autocontinue", "mission_ty
 _FLOAT_FIELDS = ("param1", "param2", "param3", "param4", "z")
 
 
+_ITEM_INT_CLASS = mavlink2.MAVLink_mission_item_int_message
+
+
+def _item_int_fast(msg: Any) -> MissionItemInt | None:
+    """:func:`item_from_message` for a pymavlink ``MISSION_ITEM_INT`` whose fields have the parser's types.
+
+    ``None`` when any field is not exactly what a parser makes (an int, a float,
+    ``x``/``y`` within int32): the general path then decides.
+    """
+    seq, frame, command, current, auto, mtype = (msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue,
+                                                 msg.mission_type)  # fmt: skip
+    p1, p2, p3, p4, x, y, z = msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z
+    if not (type(seq) is type(frame) is type(command) is type(current) is type(auto) is type(mtype) is type(x)
+            is type(y) is int and type(p1) is type(p2) is type(p3) is type(p4) is type(z) is float
+            and _INT32_MIN <= x <= _INT32_MAX and _INT32_MIN <= y <= _INT32_MAX):  # fmt: skip
+        return None
+    return MissionItemInt(seq=seq, frame=frame, command=command, current=current, autocontinue=auto, param1=p1,
+                          param2=p2, param3=p3, param4=p4, x=x, y=y, z=z, mission_type=mtype)  # fmt: skip
+
+
 def item_from_message(msg: object) -> MissionItemInt | None:
     """Convert a ``MISSION_ITEM_INT`` (or legacy ``MISSION_ITEM``) message to an item.
 
@@ -294,6 +320,10 @@ def item_from_message(msg: object) -> MissionItemInt | None:
     >>> item_from_message(item_to_message(item, 1, 1)) == item
     True
     """
+    if type(msg) is _ITEM_INT_CLASS:  # the hot path: a parsed MISSION_ITEM_INT, checked in one go
+        item = _item_int_fast(msg)
+        if item is not None:
+            return item
     kind = msg_id(msg)
     if kind not in (MSG_ID_MISSION_ITEM_INT, MSG_ID_MISSION_ITEM):
         return None
