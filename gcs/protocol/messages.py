@@ -123,8 +123,15 @@ _INT32_MIN = -(2**31)
 _INT32_MAX = 2**31 - 1
 
 
+_HEADER_CLASS = mavlink2.MAVLink_header
+
+
 def msg_id(msg: object) -> int | None:
     """Message id of ``msg``, or ``None`` if it is not a MAVLink message."""
+    header: Any = getattr(msg, "_header", None)
+    if type(header) is _HEADER_CLASS and type(header.msgId) is int:  # pymavlink's own: what get_msgId returns
+        value: int = header.msgId
+        return value
     try:
         value = msg.get_msgId()  # type: ignore[attr-defined]
     except Exception:
@@ -134,6 +141,11 @@ def msg_id(msg: object) -> int | None:
 
 def source_of(msg: object) -> tuple[int, int] | None:
     """``(system_id, component_id)`` of the sender, or ``None`` if unknown."""
+    header: Any = getattr(msg, "_header", None)
+    if type(header) is _HEADER_CLASS:  # pymavlink's own: what get_srcSystem / get_srcComponent return
+        system, component = header.srcSystem, header.srcComponent
+        if type(system) is int and type(component) is int:
+            return system, component
     try:
         system = msg.get_srcSystem()  # type: ignore[attr-defined]
         component = msg.get_srcComponent()  # type: ignore[attr-defined]

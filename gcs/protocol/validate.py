@@ -154,6 +154,28 @@ def _check_one(i: int, item: MissionItemInt, mission_type: int) -> ItemProblem |
     return None
 
 
+def _plainly_fine(i: int, item: MissionItemInt, mission_type: int) -> bool:
+    """All of :func:`_check_one` at once for the usual item (exact ``int`` / finite ``float`` fields).
+
+    ``False`` only means "look closer": :func:`_check_one` then decides (and
+    names the field), so this never accepts what it would refuse.
+    """
+    if type(item) is not MissionItemInt:
+        return False
+    seq, frame, command, current = item.seq, item.frame, item.command, item.current
+    auto, mtype, x, y = item.autocontinue, item.mission_type, item.x, item.y
+    if not (type(seq) is type(frame) is type(command) is type(current) is type(auto) is type(x) is type(y) is int
+            and seq == i and mtype == mission_type and _is_int(mtype) and 0 <= current <= 1 and 0 <= auto <= 1
+            and 0 <= frame <= 255 and 0 <= command <= 65535):  # fmt: skip
+        return False
+    for value in (item.param1, item.param2, item.param3, item.param4, item.z):
+        if type(value) is not float or not -3.4e38 <= value <= 3.4e38:  # NaN params: the detailed way
+            return False
+    if frame in GLOBAL_FRAMES:
+        return -_LAT_MAX_E7 <= x <= _LAT_MAX_E7 and -_LON_MAX_E7 <= y <= _LON_MAX_E7
+    return _INT32_MIN <= x <= _INT32_MAX and _INT32_MIN <= y <= _INT32_MAX
+
+
 def check_items(items: Sequence[MissionItemInt], mission_type: int) -> ItemProblem | None:
     """Return the first problem that forbids uploading ``items``, or ``None``.
 
@@ -184,9 +206,10 @@ def check_items(items: Sequence[MissionItemInt], mission_type: int) -> ItemProbl
         )
     n_current = 0
     for i, item in enumerate(items):
-        problem = _check_one(i, item, mission_type)
-        if problem is not None:
-            return problem
+        if not _plainly_fine(i, item, mission_type):  # the detailed checks name the first problem
+            problem = _check_one(i, item, mission_type)
+            if problem is not None:
+                return problem
         n_current += item.current
     if mission_type == MissionType.MISSION and n_current > 1:
         return ItemProblem(
