@@ -50,6 +50,8 @@ __all__ = [
     "TransitionTable",
 ]
 
+_ABSENT = object()  # a message without the field (``getattr`` default)
+
 #: Called with the new progress value (in [0, 1]) each time it increases.
 ProgressCallback = Callable[[float], None]
 
@@ -312,12 +314,17 @@ class Operation(TableMachine):
         if source_of(msg) != (self.target_system, self.target_component):
             return False
         for field, own in (("target_system", self.own_system), ("target_component", self.own_component)):
-            value = int_field(msg, field)
-            if own is not None and value is not None and value not in (own, 0):
+            if own is None:
+                continue
+            value = getattr(msg, field, None)
+            if type(value) is not int:  # the parser's fields are plain ints; anything else as int_field reads it
+                value = int_field(msg, field)
+            if value is not None and value != own and value != 0:
                 return False
-        if hasattr(msg, "mission_type"):
-            return int_field(msg, "mission_type") == self.mission_type
-        return True
+        kind = getattr(msg, "mission_type", _ABSENT)
+        if kind is _ABSENT:
+            return True
+        return (kind if type(kind) is int else int_field(msg, "mission_type")) == self.mission_type
 
     # ------------------------------------------------------------ machinery
     def _start_event(self) -> Enum:

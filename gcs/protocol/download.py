@@ -295,7 +295,9 @@ class MissionDownload(Operation):
         if answered is not None:
             if answered.sends == 1 and self.config.rtt is not None:
                 self.config.rtt.sample(now - answered.last_s)
-            for seq in sorted(s for s, r in self._out.items() if s < item.seq and r.order < answered.order):
+            overtaken = bool(self._out) and min(self._out) < item.seq  # in order (the usual case): nothing to check
+            earlier = (s for s, r in self._out.items() if s < item.seq and r.order < answered.order)
+            for seq in sorted(earlier) if overtaken else ():
                 gaps.append(self._send_request(now, seq))
                 self.gap_requests += 1
         while len(self._items) in self._ahead:
