@@ -142,3 +142,44 @@ def test_a_longer_payload_than_the_dialect_knows_is_cut_as_pymavlink_cuts_it() -
     assert used == len(frame)
     _same_attrs(parsed[0], new_parser().parse_buffer(frame)[0])
     del mav
+
+
+def _chunks_of(*datagrams: bytes, stream: bool = False) -> list[tuple[list[str], int]]:
+    """What a ``udp`` transport (or, with ``stream``, a TCP one) hands the link for each chunk."""
+    from gcs.link.transport import Transport
+    from gcs.link.url import LinkUrl
+
+    chunks: list[tuple[list[str], int]] = []
+    transport = Transport(LinkUrl.parse("udp:127.0.0.1:9"), "leader",
+                          lambda msgs, broken, sender: chunks.append(([m.get_type() for m in msgs], broken)))  # fmt: skip
+    for data in datagrams:
+        transport._feed(data, stream=stream)  # noqa: SLF001 - the framing under test, no socket
+    return chunks
+
+
+def test_a_datagram_mixing_codec_and_pymavlink_frames_parses_in_order() -> None:
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    text = bytes(mavlink2.MAVLink_statustext_message(6, b"hello").pack(mav))  # an array message: pymavlink's
+    item = _item_frame(mav)
+    assert _chunks_of(item + text + item) == [(["MISSION_ITEM_INT", "STATUSTEXT", "MISSION_ITEM_INT"], 0)]
+
+
+def test_a_truncated_tail_is_broken_and_never_joins_the_next_datagram() -> None:
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    item = _item_frame(mav)
+    assert _chunks_of(item + item[:20], item) == [(["MISSION_ITEM_INT"], 1), (["MISSION_ITEM_INT"], 0)]
+
+
+def test_a_frame_split_across_stream_reads_is_reassembled() -> None:
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    item = _item_frame(mav)
+    data = item + item + item
+    assert _chunks_of(data[:60], data[60:100], data[100:], stream=True) == [
+        (["MISSION_ITEM_INT"], 0), (["MISSION_ITEM_INT"], 0), (["MISSION_ITEM_INT"], 0)]
+
+
+def test_a_bad_crc_comes_out_as_pymavlinks_bad_data() -> None:
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    bad = bytearray(_item_frame(mav))
+    bad[-1] ^= 0xFF
+    assert _chunks_of(_item_frame(mav) + bytes(bad)) == [(["MISSION_ITEM_INT", "BAD_DATA"], 0)]

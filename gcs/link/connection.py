@@ -3,8 +3,10 @@
 One :class:`MavLink` talks to one vehicle over ``udp:``, ``udpin:`` or
 ``tcp:HOST:PORT`` (:mod:`gcs.link.url`); the socket and the parser behind it are
 :mod:`gcs.link.transport`.  Framing uses the link's own pymavlink ``MAVLink`` object
-(MAVLink 2, system 255, component 190 by default) writing into a bytes buffer; no
-``mavutil`` connection objects.  Bad bytes are counted and dropped, never raised.
+(MAVLink 2, system 255, component 190 by default: its sequence number and signing state);
+unsigned fixed-layout frames are packed and parsed by :mod:`gcs.link.codec`, byte for byte
+as pymavlink would, the rest by pymavlink; no ``mavutil`` connection objects.  Bad bytes are
+counted and dropped, never raised.
 
 While open, the link sends a GCS ``HEARTBEAT`` every ``heartbeat_period_s``
 (1 s) and tracks the vehicle's: the first autopilot heartbeat (not from a GCS,
