@@ -2,11 +2,9 @@
 
 One :class:`MavLink` talks to one vehicle over ``udp:``, ``udpin:`` or
 ``tcp:HOST:PORT`` (:mod:`gcs.link.url`); the socket and the parser behind it are
-:mod:`gcs.link.transport`.  Framing uses the link's own pymavlink ``MAVLink`` object
-(MAVLink 2, system 255, component 190 by default: its sequence number and signing state);
-unsigned fixed-layout frames are packed and parsed by :mod:`gcs.link.codec`, byte for byte
-as pymavlink would, the rest by pymavlink; no ``mavutil`` connection objects.  Bad bytes are
-counted and dropped, never raised.
+:mod:`gcs.link.transport`.  Framing: the link's own pymavlink ``MAVLink`` (MAVLink 2, system 255,
+component 190 by default), unsigned fixed-layout frames by :mod:`gcs.link.codec` (byte for byte
+the same); no ``mavutil``.  Bad bytes are counted and dropped, never raised.
 
 While open, the link sends a GCS ``HEARTBEAT`` every ``heartbeat_period_s``
 (1 s) and tracks the vehicle's: the first autopilot heartbeat (not from a GCS,
@@ -470,18 +468,14 @@ class MavLink(LinkCommands):
             If the message cannot be packed (a field out of range).
         """
         try:
-            frame = encode(self._mav, msg)  # the fast codec; None: pymavlink packs it (signing, arrays, ...)
-            if frame is not None:
+            if (frame := encode(self._mav, msg)) is not None:  # None: pymavlink packs it (signing, arrays, ...)
                 return self._transmit(frame)
             self._mav.send(msg)
         except Exception as exc:
             self._sink.packets.clear()
             raise ValueError(f"{self.name}: cannot pack {msg.get_type()}: {exc}") from exc
         packets, self._sink.packets = self._sink.packets, []
-        sent = False
-        for packet in packets:
-            sent = self._transmit(packet) or sent
-        return sent
+        return any([self._transmit(packet) for packet in packets])  # a list: every packet is sent
 
     def _transmit(self, packet: bytes) -> bool:
         if not self._transport.transmit(packet):
