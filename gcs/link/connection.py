@@ -2,9 +2,9 @@
 
 One :class:`MavLink` talks to one vehicle over ``udp:``, ``udpin:`` or
 ``tcp:HOST:PORT`` (:mod:`gcs.link.url`); the socket and the parser behind it are
-:mod:`gcs.link.transport`.  Framing uses the link's own pymavlink ``MAVLink`` object
-(MAVLink 2, system 255, component 190 by default) writing into a bytes buffer; no
-``mavutil`` connection objects.  Bad bytes are counted and dropped, never raised.
+:mod:`gcs.link.transport`.  Framing: the link's own pymavlink ``MAVLink`` (MAVLink 2, system 255,
+component 190 by default), unsigned fixed-layout frames by :mod:`gcs.link.codec` (byte for byte
+the same); no ``mavutil``.  Bad bytes are counted and dropped, never raised.
 
 While open, the link sends a GCS ``HEARTBEAT`` every ``heartbeat_period_s``
 (1 s) and tracks the vehicle's: the first autopilot heartbeat (not from a GCS,
@@ -47,6 +47,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.link.admission import Admission
+from gcs.link.codec import encode
 from gcs.link.commands import LinkCommands
 from gcs.link.heartbeat import VehicleHeartbeat, gcs_heartbeat, vehicle_heartbeat
 from gcs.link.params import check_link_numbers
@@ -189,7 +190,7 @@ class MavLink(LinkCommands):
             factory: Callable[[], Any] = lambda: SigningParser(state)  # noqa: E731
         else:
             factory = new_parser
-        self._transport = Transport(self.url, self.name, self._receive, factory)
+        self._transport = Transport(self.url, self.name, self._receive, factory, fast_decode=signing is None)
         self._states = StateTracker(self.name)
         self._heartbeat: VehicleHeartbeat | None = None
         self._listeners: list[Callable[[Any], None]] = []
@@ -467,15 +468,14 @@ class MavLink(LinkCommands):
             If the message cannot be packed (a field out of range).
         """
         try:
+            if (frame := encode(self._mav, msg)) is not None:  # None: pymavlink packs it (signing, arrays, ...)
+                return self._transmit(frame)
             self._mav.send(msg)
         except Exception as exc:
             self._sink.packets.clear()
             raise ValueError(f"{self.name}: cannot pack {msg.get_type()}: {exc}") from exc
         packets, self._sink.packets = self._sink.packets, []
-        sent = False
-        for packet in packets:
-            sent = self._transmit(packet) or sent
-        return sent
+        return any([self._transmit(packet) for packet in packets])  # a list: every packet is sent
 
     def _transmit(self, packet: bytes) -> bool:
         if not self._transport.transmit(packet):
