@@ -21,7 +21,7 @@ the cap count as 1).  Writes ``benchmarks/results/search_effectiveness.{json,csv
 fraction of targets found against time, one line per method).
 
 Usage: ``nice -n 15 python benchmarks/search_effectiveness.py [--instances 4] [--targets 5]
-[--families ring1,...] [--workers 2 | --scheduler tcp://HOST:PORT] [--out-dir benchmarks/results]``
+[--families ring1,...] [--first-instance 0] [--route-clusters K] [--workers 2 | --scheduler tcp://HOST:PORT] [--out-dir benchmarks/results]``
 """
 
 from __future__ import annotations
@@ -141,9 +141,12 @@ def detection_times(plan: MissionPlan, targets: np.ndarray, rs_m: float, cap_s: 
     return res
 
 
-def run_instance(job: tuple[str, int, int]) -> dict[str, Any]:
-    family, k, n_targets = job
+def run_instance(job: tuple[str, int, int] | tuple[str, int, int, int | None]) -> dict[str, Any]:
+    family, k, n_targets = job[:3]
+    route_clusters = job[3] if len(job) > 3 else None
     d = build_instance(family, k)
+    if route_clusters is not None:  # MTS's tail over a route of the belief's clusters (planner.route); 0: soft-min
+        d.setdefault("planning", {})["cost_to_go_route_clusters"] = route_clusters
     d["stop"] = {"mode": "segments", "segments": 1000, "time_cap_s": 200000.0}
     s_full = Scenario.model_validate(d)
     t0 = time.process_time()
@@ -261,7 +264,11 @@ def _git() -> dict[str, Any]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--instances", type=int, default=4, help="prior instances per family")
+    ap.add_argument("--first-instance", type=int, default=0,
+                    help="first instance index (e.g. 100 for a held-out set; the scored cases are 0..instances-1)")
     ap.add_argument("--targets", type=int, default=5, help="targets per instance")
+    ap.add_argument("--route-clusters", type=int, choices=range(6), default=None,
+                    help="planning.cost_to_go_route_clusters for MTS (planner.route; default: the scenario's)")
     ap.add_argument("--families", default=",".join(FAMILIES))
     add_study_arguments(ap)
     ap.add_argument("--jobs", dest="workers", type=int, help="same as --workers (kept for old command lines)")
@@ -273,8 +280,8 @@ def main() -> int:
         print(f"--families: unknown {bad}; expected some of {','.join(FAMILIES)}", file=sys.stderr)
         return 2
 
-    tasks = [StudyTask(f"{f}-{k}", run_instance, ((f, k, args.targets),), case={"family": f, "instance": k}, seed=k)
-             for f in fams for k in range(args.instances)]
+    tasks = [StudyTask(f"{f}-{k}", run_instance, ((f, k, args.targets, args.route_clusters),), case={"family": f, "instance": k}, seed=k)
+             for f in fams for k in range(args.first_instance, args.first_instance + args.instances)]
     t0 = time.perf_counter()
     try:
         outcome = run_study(tasks, study_settings(args, "instances"), warmup=warm_planner_kernels)
@@ -290,7 +297,8 @@ def main() -> int:
         return 1
     out = summarise(results)
     out["dominance_shortfall_cases"] = curve_dominance(out["cases"])
-    out["meta"] = {"instances_per_family": args.instances, "targets_per_instance": args.targets,
+    out["meta"] = {"instances_per_family": args.instances, "first_instance": args.first_instance,
+                   "route_clusters": args.route_clusters, "targets_per_instance": args.targets,
                    "families": fams, "wall_s": wall, "workers": outcome.workers,
                    "failed": [{"key": f.key, **f.case, "seed": f.seed, "error": f.error} for f in outcome.failures], "cpu_s": sum(r["cpu_total_s"] for r in results),
                    "git": _git(), "nproc": os.cpu_count(),

@@ -26,6 +26,10 @@ reach of one segment, and the formation wanders.  Set
 
 * Without obstacles the distance is the belief-weighted mean straight distance
   from the leader's end point to the mass (as before).
+  (With the default ``cost_to_go_length_m`` it is the soft-min distance of
+  :mod:`planner.potential`; with ``planning.cost_to_go_route_clusters > 0`` the
+  mean arrival distance of the best route over the belief's clusters,
+  :mod:`planner.route`, an option off by default.)
 * With obstacles a straight distance ignores them and the formation's width:
   in front of scenario II's corridor it cannot tell an end on the centre line
   from one 300 m off it, nor an end heading into the corridor from one heading
@@ -71,6 +75,7 @@ from planner.geodesic import FreeSpace, GeodesicField, point_along, weighted_kme
 from planner.obstacles import ObstacleField
 from planner.potential import softmin_distance_m
 from planner.rollout import Rollout, rollout
+from planner.route import ROUTE_CLUSTERS_MAX, RouteTable
 from planner.scenario import Scenario
 from planner.wind import design_wind_m_s, ground_speed_range_m_s, ground_turn_radius_m
 
@@ -108,6 +113,7 @@ class MissionContext:
     lookahead_rmin: float = 1.0  # with obstacles the tail is measured from end + this x Rmin ahead
     outside_weight: float = 1.0  # metres of tail per metre that look-ahead point lies outside free space
     cost_to_go_length_m: float = math.inf  # L of the soft-min distance (planner.potential); inf: mean distance
+    cost_to_go_route_clusters: int = 0  # open areas: tail over a route of this many clusters (planner.route); 0: off
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, azimuth_tolerance_deg: float = 2.0) -> MissionContext:
@@ -144,6 +150,7 @@ class MissionContext:
             cost_to_go_weight=pl.cost_to_go_weight, follower=follower, obstacles=obstacles,
             escape_m=2.0 * rmin, free_space=free_space,
             cost_to_go_length_m=pl.cost_to_go_length_m if pl.cost_to_go_length_m is not None else math.inf,
+            cost_to_go_route_clusters=pl.cost_to_go_route_clusters,
         )
 
     @property
@@ -294,6 +301,7 @@ class SegmentProblem:
         self._geodesic_all: GeodesicField | None = None
         self._paths: dict[int, FloatArray] = {}
         self._length_m: float | None = None
+        self._route: RouteTable | None = None
         self._cell_label = np.zeros(self._cell_b.size, dtype=np.int64)
         if geodesic is None and ctx.free_space is not None and self._cell_b.size:
             centres, mass, labels = weighted_kmeans(self._cell_xy, self._cell_b, ctx.geodesic_sources)
@@ -632,6 +640,16 @@ class SegmentProblem:
             self._length_m = max(min(cap, SOFTMIN_SPREAD * mean), self.ctx.rmin_m)
         return self._length_m
 
+    @property
+    def route_table(self) -> RouteTable:
+        """The route over the belief's clusters for the tail (:mod:`planner.route`), built once per segment."""
+        if self._route is None:
+            b = self.belief
+            self._route = RouteTable.build(
+                self._cell_xy, self._cell_b, min(self.ctx.cost_to_go_route_clusters, ROUTE_CLUSTERS_MAX),
+                b.width_m * b.height_m / b.cells().size, 6.0 * self.ctx.sensor_radius_m)
+        return self._route
+
     def _goal_distance_m(self, end: FloatArray) -> FloatArray:
         """Distance from the points ``end`` ``(n, 2)`` to :attr:`goal_m`, around the obstacles if any."""
         assert self.goal_m is not None
@@ -671,8 +689,10 @@ class SegmentProblem:
             mean_d = self._goal_distance_m(end) + ell
             if geo is not None:
                 mean_d = mean_d + self.ctx.outside_weight * geo.space.outside_m(end)
+        elif math.isfinite(length) and self.ctx.cost_to_go_route_clusters > 0:
+            # mean arrival distance of the best route over the belief's clusters (planner.route), open areas
+            mean_d = self.route_table.distance_m(np.ascontiguousarray(end)) + ell
         elif math.isfinite(length):
-            # soft-min distance (planner.potential): drawn to where the mass is, not to its mean
             # soft-min distance (planner.potential), open areas only (see potential_length_m)
             pxy, pb, _ = self._potential_cells()
             extra = np.zeros((end.shape[0], 1))

@@ -342,6 +342,9 @@ class Planning(_Model):
     cost_to_go_weight: Annotated[float, Field(ge=0)] = 1.0
     # L of the tail's soft-min distance (planner.potential); null: the belief-weighted mean distance
     cost_to_go_length_m: Annotated[float, Field(gt=0)] | None = 5000.0
+    # open areas: the tail's distance is the mean arrival distance of the best route over this many
+    # clusters of the remaining belief (planner.route); 0 (default): the soft-min distance above
+    cost_to_go_route_clusters: Annotated[int, Field(ge=0, le=5)] = 0
     # stall detector (planner.stall): recover when the mass fell <= this fraction over this many segments; 0: off
     stall_window_segments: Annotated[int, Field(ge=0, le=100)] = 3
     stall_min_drop_fraction: Annotated[float, Field(ge=0, lt=1)] = 0.02
