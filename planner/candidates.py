@@ -38,6 +38,36 @@ def fan(problem: SegmentProblem) -> FloatArray:
     return problem.repair(grid[:, [2, 1, 0, 3]])
 
 
+GRID_SHAPE = (3, 36, 24, 3)
+"""First-segment grid: distances (min, mid, max), bearings every 10 deg, final turns every 15 deg, azimuths."""
+
+
+def start_grid(problem: SegmentProblem) -> FloatArray:
+    """A deterministic grid over the whole decision box for the first segment (7776 candidates, repaired).
+
+    From the scenario's start the followers sit in their initial slots and
+    the formation must keep its tolerances through the first turn: on the
+    search-effectiveness ring priors only 58-89 of these 7776 candidates are
+    feasible (about 1 % of the box), ACO_R's ~650 evaluations meet few of
+    them, and its winner's J was 4-8 % above the grid's best on ring1-0,
+    ring1-3, ring2-1 and ring2-3 (ring1-0: 61 % of the prior searched in the
+    first segment against the grid's 72 %).  Most candidates leave the
+    formation envelope early and cost an early exit only.  Bearings are
+    absolute (every 10 deg from +x), turns from -180 deg, azimuths at the
+    bounds and the current one.
+    """
+    ctx, st = problem.ctx, problem.state
+    nd, nb, nt, _ = GRID_SHAPE
+    grid = np.array(np.meshgrid(
+        np.linspace(ctx.waypoint_min_m, ctx.waypoint_max_m, nd),
+        np.radians(np.arange(nb) * 360.0 / nb),
+        np.radians(np.arange(nt) * 360.0 / nt - 180.0),
+        np.array([ctx.azimuth_min_deg, st.azimuth_deg, ctx.azimuth_max_deg]),
+        indexing="ij",
+    )).reshape(N_VAR, -1).T
+    return problem.repair(grid)
+
+
 def fallback_candidate(problem: SegmentProblem) -> tuple[FloatArray, float, int] | None:
     """Last resort: the best feasible member of :func:`fan` on the (relaxed) problem.
 

@@ -350,6 +350,8 @@ class Planning(_Model):
     stall_min_drop_fraction: Annotated[float, Field(ge=0, lt=1)] = 0.02
     # hand over to a sweep of the remaining belief once MTS segments stop beating it (planner.handover)
     sweep_handover: bool = True
+    # the first segment also evaluates a deterministic grid over the decision box (planner.candidates.start_grid)
+    start_grid: bool = True
     sensor_samples_per_cell: Annotated[int, Field(ge=1, le=16)] | None = None
 
     @model_validator(mode="after")

@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planner.belief import BeliefGrid
-from planner.candidates import CandidateRecorder, fallback_candidate, has_continuation
+from planner.candidates import CandidateRecorder, fallback_candidate, has_continuation, start_grid
 from planner.formation import initial_follower_state
 from planner.handover import SweepHandover
 from planner.handover_rule import ARM_FRACTION, HandoverRule, armed
@@ -137,7 +137,7 @@ def plan_mission(
         goal = None
         if stall is not None:
             goal = stall.goal_for_next_segment(belief, (float(state.leader[0]), float(state.leader[1])))
-        opt = _optimise(ctx, state, belief, optimizer, rng, goal)
+        opt = _optimise(ctx, state, belief, optimizer, rng, goal, first=index == 0)
         if rule is not None:
             handover = rule.arm(state.t_s, belief, opt is None)
         if handover is not None:
@@ -276,20 +276,28 @@ class _Optimised:
     problem: SegmentProblem
     result: OptimizeResult
     recorder: CandidateRecorder
-    origin: str = "optimizer"  # or "relaxed" / "fan": which stage of _optimise found it
+    origin: str = "optimizer"  # or "relaxed" / "fan" / "grid": which stage of _optimise found it
+    grid_x: FloatArray | None = None  # the start grid's best, when it beat the optimiser's (origin "grid")
+    extra_evaluations: int = 0  # candidates evaluated besides the optimiser's (the start grid)
 
     @property
     def best(self) -> FloatArray:
+        if self.grid_x is not None:
+            return self.grid_x
         return np.asarray(self.problem.repair(self.result.x[None, :])[0], dtype=np.float64)
 
 
 def _optimise(
     ctx: MissionContext, state: FleetState, belief: BeliefGrid, optimizer: str, rng: np.random.Generator,
-    goal_m: tuple[float, float] | None = None,
+    goal_m: tuple[float, float] | None = None, first: bool = False,
 ) -> _Optimised | None:
     """Lines 2-23 of Algorithm 1: the optimiser, then the relaxed problem, then the fan; or ``None``.
 
     With ``goal_m`` (stall recovery) the tail is the distance to that point.
+    With ``first`` (the mission's first segment) the deterministic start grid
+    (:func:`planner.candidates.start_grid`) is evaluated with the same J after
+    the optimiser, and its best is taken when its J is lower (origin "grid");
+    its evaluations are counted in the segment's.  Not with relaxed tolerances.
     """
     scenario = ctx.scenario
     problem = SegmentProblem(ctx, state, belief, goal_m=goal_m)
@@ -311,6 +319,13 @@ def _optimise(
                 return None
             res = OptimizeResult(best[0], best[1], (best[1],), (np.array([best[1]]),), 0, best[2])
             origin = "fan"
+    if first and origin == "optimizer" and ctx.scenario.planning.start_grid:
+        xg = start_grid(problem)
+        fg = rec.evaluate(xg).F
+        i = int(np.argmin(fg))
+        if np.isfinite(fg[i]) and fg[i] < res.f:
+            return _Optimised(problem, res, rec, "grid", xg[i].copy(), int(xg.shape[0]))
+        return _Optimised(problem, res, rec, origin, None, int(xg.shape[0]))
     return _Optimised(problem, res, rec, origin)
 
 
@@ -344,7 +359,7 @@ def plan_segment(
     ``goal_m`` plans a stall recovery toward that point (see
     :class:`planner.stall.StallDetector` and :func:`planner.stall.heaviest_cluster`).
     """
-    opt = _optimise(ctx, state, belief, optimizer, rng, goal_m)
+    opt = _optimise(ctx, state, belief, optimizer, rng, goal_m, first=index == 0)
     if opt is None:
         return None
     step = _make_step(ctx, state, belief, opt, opt.best, index, target, time_cap_s)
@@ -408,7 +423,7 @@ def _make_step(
         J_per_iteration=res.f_per_iteration,
         iterations_used=res.iterations,
         converged_iteration=res.converged_iteration(),
-        n_evaluations=res.n_evaluations,
+        n_evaluations=res.n_evaluations + opt.extra_evaluations,
         trajectories=trajs,
         remaining_mass_end=belief.mass,
         origin=opt.origin,
