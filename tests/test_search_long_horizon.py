@@ -18,7 +18,7 @@ R95_M = 8000.0
 
 
 def ring_scenario(bearing_deg: float, length_m: float | None, time_cap_s: float = 5000.0,
-                  stall_window: int = 3, sweep_handover: bool = True) -> Scenario:
+                  stall_window: int = 3, sweep_handover: bool = True, start_grid: bool = True) -> Scenario:
     """ISRID-like rings around the IPP at the centre; the formation starts at the IPP; target at 0.8 r95."""
     c = SIZE_M / 2
     d: dict[str, Any] = {
@@ -30,7 +30,7 @@ def ring_scenario(bearing_deg: float, length_m: float | None, time_cap_s: float 
         "target": {"x_m": c + 0.8 * R95_M * math.cos(math.radians(bearing_deg)),
                    "y_m": c + 0.8 * R95_M * math.sin(math.radians(bearing_deg))},
         "planning": {"cost_to_go_length_m": length_m, "stall_window_segments": stall_window,
-                     "sweep_handover": sweep_handover},
+                     "sweep_handover": sweep_handover, "start_grid": start_grid},
         "stop": {"mode": "detection", "time_cap_s": time_cap_s},
     }
     return Scenario.model_validate(d)
@@ -60,16 +60,23 @@ def test_softmin_distance_tends_to_the_mean_distance_for_a_long_length() -> None
 
 
 def test_the_mean_distance_tail_stalls_on_a_ring_and_the_softmin_tail_finds_the_target_at_0_8_r95() -> None:
-    # the tails alone: the stall detector and the sweep hand-over off in both
-    old = plan_mission(ring_scenario(120.0, None, stall_window=0, sweep_handover=False), "acor",
+    # the tails alone: the stall detector, the sweep hand-over and the first segment's grid off in both
+    old = plan_mission(ring_scenario(120.0, None, stall_window=0, sweep_handover=False, start_grid=False), "acor",
                        np.random.default_rng(1), seed=1)
-    new = plan_mission(ring_scenario(120.0, 5000.0, stall_window=0, sweep_handover=False), "acor",
-                       np.random.default_rng(1), seed=1)
+    new = plan_mission(ring_scenario(120.0, 5000.0, stall_window=0, sweep_handover=False, start_grid=False),
+                       "acor", np.random.default_rng(1), seed=1)
     assert old.detection is None and old.stop_reason == "time cap reached"
     # the stall: over the old plan's last 1500 s the remaining mass dropped by less than 2 % of the prior
     t = old.trajectories["leader"][:, 0]
     assert old.remaining_mass[t >= t[-1] - 1500][0] - old.remaining_mass[-1] < 0.02
     assert new.detection is not None and new.stop_reason == "target detected"
+
+
+def test_the_softmin_tail_still_finds_the_target_at_0_8_r95_after_the_grid_first_segment() -> None:
+    plan = plan_mission(ring_scenario(120.0, 5000.0, stall_window=0, sweep_handover=False), "acor",
+                        np.random.default_rng(1), seed=1)
+    assert plan.segments[0].origin == "grid"  # the grid's first segment beat ACO_R's here
+    assert plan.detection is not None and plan.stop_reason == "target detected"
 
 
 @pytest.mark.parametrize("bearing_deg", [30.0, 200.0, 290.0])
