@@ -5,7 +5,9 @@ deterministic last resort when random and heuristic ants all miss the narrow
 feasible set (:func:`fan`, :func:`fallback_candidate`), a test whether a state
 admits any next segment (:func:`has_continuation`), and the other feasible
 candidates an optimiser run met, for a backtrack or a winner without
-continuation (:class:`CandidateRecorder`).  Pure: no I/O, deterministic.
+continuation (:class:`CandidateRecorder`), and for the mission's first segment
+a deterministic grid over the whole decision box weighed by the same J
+(:func:`start_grid`).  Pure: no I/O, deterministic.
 """
 
 from __future__ import annotations

@@ -68,9 +68,10 @@ def test_acor_plans_the_segments_while_the_belief_is_concentrated_then_hands_ove
     s = _scenario(RING1, RING1_START)
     plan = plan_mission(s, "acor", np.random.default_rng(0), seed=0)
     origins = [seg.origin for seg in plan.segments]
-    assert origins[0] == "optimizer" and ORIGIN in origins
+    assert origins[0] in ("optimizer", "grid") and ORIGIN in origins  # grid: the start grid's J beat ACO_R's
     first_sweep = origins.index(ORIGIN)
-    assert first_sweep >= 2  # the first segments around the IPP are ACO_R's
+    assert first_sweep >= 2  # the first segments around the IPP are MTS's (by J), not the sweep's
+    assert set(origins[1:first_sweep]) == {"optimizer"}
     # each recorded segment continues exactly where the previous one ended (leader and followers)
     for a, b in zip(plan.segments[:-1], plan.segments[1:], strict=True):
         for name in ("leader", "follower_1", "follower_2"):

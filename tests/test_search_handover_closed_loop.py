@@ -4,7 +4,8 @@ The benchmark measures ``plan_mission``, which hands the remaining belief over t
 must fly the same rule (:mod:`gcs.search.handover`).  A wide ring (r50 4 km, r95 12.8 km) around the
 IPP, the formation starting 1 km south of it: the rule arms after the first MTS segment and hands
 over to lanes across the ring; the hidden target lies at 0.78 r95 from the IPP, on a lane the sweep
-flies early.  In simulated time (:mod:`gcs.search.simtime`), so the outcome is the seed's at any load.
+flies early (that lane order belongs to ACO_R's first segment: the start grid, which changes it, is
+off here as in the tails-alone tests).  In simulated time (:mod:`gcs.search.simtime`), so the outcome is the seed's at any load.
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ TARGET = (5000.0, 15200.0)
 
 
 def test_a_wide_ring_is_handed_over_to_a_sweep_in_the_loop_and_the_sweep_finds_the_target(tmp_path: Path) -> None:
-    sc = _scenario(RING4, {"x_m": 15000.0, "y_m": 14000.0, "heading_deg": 0.0}, cap_s=4000.0, target=TARGET)
+    sc = _scenario(RING4, {"x_m": 15000.0, "y_m": 14000.0, "heading_deg": 0.0}, cap_s=4000.0, target=TARGET,
+                   start_grid=False)
     record, summary = run_demo(sc, tmp_path, RunOptions(seed=1), DemoOptions(speedup=50.0, seed=1),
                                sim_time=True, sim_limit_s=900.0)
     assert summary["found"], summary["end_reason"]
