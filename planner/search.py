@@ -297,7 +297,10 @@ def _optimise(
     With ``first`` (the mission's first segment) the deterministic start grid
     (:func:`planner.candidates.start_grid`) is evaluated with the same J after
     the optimiser, and its best is taken when its J is lower (origin "grid");
-    its evaluations are counted in the segment's.  Not with relaxed tolerances.
+    its evaluations are counted in the segment's.  Not with relaxed tolerances,
+    and not when the optimiser runs on an evaluation budget (``acor+``,
+    ``acor.counting = "budget"``, ``max_evaluations``): a budget bounds the
+    segment's whole work.
     """
     scenario = ctx.scenario
     problem = SegmentProblem(ctx, state, belief, goal_m=goal_m)
@@ -319,7 +322,7 @@ def _optimise(
                 return None
             res = OptimizeResult(best[0], best[1], (best[1],), (np.array([best[1]]),), 0, best[2])
             origin = "fan"
-    if first and origin == "optimizer" and ctx.scenario.planning.start_grid:
+    if first and origin == "optimizer" and scenario.planning.start_grid and not _budgeted(optimizer, scenario):
         xg = start_grid(problem)
         fg = rec.evaluate(xg).F
         i = int(np.argmin(fg))
@@ -327,6 +330,16 @@ def _optimise(
             return _Optimised(problem, res, rec, "grid", xg[i].copy(), int(xg.shape[0]))
         return _Optimised(problem, res, rec, origin, None, int(xg.shape[0]))
     return _Optimised(problem, res, rec, origin)
+
+
+def _budgeted(optimizer: str, scenario: Scenario) -> bool:
+    """Whether ``optimizer`` runs on an evaluation budget per segment (then nothing else is evaluated)."""
+    a, p = scenario.acor, scenario.pso
+    if optimizer == "acor":
+        return a.counting == "budget" or a.max_evaluations is not None
+    if optimizer == "pso":
+        return p.max_evaluations is not None
+    return optimizer == "acor+"
 
 
 def plan_segment(

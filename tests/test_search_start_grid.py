@@ -59,3 +59,11 @@ def test_later_segments_do_not_evaluate_the_grid() -> None:
     plan = plan_mission(Scenario.model_validate(d), "acor", np.random.default_rng(0), seed=0)
     assert all(s.origin != "grid" for s in plan.segments[1:])
     assert all(s.n_evaluations < math.prod(GRID_SHAPE) for s in plan.segments[1:])
+
+
+def test_a_budgeted_first_segment_spends_its_budget_only() -> None:
+    d = _ring1_0(True).model_dump(mode="json")
+    d["acor"]["max_evaluations"] = 500
+    d["acor"]["counting"] = "budget"
+    seg = plan_mission(Scenario.model_validate(d), "acor", np.random.default_rng(0), seed=0).segments[0]
+    assert seg.origin == "optimizer" and seg.n_evaluations == 500
