@@ -80,8 +80,9 @@ def recording_optimise(calls: list[tuple[Any, ...]]) -> Iterator[None]:
     """
     real = search._optimise
 
-    def recording(ctx: Any, state: Any, belief: Any, optimizer: str, rng: Any, goal_m: Any = None) -> Any:
-        out = real(ctx, state, belief, optimizer, rng, goal_m)
+    def recording(ctx: Any, state: Any, belief: Any, optimizer: str, rng: Any, goal_m: Any = None,
+                  first: bool = False) -> Any:
+        out = real(ctx, state, belief, optimizer, rng, goal_m, first=first)
         calls.append((ctx, state, belief, goal_m, out))
         return out
 
@@ -104,9 +105,12 @@ def solve_same_start(scenario: Scenario, optimizers: Sequence[str], seed: int
         plan = search.plan_mission(scenario, ref, np.random.default_rng(seed), seed=seed)
     out: list[SameStartSegment] = []
     for seg in plan.segments:
-        if seg.origin != "optimizer":  # a sweep, relaxed or fan segment: no optimiser problem to share
+        # a sweep, relaxed or fan segment: no optimiser problem to share ("grid": the first segment's
+        # start grid beat the optimiser, whose problem is the same; each optimiser solves it alone here)
+        if seg.origin not in ("optimizer", "grid"):
             continue
-        match = [c for c in calls if c[4] is not None and c[1].t_s == seg.t_start_s and c[4].origin == "optimizer"]
+        match = [c for c in calls if c[4] is not None and c[1].t_s == seg.t_start_s
+                 and c[4].origin in ("optimizer", "grid")]
         if not match:
             continue
         ctx, state, belief, goal, _ = match[-1]
