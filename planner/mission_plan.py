@@ -50,7 +50,8 @@ class SegmentPlan:
     n_evaluations: int
     trajectories: dict[str, FloatArray]
     remaining_mass_end: float
-    origin: str = "optimizer"  # "optimizer", "relaxed" (re-plan, wider tolerances), "fan" (last resort)
+    # "optimizer", "relaxed" (re-plan, wider tolerances), "fan" (last resort), "grid" (the start grid won)
+    origin: str = "optimizer"
     backtrack: bool = False  # re-chosen among its optimiser's other candidates after a dead end
     stall_recovery_goal_m: tuple[float, float] | None = None  # planned toward this point (planner.stall)
     tolerances: dict[str, float] | None = None  # azimuth_deg, distance_m, waypoint_min_m used
