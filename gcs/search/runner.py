@@ -51,7 +51,7 @@ from gcs.search.fleet_modes import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_TYPE_FIXED_W
 from gcs.search.intake import PositionMsg, ReportIntake
 from gcs.search.panel import snapshot, vehicle_states
 from gcs.search.records import RunError, RunEvent, RunOptions, RunRecord, VehicleRuntime, VehicleState
-from gcs.search.tracks import PlanProgress, VehicleTrack, densify
+from gcs.search.tracks import PlanProgress, VehicleTrack, densify, reach_ground_speed_m_s
 from gcs.search.uploads import WindowedUploads
 from gcs.search.verdict import VehicleHealth, run_verdict
 from gcs.search.worker import _WORKER, _pattern_step, _worker_init, _worker_plan, _worker_warmup
@@ -110,6 +110,7 @@ class SearchRun(WindowedUploads, FleetModes):
         for v in self.vehicles:
             # the frame's method, not the run's: the record is pickled to write the run outputs
             v.telemetry = VehicleTelemetry(PositionFilter(frame.to_local, max_speed_m_s=max_speed))
+            v.progress.max_ground_speed_m_s = reach_ground_speed_m_s(scenario)
         self.rates_hz: dict[str, float] = dict(DEFAULT_RATES_HZ)
         self._rate_tasks: set[asyncio.Future[None]] = set()
         self._work: set[asyncio.Future[None]] = set()  # plans, uploads, set-currents, start: dropped at the end

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -19,7 +20,7 @@ from gcs.link.telemetry import PositionReport
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["PlanProgress", "VehicleTrack", "densify"]
+__all__ = ["PlanProgress", "VehicleTrack", "densify", "reach_ground_speed_m_s"]
 
 @dataclass
 class VehicleTrack:
@@ -67,7 +68,28 @@ class VehicleTrack:
 class PlanProgress:
     """Where a vehicle is along its planned trajectory: the plan time of its nearest planned point.
 
-    The search window moves forward only (a track crossing itself does not jump).
+    The search window moves forward only (a track crossing itself does not jump). After a gap in
+    the vehicle's reports (its own clock, ``t_s``, never another vehicle's), the nearest point is
+    looked for only where the vehicle can be: no further along the plan than its maximum ground
+    speed carries it over the elapsed vehicle time (plus ``reach_margin_m``), and among those
+    points the one that best fits both the report and the plan's own schedule (``tau_s`` plus the
+    elapsed time). Lanes run back and forth, so a plain nearest-point search over a wide window
+    snapped to a parallel lane after a 25-30 s gap (slot error up to 1180 m on the stub at load ~7).
+
+    Attributes
+    ----------
+    max_ground_speed_m_s : float or None
+        The airframe's maximum ground speed (airspeed max plus wind); ``None``: twice the plan's
+        fastest planned speed.
+    reach_margin_m : float
+        Slack on the reachable arc length (cross-track offsets, a nearest point running ahead on
+        the inside of a turn).
+    gap_s : float
+        Vehicle seconds between two reports above which the re-acquisition rules apply; below it
+        the window is the fixed ``ahead`` rows (a normal stream is tracked exactly as before).
+    schedule_weight : float
+        Metres of report distance one metre of arc length away from the scheduled place costs in
+        the re-acquisition (``1/3``: 300 m off schedule weighs like 100 m off the plan).
 
     Examples
     --------
@@ -77,36 +99,54 @@ class PlanProgress:
     1.404
     """
 
-    def __init__(self) -> None:
+    def __init__(self, max_ground_speed_m_s: float | None = None, reach_margin_m: float = 100.0,
+                 gap_s: float = 2.0, schedule_weight: float = 1.0 / 3.0) -> None:
         self.rows = np.empty((0, 5))
+        self.arc_m = np.empty(0)
         self.index = 0
         self.tau_s = 0.0
         self.last_report_s: float | None = None
+        self.max_ground_speed_m_s = max_ground_speed_m_s
+        self.reach_margin_m = reach_margin_m
+        self.gap_s = gap_s
+        self.schedule_weight = schedule_weight
+        self.reacquisitions = 0  # updates that ran the after-a-gap rules
 
     def extend(self, rows: FloatArray) -> None:
         if self.rows.shape[0] and rows.shape[0] and abs(rows[0, 0] - self.rows[-1, 0]) < 1e-9:
             rows = rows[1:]
+        if rows.shape[0] == 0:
+            return
+        start = self.rows[-1, 1:3] if self.rows.shape[0] else rows[0, 1:3]
+        s0 = float(self.arc_m[-1]) if self.arc_m.shape[0] else 0.0
+        steps = np.diff(np.vstack([start, rows[:, 1:3]]), axis=0)
+        self.arc_m = np.concatenate([self.arc_m, s0 + np.cumsum(np.hypot(steps[:, 0], steps[:, 1]))])
         self.rows = np.concatenate([self.rows, rows])
 
     def update(self, x_m: float, y_m: float, back: int = 3, ahead: int = 40, t_s: float | None = None) -> None:
-        """Move to the report at ``(x_m, y_m)``; ``t_s`` (vehicle time) widens the window after a gap.
+        """Move to the report at ``(x_m, y_m)``; ``t_s`` (this vehicle's own time) marks a gap.
 
-        The window looks ``ahead`` planned rows forward, or twice the rows the
-        vehicle can have flown since the previous report (after a telemetry gap
-        or a lost link), whichever is more.
+        Within ``gap_s`` of the previous report (or without ``t_s``) the window is ``back`` rows
+        behind and ``ahead`` rows ahead of the current row, nearest point wins. After a longer
+        gap: the rows from ``back`` behind up to the reachable arc length, scored by report
+        distance and distance from the scheduled arc length (see the class notes).
         """
         n = self.rows.shape[0]
         if n == 0:
             return
+        dt_s = 0.0
         if t_s is not None:
-            if self.last_report_s is not None and n > 1:
-                row_dt = max(float(self.rows[-1, 0] - self.rows[0, 0]) / (n - 1), 1e-6)
-                ahead = max(ahead, int(math.ceil(2.0 * max(t_s - self.last_report_s, 0.0) / row_dt)) + 5)
+            if self.last_report_s is not None:
+                dt_s = max(t_s - self.last_report_s, 0.0)
             self.last_report_s = t_s
-        lo, hi = max(self.index - back, 0), min(self.index + ahead, n)
-        seg = self.rows[lo:hi]
-        d = np.hypot(seg[:, 1] - x_m, seg[:, 2] - y_m)
-        i = lo + int(np.argmin(d))
+        lo = max(self.index - back, 0)
+        if dt_s > self.gap_s and n > 1:
+            i = self._reacquire(x_m, y_m, lo, dt_s)
+        else:
+            hi = min(self.index + ahead, n)
+            seg = self.rows[lo:hi]
+            d = np.hypot(seg[:, 1] - x_m, seg[:, 2] - y_m)
+            i = lo + int(np.argmin(d))
         self.index = i
         # refine by projection on the nearer of the two planned steps around row i (only the step
         # after it left the plan time stuck at row i while the vehicle was still before it: up to
@@ -125,11 +165,36 @@ class PlanProgress:
                 best_d2, best_tau = d2, float(self.rows[k, 0] + u * (self.rows[k + 1, 0] - self.rows[k, 0]))
         self.tau_s = best_tau
 
+    def _reacquire(self, x_m: float, y_m: float, lo: int, dt_s: float) -> int:
+        """The row a report ``dt_s`` vehicle seconds after the previous one belongs to (rows ``lo:``)."""
+        self.reacquisitions += 1
+        v_max = self.max_ground_speed_m_s
+        if v_max is None:
+            v_max = 2.0 * max(float(np.max(self.rows[:, 4])), 1.0)
+        s_last = float(np.interp(self.tau_s, self.rows[:, 0], self.arc_m))
+        s_reach = s_last + v_max * dt_s + self.reach_margin_m
+        hi = max(int(np.searchsorted(self.arc_m, s_reach, side="right")), lo + 1)
+        seg = self.rows[lo:hi]
+        s_sched = float(np.interp(self.tau_s + dt_s, self.rows[:, 0], self.arc_m))
+        d2 = (seg[:, 1] - x_m) ** 2 + (seg[:, 2] - y_m) ** 2
+        cost = d2 + (self.schedule_weight * (self.arc_m[lo:hi] - s_sched)) ** 2
+        return lo + int(np.argmin(cost))
+
     def planned_speed(self, tau_s: float) -> float:
         if self.rows.shape[0] == 0:
             return 0.0
         return float(np.interp(tau_s, self.rows[:, 0], self.rows[:, 4]))
 
+
+def reach_ground_speed_m_s(scenario: Any, unknown_wind_m_s: float = 10.0) -> float:
+    """The fastest ground speed :class:`PlanProgress` assumes after a report gap, m/s.
+
+    The airframe's top airspeed plus the scenario's wind and three gust RMS, plus
+    ``unknown_wind_m_s`` for the wind a real vehicle meets and the scenario does not know.
+    """
+    wind = getattr(scenario, "wind", None)
+    w = 0.0 if wind is None else float(wind.speed_m_s) + 3.0 * float(wind.gust_m_s)
+    return float(scenario.uav.speed_range_m_s[1]) + w + unknown_wind_m_s
 
 
 def densify(track: FloatArray, spacing_m: float, joined: Sequence[bool] | None = None) -> FloatArray:
