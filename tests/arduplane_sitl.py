@@ -347,41 +347,98 @@ AUTO_MODE = 10  # ArduPlane custom_mode of AUTO
 
 @dataclass
 class TlogTrack:
-    """What :func:`read_tlog` takes from one vehicle's tlog."""
+    """What :func:`read_tlog` takes from one vehicle's tlog (the reports a GCS accepts, see there)."""
 
     positions: np.ndarray  # (n, 4): wall_s, lat_deg, lon_deg, relative_alt_m
     auto_from_wall_s: float | None  # first heartbeat in AUTO
     auto_until_wall_s: float | None  # first heartbeat after that in another mode
+    vehicle_s: np.ndarray = field(default_factory=lambda: np.empty(0))  # (n,): boot clock, continued over reboots
+
+
+# the GCS's report rules (gcs.link.telemetry, restated here so this stays independent of gcs)
+ZERO_E7 = 10  # |lat|, |lon| below this (1e-7 deg): "no EKF origin yet"
+REBOOT_BACK_S = 1.0  # time_boot_ms back by more than this: a reboot; by less: stale, dropped
+NO_GPS_GRACE_S = 3.0  # without GPS_RAW_INT: vehicle seconds of non-zero reports before they count
+MAX_JOIN_GAP_S = 30.0  # vehicle seconds beyond which two reports are not one piece of track
 
 
 def read_tlog(tlog: Path) -> TlogTrack:
-    """Every GLOBAL_POSITION_INT (wall-stamped by the tlog) and when the vehicle was in AUTO.
+    """The GLOBAL_POSITION_INT a GCS accepts (wall-stamped by the tlog) and when the vehicle was in AUTO.
 
-    Reports at lat = lon = 0 (ArduPlane before its EKF origin) are dropped; only
-    heartbeats from the vehicle itself (component 1) count for the mode.
+    The same rules as ``gcs.link.telemetry.PositionFilter`` (restated, not imported): vehicle
+    messages only (system < 200); ``time_boot_ms`` must increase (a repeat or a packet less than
+    ``REBOOT_BACK_S`` older is dropped, more is a reboot and vehicle time continues); reports at
+    lat = lon = 0 (ArduPlane before its EKF origin) are dropped; once the vehicle sent
+    ``GPS_RAW_INT``, only while its last ``fix_type`` >= 3, else after ``NO_GPS_GRACE_S``
+    vehicle seconds of non-zero reports. Only heartbeats from the vehicle itself (component 1)
+    count for the mode.
     """
     m = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
     rows = []
+    vs: list[float] = []
     auto_from = auto_until = None
+    last_boot: float | None = None
+    offset = 0.0
+    fix: int | None = None
+    gps_seen = False
+    nonzero_since: float | None = None
     try:
         while True:
-            msg = m.recv_match(type=["GLOBAL_POSITION_INT", "HEARTBEAT"])
+            msg = m.recv_match(type=["GLOBAL_POSITION_INT", "HEARTBEAT", "GPS_RAW_INT"])
             if msg is None:
                 break
-            if msg.get_type() == "HEARTBEAT":
-                if msg.get_srcComponent() != 1 or msg.get_srcSystem() >= 200:
+            if msg.get_srcSystem() >= 200:
+                continue
+            kind = msg.get_type()
+            if kind == "HEARTBEAT":
+                if msg.get_srcComponent() != 1:
                     continue
                 if msg.custom_mode == AUTO_MODE and auto_from is None:
                     auto_from = msg._timestamp
                 elif msg.custom_mode != AUTO_MODE and auto_from is not None and auto_until is None:
                     auto_until = msg._timestamp
                 continue
-            if msg.lat == 0 and msg.lon == 0:
+            if kind == "GPS_RAW_INT":
+                gps_seen, fix = True, int(msg.fix_type)
                 continue
+            boot = msg.time_boot_ms / 1000.0
+            if last_boot is not None and boot <= last_boot:
+                if boot >= last_boot - REBOOT_BACK_S:
+                    continue
+                offset += last_boot
+                fix, nonzero_since = None, None
+            last_boot = boot
+            t_v = boot + offset
+            if abs(msg.lat) < ZERO_E7 and abs(msg.lon) < ZERO_E7:
+                nonzero_since = None
+                continue
+            if gps_seen:
+                if fix is None or fix < 3:
+                    continue
+            else:
+                if nonzero_since is None:
+                    nonzero_since = t_v
+                if t_v - nonzero_since < NO_GPS_GRACE_S:
+                    continue
             rows.append((msg._timestamp, msg.lat / 1e7, msg.lon / 1e7, msg.relative_alt / 1e3))
+            vs.append(t_v)
     finally:
         m.close()
-    return TlogTrack(np.array(rows, dtype=float).reshape(-1, 4), auto_from, auto_until)
+    return TlogTrack(np.array(rows, dtype=float).reshape(-1, 4), auto_from, auto_until, np.array(vs, dtype=float))
+
+
+def joined_steps(vehicle_s: np.ndarray, xy_m: np.ndarray, max_speed_m_s: float,
+                 max_join_gap_s: float = MAX_JOIN_GAP_S) -> np.ndarray:
+    """``joined[i]``: report ``i`` continues report ``i - 1`` (the GCS's rule: flown, densified, interpolated).
+
+    Not after more than ``max_join_gap_s`` vehicle seconds, nor faster than ``max_speed_m_s``.
+    """
+    joined = np.zeros(len(vehicle_s), dtype=bool)
+    if len(vehicle_s) > 1:
+        dt = np.diff(vehicle_s)
+        d = np.hypot(*np.diff(xy_m, axis=0).T)
+        joined[1:] = (dt > 0) & (dt <= max_join_gap_s) & (d <= max_speed_m_s * dt)
+    return joined
 
 
 def read_positions(tlog: Path) -> np.ndarray:
@@ -418,57 +475,70 @@ def _inside(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
 
 def tlog_figures(run_dir: Path, origin: tuple[float, float, float], area_m: tuple[float, float],
                  distance_m: float, grown_obstacles_m: Sequence[Sequence[Sequence[float]]] = (),
-                 window_wall_s: tuple[float, float] | None = None, dt_s: float = 0.1,
-                 max_gap_s: float = 3.0) -> dict[str, Any]:
+                 window_wall_s: tuple[float, float] | None = None, dt_s: float = 1.0,
+                 max_gap_s: float = 3.0, max_speed_m_s: float = 100.0,
+                 max_join_gap_s: float = MAX_JOIN_GAP_S) -> dict[str, Any]:
     """Flown distance, incursions, min follower separation and formation error from the tlogs alone.
 
-    Pairing is by the tlog's wall timestamp of each received report, on a common
-    ``dt_s`` wall grid inside ``window_wall_s`` (default: from the last vehicle's
-    first heartbeat in AUTO to the first vehicle's first heartbeat in another mode
-    after it, as summary.json's "from AUTO until the search ended"), linearly
-    interpolated, not across gaps longer than ``max_gap_s``.
-    Flown distance and incursions use every valid report up to the end of the
-    shortest tlog (incursions: points outside the area or inside a grown
-    obstacle polygon, on the track densified to 20 m).
+    The rules are summary.json's (``gcs.study.run_outputs``), restated so that both must agree
+    at any load; only the inputs differ (the tlog's packets, its wall stamps, a geodesic frame):
+
+    - reports: those :func:`read_tlog` keeps (the GCS's acceptance rules), every one to the end
+      of each tlog; report ``i`` is joined to ``i - 1`` by :func:`joined_steps` (``max_speed_m_s``:
+      the run's ``PositionFilter`` limit, ``max(60, 3 * uav.speed_range_m_s[1])``);
+    - flown distance: the sum of the joined steps only (a gap over ``max_join_gap_s`` vehicle
+      seconds or a jump is not flight); incursions: points outside the area or inside a grown
+      obstacle polygon on the joined track densified to 20 m;
+    - pairing: a grid of ``dt_s`` leader-seconds on the tlog's wall stamps (the GCS receive time)
+      inside ``window_wall_s`` (default: from the last vehicle's first heartbeat in AUTO to the
+      first vehicle's first heartbeat in another mode after it); each vehicle interpolated
+      linearly, NaN where its nearest report is more than ``max_gap_s`` vehicle seconds away (at
+      the leader's vehicle-per-wall rate over the window), inside a step that is not joined,
+      or outside its reports.
+
+    Under load the stub went 25-30 simulated seconds without a report (under 2 wall seconds at
+    speed-up 16): a wall-second gap rule and unjoined steps counted as flown made the tlog's
+    figures differ from the summary's by 4 % (flown) and 6.7 m (distance error p95).
     """
     names = ("leader", "follower_1", "follower_2")
-    tracks = {}
+    tracks, joined = {}, {}
     logs = {n: read_tlog(run_dir / "tlogs" / f"{n}.tlog") for n in names}
     for n, log in logs.items():
         p = log.positions
         tracks[n] = np.column_stack([p[:, 0], to_local(p[:, 1], p[:, 2], origin)])
-    # the GCS closes the links one after the other: cut every tlog where the first one ends
-    end = min(tr[-1, 0] for tr in tracks.values())
-    tracks = {n: tr[tr[:, 0] <= end] for n, tr in tracks.items()}
+        joined[n] = joined_steps(log.vehicle_s, tracks[n][:, 1:3], max_speed_m_s, max_join_gap_s)
     out: dict[str, Any] = {"flown_distance_m": {}, "incursions": {}, "reports": {}}
     polys = [np.asarray(g, dtype=float) for g in grown_obstacles_m]
     for n, tr in tracks.items():
         seg = np.hypot(*np.diff(tr[:, 1:3], axis=0).T)
-        out["flown_distance_m"][n] = float(seg.sum())
+        out["flown_distance_m"][n] = float(seg[joined[n][1:]].sum())
         out["reports"][n] = int(len(tr))
         pts = [tr[:1, 1:3]]
-        for a, b, L in zip(tr[:-1, 1:3], tr[1:, 1:3], seg, strict=True):
-            k = max(1, int(math.ceil(L / 20.0)))
+        for a, b, L, j in zip(tr[:-1, 1:3], tr[1:, 1:3], seg, joined[n][1:], strict=True):
+            k = max(1, int(math.ceil(L / 20.0))) if j else 1
             pts.append(a + (b - a) * (np.arange(1, k + 1)[:, None] / k))
         P = np.concatenate(pts)
         bad = (P[:, 0] < 0) | (P[:, 1] < 0) | (P[:, 0] > area_m[0]) | (P[:, 1] > area_m[1])
         for poly in polys:
             bad |= _inside(poly, P)
         out["incursions"][n] = int(bad.sum())
-    lo = max(tr[0, 0] for tr in tracks.values())
-    hi = min(tr[-1, 0] for tr in tracks.values())
+    lead, lead_v = tracks["leader"], logs["leader"].vehicle_s
+    lo, hi = float(lead[0, 0]), float(lead[-1, 0])
     if window_wall_s is None:
         starts = [g.auto_from_wall_s for g in logs.values()]
         ends = [g.auto_until_wall_s for g in logs.values() if g.auto_until_wall_s is not None]
         window_wall_s = (max(x for x in starts if x is not None) if all(starts) else lo, min(ends, default=hi))
     lo, hi = max(lo, window_wall_s[0]), min(hi, window_wall_s[1])
-    t = np.arange(lo, hi, dt_s)
+    dv = float(np.interp(hi, lead[:, 0], lead_v) - np.interp(lo, lead[:, 0], lead_v))
+    rate = dv / (hi - lo) if hi > lo and dv > 0 else 1.0
+    t = np.arange(lo, hi, dt_s / rate)
     res = {}
     for n, tr in tracks.items():
         xy = np.stack([np.interp(t, tr[:, 0], tr[:, 1]), np.interp(t, tr[:, 0], tr[:, 2])], axis=1)
         k = np.clip(np.searchsorted(tr[:, 0], t), 1, len(tr) - 1)
-        gap = tr[k, 0] - tr[k - 1, 0]
-        xy[gap > max_gap_s] = np.nan
+        near = np.minimum(np.abs(t - tr[k - 1, 0]), np.abs(tr[k, 0] - t)) * rate
+        broken = ~joined[n][k] & (t > tr[k - 1, 0]) & (t < tr[k, 0])
+        xy[(near > max_gap_s) | broken | (t < tr[0, 0]) | (t > tr[-1, 0])] = np.nan
         res[n] = xy
     err = np.concatenate([np.hypot(*(res[f] - res["leader"]).T) - distance_m for f in names[1:]])
     err = np.abs(err[np.isfinite(err)])
@@ -480,6 +550,7 @@ def tlog_figures(run_dir: Path, origin: tuple[float, float, float], area_m: tupl
     }
     out["min_follower_separation_m"] = float(np.nanmin(sep)) if np.isfinite(sep).any() else None
     out["window_wall_s"] = (float(lo), float(hi))
+    out["vehicle_s_per_wall_s"] = rate
     return out
 
 

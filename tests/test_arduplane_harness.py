@@ -71,11 +71,11 @@ def test_tlog_figures_pair_by_wall_time_and_drop_zero_positions(tmp_path: Path) 
             rows.append((t + 0.01 * sysid, 1000.0 + v * k, 2000.0 + off, 10 if 5 <= k < 95 else 12))
         _write_tlog(tmp_path / "tlogs" / f"{name}.tlog", sysid, boot, rows)
     f = tlog_figures(tmp_path, ORIGIN, (10000.0, 10000.0), 300.0)
-    # every tlog is cut where the first one ends (the leader's, 10-20 ms before the others)
-    assert [f["reports"][n] for n in ("leader", "follower_1", "follower_2")] == [100, 99, 99]
+    # the GCS's rules: no GPS_RAW_INT, so the first 3 vehicle seconds of positions do not count
+    assert [f["reports"][n] for n in ("leader", "follower_1", "follower_2")] == [97, 97, 97]
     assert all(f["incursions"][n] == 0 for n in ("leader", "follower_1", "follower_2"))
-    assert f["flown_distance_m"]["leader"] == pytest.approx(99 * v, rel=1e-3)
-    assert f["flown_distance_m"]["follower_2"] == pytest.approx(96 * v + 2 * math.hypot(v, 30.0), rel=1e-3)
+    assert f["flown_distance_m"]["leader"] == pytest.approx(96 * v, rel=1e-3)
+    assert f["flown_distance_m"]["follower_2"] == pytest.approx(94 * v + 2 * math.hypot(v, 30.0), rel=1e-3)
     assert f["window_wall_s"][0] == pytest.approx(1005.03, abs=0.01)  # the last one into AUTO
     assert f["window_wall_s"][1] == pytest.approx(1095.01, abs=0.01)  # the first one out of it
     assert f["formation_distance_error_m"]["max"] == pytest.approx(30.0, abs=0.5)
@@ -91,7 +91,8 @@ def test_tlog_figures_count_points_outside_the_area_as_incursions(tmp_path: Path
     f = tlog_figures(tmp_path, ORIGIN, (10000.0, 10000.0), 300.0)
     assert f["incursions"]["leader"] == 0
     # follower_2 starts 100 m west of the area's edge: x = -100 .. 0 at 10 m/s, densified to 20 m
-    assert f["incursions"]["follower_2"] == 10  # the reports at x = -100 .. -10 m
+    # (the first 3 vehicle seconds of positions do not count, as in the GCS, without GPS_RAW_INT)
+    assert f["incursions"]["follower_2"] == 7  # the reports at x = -70 .. -10 m
 
 
 def test_offset_and_local_frame_are_inverse_on_the_ellipsoid() -> None:

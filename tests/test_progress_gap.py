@@ -104,3 +104,17 @@ def test_never_looks_further_than_the_vehicle_can_have_flown() -> None:
     far_x, far_y = _at(rows, 200.0)  # a report right on a point 200 plan-s (4400 m) along, 10 s later
     p.update(far_x, far_y, t_s=10.0)
     assert p.tau_s <= (25.0 * 10.0 + 50.0) / SPEED_M_S + 1.0
+
+
+def test_after_a_gap_a_vehicle_behind_its_schedule_keeps_its_own_place_on_the_lane() -> None:
+    rows = _lane_plan()
+    p = PlanProgress(max_ground_speed_m_s=30.0)
+    p.extend(rows)
+    for t_s in np.arange(0.0, 20.1, 0.2):
+        p.update(*_at(rows, t_s), t_s=t_s)
+    # 8 s without a report, and the vehicle flew slowly (6 s of plan behind its schedule): the
+    # schedule does not pull its place forward
+    x, y = _at(rows, 22.3)
+    p.update(x, y + 15.0, t_s=28.0)
+    assert p.reacquisitions == 1
+    assert abs(p.tau_s - 22.3) < 0.01

@@ -71,10 +71,11 @@ class PlanProgress:
     The search window moves forward only (a track crossing itself does not jump). After a gap in
     the vehicle's reports (its own clock, ``t_s``, never another vehicle's), the nearest point is
     looked for only where the vehicle can be: no further along the plan than its maximum ground
-    speed carries it over the elapsed vehicle time (plus ``reach_margin_m``), and among those
-    points the one that best fits both the report and the plan's own schedule (``tau_s`` plus the
-    elapsed time). Lanes run back and forth, so a plain nearest-point search over a wide window
-    snapped to a parallel lane after a 25-30 s gap (slot error up to 1180 m on the stub at load ~7).
+    speed carries it over the elapsed vehicle time (plus ``reach_margin_m``), and among the
+    nearest points of each pass of the plan near the report (local minima of the distance) the one
+    that best fits both the report and the plan's own schedule (``tau_s`` plus the elapsed time).
+    Lanes run back and forth, so a plain nearest-point search over a wide window snapped to a
+    parallel lane after a 25-30 s gap (slot error up to 1180 m on the stub at load ~7).
 
     Attributes
     ----------
@@ -175,10 +176,15 @@ class PlanProgress:
         s_reach = s_last + v_max * dt_s + self.reach_margin_m
         hi = max(int(np.searchsorted(self.arc_m, s_reach, side="right")), lo + 1)
         seg = self.rows[lo:hi]
-        s_sched = float(np.interp(self.tau_s + dt_s, self.rows[:, 0], self.arc_m))
         d2 = (seg[:, 1] - x_m) ** 2 + (seg[:, 2] - y_m) ** 2
-        cost = d2 + (self.schedule_weight * (self.arc_m[lo:hi] - s_sched)) ** 2
-        return lo + int(np.argmin(cost))
+        if d2.size < 3:
+            return lo + int(np.argmin(d2))
+        # candidates: the local minima of the distance (the report's foot on each pass of the plan
+        # near it, one per lane); the schedule only chooses between them, so it biases no place
+        cand = np.flatnonzero(np.r_[True, d2[1:] <= d2[:-1]] & np.r_[d2[:-1] <= d2[1:], True])
+        s_sched = float(np.interp(self.tau_s + dt_s, self.rows[:, 0], self.arc_m))
+        cost = d2[cand] + (self.schedule_weight * (self.arc_m[lo + cand] - s_sched)) ** 2
+        return lo + int(cand[int(np.argmin(cost))])
 
     def planned_speed(self, tau_s: float) -> float:
         if self.rows.shape[0] == 0:
