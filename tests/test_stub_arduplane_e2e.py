@@ -241,7 +241,9 @@ def test_fly_arduplane_scenario_on_the_stub_completes_20_segments_and_summary_ag
 
     d_lf = scenario.get("formation", {}).get("distance_m", 2 * scenario["uav"]["sensor_radius_m"])
     area = (scenario["area"]["width_m"], scenario["area"]["height_m"])
-    ind = tlog_figures(run_dir, origin, area, d_lf)
+    # the summary's rules on the tlogs (tlog_figures), with the run's PositionFilter jump limit
+    jump_m_s = max(60.0, 3.0 * float(load_scenario(SCENARIO).uav.speed_range_m_s[1]))
+    ind = tlog_figures(run_dir, origin, area, d_lf, max_speed_m_s=jump_m_s)
     for name in NAMES:
         s_m, t_m = summary["flown_distance_m"][name], ind["flown_distance_m"][name]
         assert t_m > 5000.0, f"{name} flew only {t_m:.0f} m by its tlog"
