@@ -118,3 +118,18 @@ def test_after_a_gap_a_vehicle_behind_its_schedule_keeps_its_own_place_on_the_la
     p.update(x, y + 15.0, t_s=28.0)
     assert p.reacquisitions == 1
     assert abs(p.tau_s - 22.3) < 0.01
+
+
+def test_a_normal_stream_drifting_towards_the_next_lane_does_not_jump_to_it() -> None:
+    rows = _lane_plan()
+    p, q = PlanProgress(max_ground_speed_m_s=38.0), PlanProgress()
+    p.extend(rows)
+    q.extend(rows)
+    for t_s in np.arange(0.0, 88.0, 0.15):  # 0.15 s apart; drifts 110 m off towards the lane back
+        x, y = _at(rows, t_s)
+        off = float(np.clip((t_s - 60.0) / 20.0, 0.0, 1.0)) * 110.0
+        p.update(x, y + off, t_s=t_s)
+        q.update(x, y + off)  # without vehicle time: the 40-row window of before
+        assert abs(p.tau_s - t_s) < 1.0, (t_s, p.tau_s)
+    # the window of before reached the lane back, 90 m from the report against 110 m
+    assert q.tau_s - 87.9 > 10.0

@@ -128,7 +128,9 @@ class PlanProgress:
         """Move to the report at ``(x_m, y_m)``; ``t_s`` (this vehicle's own time) marks a gap.
 
         Within ``gap_s`` of the previous report (or without ``t_s``) the window is ``back`` rows
-        behind and ``ahead`` rows ahead of the current row, nearest point wins. After a longer
+        behind and ``ahead`` rows ahead of the current row, cut at the reachable arc length (with
+        ``t_s``), nearest point wins: on the stub a follower's progress jumped 23 plan-seconds
+        (550 m, to another pass of its plan) between two reports 0.15 s apart. After a longer
         gap: the rows from ``back`` behind up to the reachable arc length, scored by report
         distance and distance from the scheduled arc length (see the class notes).
         """
@@ -145,6 +147,8 @@ class PlanProgress:
             i = self._reacquire(x_m, y_m, lo, dt_s)
         else:
             hi = min(self.index + ahead, n)
+            if t_s is not None and n > 1:  # never further than the vehicle can have flown since
+                hi = min(hi, self._reach_row(lo, dt_s))
             seg = self.rows[lo:hi]
             d = np.hypot(seg[:, 1] - x_m, seg[:, 2] - y_m)
             i = lo + int(np.argmin(d))
@@ -166,15 +170,19 @@ class PlanProgress:
                 best_d2, best_tau = d2, float(self.rows[k, 0] + u * (self.rows[k + 1, 0] - self.rows[k, 0]))
         self.tau_s = best_tau
 
-    def _reacquire(self, x_m: float, y_m: float, lo: int, dt_s: float) -> int:
-        """The row a report ``dt_s`` vehicle seconds after the previous one belongs to (rows ``lo:``)."""
-        self.reacquisitions += 1
+    def _reach_row(self, lo: int, dt_s: float) -> int:
+        """One past the last row within reach ``dt_s`` vehicle seconds after the previous report."""
         v_max = self.max_ground_speed_m_s
         if v_max is None:
             v_max = 2.0 * max(float(np.max(self.rows[:, 4])), 1.0)
         s_last = float(np.interp(self.tau_s, self.rows[:, 0], self.arc_m))
         s_reach = s_last + v_max * dt_s + self.reach_margin_m
-        hi = max(int(np.searchsorted(self.arc_m, s_reach, side="right")), lo + 1)
+        return max(int(np.searchsorted(self.arc_m, s_reach, side="right")), lo + 1)
+
+    def _reacquire(self, x_m: float, y_m: float, lo: int, dt_s: float) -> int:
+        """The row a report ``dt_s`` vehicle seconds after the previous one belongs to (rows ``lo:``)."""
+        self.reacquisitions += 1
+        hi = self._reach_row(lo, dt_s)
         seg = self.rows[lo:hi]
         d2 = (seg[:, 1] - x_m) ** 2 + (seg[:, 2] - y_m) ** 2
         if d2.size < 3:
