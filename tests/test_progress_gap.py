@@ -83,14 +83,14 @@ def test_reacquires_after_the_gap_when_the_vehicle_is_already_on_the_next_lane()
 def test_follows_a_normal_stream_through_the_turns_exactly_as_before() -> None:
     rows = _lane_plan()
     rng = np.random.default_rng(3)
-    new, old = PlanProgress(max_ground_speed_m_s=30.0), PlanProgress(gap_s=math.inf)
+    new, old = PlanProgress(max_ground_speed_m_s=30.0), PlanProgress()  # old: no vehicle time, 40 rows
     new.extend(rows)
     old.extend(rows)
     for t_s in np.arange(0.0, float(rows[-1, 0]) - 1.0, 0.2):
         x, y = _at(rows, t_s)
         x, y = x + float(rng.normal(0.0, 5.0)), y + float(rng.normal(0.0, 5.0))
         new.update(x, y, t_s=t_s)
-        old.update(x, y, t_s=t_s)
+        old.update(x, y)
         assert new.tau_s == old.tau_s and new.index == old.index
         assert abs(new.tau_s - t_s) < 1.0
     assert new.reacquisitions == 0
