@@ -133,3 +133,17 @@ def test_a_normal_stream_drifting_towards_the_next_lane_does_not_jump_to_it() ->
         assert abs(p.tau_s - t_s) < 1.0, (t_s, p.tau_s)
     # the window of before reached the lane back, 90 m from the report against 110 m
     assert q.tau_s - 87.9 > 10.0
+
+
+def test_first_report_after_the_plan_arrives_is_placed_on_the_plan_without_a_reach_cut() -> None:
+    # reports that came before the vehicle had plan rows leave no previous report to measure a
+    # reach from: the first one with rows searches the normal window, as without a vehicle time
+    rows = _lane_plan()
+    p = PlanProgress(max_ground_speed_m_s=30.0)
+    p.update(*_at(rows, 0.0), t_s=100.0)  # no rows yet: nothing happens
+    p.extend(rows)
+    p.update(*_at(rows, 30.0), t_s=130.0)
+    assert abs(p.tau_s - 30.0) < 0.05, p.tau_s
+    # and from then on the reach cut holds: an impossible jump 1500 m ahead in 1 s is not taken
+    p.update(*_at(rows, 30.0 + 1500.0 / SPEED_M_S), t_s=131.0)
+    assert p.tau_s < 30.0 + (30.0 * 1.0 + 100.0) / SPEED_M_S + 1.0, p.tau_s

@@ -138,6 +138,7 @@ class PlanProgress:
         if n == 0:
             return
         dt_s = 0.0
+        first = self.last_report_s is None  # nothing to measure a reach from: the old window
         if t_s is not None:
             if self.last_report_s is not None:
                 dt_s = max(t_s - self.last_report_s, 0.0)
@@ -147,7 +148,7 @@ class PlanProgress:
             i = self._reacquire(x_m, y_m, lo, dt_s)
         else:
             hi = min(self.index + ahead, n)
-            if t_s is not None and n > 1:  # never further than the vehicle can have flown since
+            if t_s is not None and n > 1 and not first:  # never further than it can have flown since
                 hi = min(hi, self._reach_row(lo, dt_s))
             seg = self.rows[lo:hi]
             d = np.hypot(seg[:, 1] - x_m, seg[:, 2] - y_m)
