@@ -483,8 +483,8 @@ def tlog_figures(run_dir: Path, origin: tuple[float, float, float], area_m: tupl
     The rules are summary.json's (``gcs.study.run_outputs``), restated so that both must agree
     at any load; only the inputs differ (the tlog's packets, its wall stamps, a geodesic frame):
 
-    - reports: those :func:`read_tlog` keeps (the GCS's acceptance rules), every one to the end
-      of each tlog; report ``i`` is joined to ``i - 1`` by :func:`joined_steps` (``max_speed_m_s``:
+    - reports: those :func:`read_tlog` keeps (the GCS's acceptance rules), up to where the first
+      tlog ends (the links close one after the other); report ``i`` is joined to ``i - 1`` by :func:`joined_steps` (``max_speed_m_s``:
       the run's ``PositionFilter`` limit, ``max(60, 3 * uav.speed_range_m_s[1])``);
     - flown distance: the sum of the joined steps only (a gap over ``max_join_gap_s`` vehicle
       seconds or a jump is not flight); incursions: points outside the area or inside a grown
@@ -503,10 +503,16 @@ def tlog_figures(run_dir: Path, origin: tuple[float, float, float], area_m: tupl
     names = ("leader", "follower_1", "follower_2")
     tracks, joined = {}, {}
     logs = {n: read_tlog(run_dir / "tlogs" / f"{n}.tlog") for n in names}
+    # the GCS closes the links one after the other and its figures end with the run: cut every
+    # tlog where the first one ends (on ArduPlane the leader's tlog ran ~2 wall s, ~400 m, longer)
+    end = min(float(log.positions[-1, 0]) for log in logs.values())
+    vehicle_s = {}
     for n, log in logs.items():
         p = log.positions
-        tracks[n] = np.column_stack([p[:, 0], to_local(p[:, 1], p[:, 2], origin)])
-        joined[n] = joined_steps(log.vehicle_s, tracks[n][:, 1:3], max_speed_m_s, max_join_gap_s)
+        keep = p[:, 0] <= end
+        tracks[n] = np.column_stack([p[keep, 0], to_local(p[keep, 1], p[keep, 2], origin)])
+        vehicle_s[n] = np.asarray(log.vehicle_s)[keep]
+        joined[n] = joined_steps(vehicle_s[n], tracks[n][:, 1:3], max_speed_m_s, max_join_gap_s)
     out: dict[str, Any] = {"flown_distance_m": {}, "incursions": {}, "reports": {}}
     polys = [np.asarray(g, dtype=float) for g in grown_obstacles_m]
     for n, tr in tracks.items():
@@ -522,7 +528,7 @@ def tlog_figures(run_dir: Path, origin: tuple[float, float, float], area_m: tupl
         for poly in polys:
             bad |= _inside(poly, P)
         out["incursions"][n] = int(bad.sum())
-    lead, lead_v = tracks["leader"], logs["leader"].vehicle_s
+    lead, lead_v = tracks["leader"], vehicle_s["leader"]
     lo, hi = float(lead[0, 0]), float(lead[-1, 0])
     if window_wall_s is None:
         starts = [g.auto_from_wall_s for g in logs.values()]

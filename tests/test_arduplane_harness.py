@@ -71,11 +71,12 @@ def test_tlog_figures_pair_by_wall_time_and_drop_zero_positions(tmp_path: Path) 
             rows.append((t + 0.01 * sysid, 1000.0 + v * k, 2000.0 + off, 10 if 5 <= k < 95 else 12))
         _write_tlog(tmp_path / "tlogs" / f"{name}.tlog", sysid, boot, rows)
     f = tlog_figures(tmp_path, ORIGIN, (10000.0, 10000.0), 300.0)
-    # the GCS's rules: no GPS_RAW_INT, so the first 3 vehicle seconds of positions do not count
-    assert [f["reports"][n] for n in ("leader", "follower_1", "follower_2")] == [97, 97, 97]
+    # the GCS's rules: no GPS_RAW_INT, so the first 3 vehicle seconds of positions do not count;
+    # every tlog is cut where the first ends (the leader's, 0.01 s before the followers' last report)
+    assert [f["reports"][n] for n in ("leader", "follower_1", "follower_2")] == [97, 96, 96]
     assert all(f["incursions"][n] == 0 for n in ("leader", "follower_1", "follower_2"))
     assert f["flown_distance_m"]["leader"] == pytest.approx(96 * v, rel=1e-3)
-    assert f["flown_distance_m"]["follower_2"] == pytest.approx(94 * v + 2 * math.hypot(v, 30.0), rel=1e-3)
+    assert f["flown_distance_m"]["follower_2"] == pytest.approx(93 * v + 2 * math.hypot(v, 30.0), rel=1e-3)
     assert f["window_wall_s"][0] == pytest.approx(1005.03, abs=0.01)  # the last one into AUTO
     assert f["window_wall_s"][1] == pytest.approx(1095.01, abs=0.01)  # the first one out of it
     assert f["formation_distance_error_m"]["max"] == pytest.approx(30.0, abs=0.5)
