@@ -41,13 +41,19 @@ def _at(rows: np.ndarray, tau_s: float) -> tuple[float, float]:
     return float(np.interp(tau_s, rows[:, 0], rows[:, 1])), float(np.interp(tau_s, rows[:, 0], rows[:, 2]))
 
 
-def test_reacquires_its_own_lane_after_a_30_s_gap_near_a_parallel_lane() -> None:
-    rows = _lane_plan()
-    p = PlanProgress(max_ground_speed_m_s=30.0)
+def _streamed(rows: np.ndarray, until_s: float, **kw: float) -> tuple[PlanProgress, float]:
+    """A PlanProgress on ``rows`` fed a normal 5 Hz stream on the plan from 0 up to ``until_s``; the last report's time."""
+    p = PlanProgress(**kw)
     p.extend(rows)
     t_s = 0.0
-    for t_s in np.arange(0.0, 60.1, 0.2):  # a normal 5 Hz stream on the first lane
+    for t_s in np.arange(0.0, until_s, 0.2):
         p.update(*_at(rows, t_s), t_s=t_s)
+    return p, float(t_s)
+
+
+def test_reacquires_its_own_lane_after_a_30_s_gap_near_a_parallel_lane() -> None:
+    rows = _lane_plan()
+    p, t_s = _streamed(rows, 60.1, max_ground_speed_m_s=30.0)  # a normal stream on the first lane
     assert abs(p.tau_s - t_s) < 0.05
     # 30 s with no report; the follower then reports 110 m off its lane, towards the next lane
     # back (nearer to that lane's point, 90 m, than to its own, 110 m): it is still on its lane
@@ -59,21 +65,15 @@ def test_reacquires_its_own_lane_after_a_30_s_gap_near_a_parallel_lane() -> None
     assert abs(p.tau_s - after_s) < 1.0, p.tau_s
     # a plain nearest-point search over the old gap window (2x the elapsed plan time) snaps
     # to the parallel lane: its point abeam, (2 * 20 + 314) m / 22 m/s = 16 s further along the plan
-    q = PlanProgress(max_ground_speed_m_s=30.0, gap_s=math.inf)
-    q.extend(rows)
-    for t_s in np.arange(0.0, 60.1, 0.2):
-        q.update(*_at(rows, t_s), t_s=t_s)
+    q, _ = _streamed(rows, 60.1, max_ground_speed_m_s=30.0, gap_s=math.inf)
     q.update(x, y + 110.0, back=3, ahead=65, t_s=after_s)
     assert q.tau_s - after_s > 14.0
 
 
 def test_reacquires_after_the_gap_when_the_vehicle_is_already_on_the_next_lane() -> None:
     rows = _lane_plan()
-    p = PlanProgress(max_ground_speed_m_s=30.0)
-    p.extend(rows)
-    for t_s in np.arange(0.0, 80.0, 0.2):
-        p.update(*_at(rows, t_s), t_s=t_s)
-    after_s = 79.8 + 30.0  # through the turn: on the lane back, 90 m off it towards the first one
+    p, last_s = _streamed(rows, 80.0, max_ground_speed_m_s=30.0)
+    after_s = last_s + 30.0  # through the turn: on the lane back, 90 m off it towards the first one
     x, y = _at(rows, after_s)
     assert y == SPACING_M
     p.update(x, y - 90.0, t_s=after_s)
@@ -108,10 +108,7 @@ def test_never_looks_further_than_the_vehicle_can_have_flown() -> None:
 
 def test_after_a_gap_a_vehicle_behind_its_schedule_keeps_its_own_place_on_the_lane() -> None:
     rows = _lane_plan()
-    p = PlanProgress(max_ground_speed_m_s=30.0)
-    p.extend(rows)
-    for t_s in np.arange(0.0, 20.1, 0.2):
-        p.update(*_at(rows, t_s), t_s=t_s)
+    p, _ = _streamed(rows, 20.1, max_ground_speed_m_s=30.0)
     # 8 s without a report, and the vehicle flew slowly (6 s of plan behind its schedule): the
     # schedule does not pull its place forward
     x, y = _at(rows, 22.3)
