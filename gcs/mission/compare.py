@@ -226,15 +226,13 @@ def compare_items(
     for want_raw, have in zip(expected, got, strict=True):
         want = quantize_item(want_raw)
         home = not compare_home and want.seq == 0 and int(want.mission_type) == MissionType.MISSION
-        if not home:  # the usual case first: all of it as sent, or all of it in the stored form
-            key = _key(have, compare_current)
-            if key == _key(want, compare_current):
-                continue
-            stored = stored_form(want_raw)
-            if key == _key(stored, compare_current):
-                continue
-        else:
-            stored = stored_form(want_raw)
+        # the usual case first: all of it as sent, or all of it in the stored form
+        key = None if home else _key(have, compare_current)
+        if key is not None and key == _key(want, compare_current):
+            continue
+        stored = stored_form(want_raw)
+        if key is not None and key == _key(stored, compare_current):
+            continue
         for f in fields(MissionItemInt):
             name = f.name
             if name in skip or (home and name not in ("seq", "command", "mission_type")):
